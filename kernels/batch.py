@@ -1,0 +1,420 @@
+"""Host launcher: many compression tests ("worlds") stepped by one set of launches.
+
+Every world is one specimen under one load case. Their elements, bonds and
+world parameters are concatenated into flat device arrays with a world index
+per element and per bond, allocated once. One step is four launches for all
+worlds together (``step.py``); every ``check_every`` steps three more launches
+measure energies, plate force and strain on the device and decide, per world,
+whether it has converged (kinetic energy below ``tolerance`` times the elastic
+energy after the loading ramp), run out of steps or diverged. A finished
+world is masked: its state stays exactly as it was when it finished, so a world
+gives the same answer alone or in any batch. On CUDA the ``check_every`` steps
+and the check are captured once in a CUDA graph; the host reads only the
+per-world status, once per check.
+
+Modulus (eq. 8): ``E = F / (S eps)``, ``F`` the mean of the two plate
+reactions, ``S`` the specimen's cross-section normal to the load (extent of the
+sphere bounds in the two other axes, before the test), ``eps`` the regression
+strain of eqs. (9)–(10) over elements that never touched a plate.
+
+Loading duration: ``load_periods`` times the period ``2 L / c`` of the first
+axial mode of the specimen between plates, with ``c = sqrt(E_v / rho)``,
+``E_v`` an affine estimate of the modulus along the load from the bond
+stiffnesses (``modulus_estimate``), ``rho`` the specimen's mass over its box
+volume.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import warp as wp
+
+from .beam import beam_kernels
+from .bonds import BondModel, element_mass, stable_time_step
+from .precision import Precision, precision
+from .step import HISTORY_FIELDS, N_SUMS, RESULT_FIELDS, CONVERGED, step_kernels
+
+NO_PLATE = 1.0e30
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Numerical settings shared by all worlds of a batch.
+
+    safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
+    at which a world is read; check_every: steps between device checks;
+    load_periods: ramp length in periods of the first axial mode; max_steps:
+    step budget per world (None: ``4 * load_steps + 20000``); contact_stiffness:
+    plate penalty stiffness as a multiple of the world's stiffest bond ``E S / L0``.
+    """
+
+    safety: float = 0.9
+    tolerance: float = 1.0e-4
+    check_every: int = 50
+    load_periods: float = 6.0
+    max_steps: int | None = None
+    contact_stiffness: float = 1.0
+    precision: str = "float32"
+
+
+@dataclass
+class World:
+    """One specimen under one compression test.
+
+    position: (N, 3) [m]; radius: (N,) [m]; bonds: constants of its B bonds;
+    density [kg/m^3]; axis: load direction 0, 1, 2 = X, Y, Z; strain: plate
+    travel over the initial extent along the axis; damping: eta of the plate
+    contacts (the bonds carry their own); plates: False for a free specimen;
+    frame: (3, 3) material axes (columns) in world axes.
+    """
+
+    position: np.ndarray
+    radius: np.ndarray
+    bonds: BondModel
+    density: float = 1000.0
+    axis: int = 0
+    strain: float = 0.05
+    damping: float = 0.2
+    plates: bool = True
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+
+@dataclass
+class WorldResult:
+    """Outcome of one world: modulus E [Pa], plate force [N], regression strain,
+    steps taken, kinetic/elastic energy ratio when read, status code (step.py),
+    history (records, fields HISTORY_FIELDS) and final positions (N, 3) [m]."""
+
+    E: float
+    force: float
+    strain: float
+    steps: int
+    kinetic_to_elastic: float
+    status: int
+    dt: float
+    area: float
+    history: np.ndarray = field(repr=False)
+    position: np.ndarray = field(repr=False)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == CONVERGED
+
+
+def cross_section(position: np.ndarray, radius: np.ndarray, axis: int) -> tuple[float, float, float, float]:
+    """Extent along ``axis`` of the sphere bounds, its low and high ends [m],
+    and the section [m^2] normal to ``axis``."""
+    lo = (position - radius[:, None]).min(axis=0)
+    hi = (position + radius[:, None]).max(axis=0)
+    ext = hi - lo
+    others = [a for a in range(3) if a != axis]
+    return float(ext[axis]), float(lo[axis]), float(hi[axis]), float(ext[others[0]] * ext[others[1]])
+
+
+def modulus_estimate(world: World, volume: float) -> float:
+    """A priori estimate [Pa] of the modulus along the load, for the ramp length only.
+
+    Affine (Voigt) moduli along the three material axes ``m_a``,
+    ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V``, mixed harmonically along the load
+    direction ``e``: ``1 / E = sum_a (e . m_a)^2 / E_a``. Exact for the in-axis
+    regular lattice, Hankinson-like off-axis.
+    """
+    b = world.bonds
+    e = np.zeros(3)
+    e[world.axis] = 1.0
+    weights = b.stiff[:, 0] * b.len0**2 / volume
+    compliance = 0.0
+    for a in range(3):
+        m = world.frame[:, a]
+        e_a = float(np.sum(weights * (b.direction @ m) ** 4))
+        if (e @ m) ** 2 > 1e-12:
+            if e_a <= 0.0:
+                return 0.0
+            compliance += (e @ m) ** 2 / e_a
+    return 1.0 / compliance
+
+
+def load_steps(world: World, dt: float, area: float, length: float, periods: float) -> int:
+    """Steps of the loading ramp (see module docstring)."""
+    volume = area * length
+    e_est = modulus_estimate(world, volume)
+    mass, _ = element_mass(world.radius, world.density)
+    rho = mass.sum() / volume
+    if e_est <= 0.0:
+        return 1
+    period = 2.0 * length / math.sqrt(e_est / rho)
+    return max(1, int(math.ceil(periods * period / dt)))
+
+
+class Batch:
+    """Device arrays of a set of worlds and the launches that step them.
+
+    Use ``run()`` for compression tests; ``evaluate_forces()``, ``steps()`` and
+    ``energies()`` are the lower-level stages used by the tests.
+    """
+
+    def __init__(self, worlds: list[World], options: SolverOptions = SolverOptions(), device: str = "cpu",
+                 dt: float | None = None):
+        if not worlds:
+            raise ValueError("a batch needs at least one world")
+        self.worlds = worlds
+        self.options = options
+        self.device = wp.get_device(device)
+        self.p: Precision = precision(options.precision)
+        self._graph = None
+        self._build(dt)
+
+    # ------------------------------------------------------------------ setup
+    def _build(self, dt_override: float | None) -> None:
+        p, opt, dev = self.p, self.options, self.device
+        n_elem = np.array([len(w.radius) for w in self.worlds])
+        n_bond = np.array([len(w.bonds.len0) for w in self.worlds])
+        self.elem_offset = np.concatenate([[0], np.cumsum(n_elem)])
+        self.bond_offset = np.concatenate([[0], np.cumsum(n_bond)])
+        self.n_elem, self.n_bond, self.n_world = int(n_elem.sum()), int(n_bond.sum()), len(self.worlds)
+
+        pos = np.concatenate([w.position for w in self.worlds])
+        rad = np.concatenate([w.radius for w in self.worlds])
+        mass = np.concatenate([element_mass(w.radius, w.density)[0] for w in self.worlds])
+        inertia = np.concatenate([element_mass(w.radius, w.density)[1] for w in self.worlds])
+        pairs = np.concatenate([w.bonds.pairs + o for w, o in zip(self.worlds, self.elem_offset)])
+        cat = lambda name: np.concatenate([getattr(w.bonds, name) for w in self.worlds])  # noqa: E731
+        elem_world = np.repeat(np.arange(self.n_world), n_elem)
+        bond_world = np.repeat(np.arange(self.n_world), n_bond)
+
+        # CSR list of each element's bonds: entry b when it is end j, -(b + 1) when end i
+        ends = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        entries = np.concatenate([np.arange(self.n_bond), -np.arange(self.n_bond) - 1])
+        order = np.argsort(ends, kind="stable")
+        start = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=self.n_elem))])
+
+        # per-world test set-up
+        W = self.n_world
+        self.dt = np.zeros(W)
+        self.area = np.zeros(W)
+        self.lo0, self.hi0, self.travel = np.zeros(W), np.zeros(W), np.zeros(W)
+        self.n_load = np.ones(W, dtype=np.int64)
+        self.n_max = np.ones(W, dtype=np.int64)
+        self.k_contact = np.zeros(W)
+        direction = np.zeros((W, 3))
+        center = np.zeros((W, 3))
+        for w, world in enumerate(self.worlds):
+            kc = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if world.plates else 0.0
+            self.k_contact[w] = kc
+            self.dt[w] = dt_override or stable_time_step(world.radius, world.density, world.bonds, kc, opt.safety)
+            length, lo, hi, area = cross_section(world.position, world.radius, world.axis)
+            self.area[w] = area
+            direction[w, world.axis] = 1.0
+            center[w] = 0.5 * ((world.position - world.radius[:, None]).min(0) + (world.position + world.radius[:, None]).max(0))
+            if world.plates:
+                self.lo0[w], self.hi0[w], self.travel[w] = lo, hi, world.strain * length
+                self.n_load[w] = load_steps(world, self.dt[w], area, length, opt.load_periods)
+            else:
+                self.lo0[w], self.hi0[w] = -NO_PLATE, NO_PLATE
+            self.n_max[w] = opt.max_steps or 4 * self.n_load[w] + 20000
+        self.n_records = int(self.n_max.max() // opt.check_every + 2)
+
+        S, V, Q = p.np_dtype, p.vec3, p.quat
+        arr = lambda a, dtype: wp.array(np.ascontiguousarray(a), dtype=dtype, device=dev)  # noqa: E731
+        i32 = lambda a: arr(np.asarray(a, dtype=np.int32), wp.int32)  # noqa: E731
+        # Model
+        self.bond_elem = arr(pairs.astype(np.int32), wp.vec2i)
+        self.bond_world = i32(bond_world)
+        self.bond_len0 = arr(cat("len0").astype(S), p.scalar)
+        direction_b = cat("direction").astype(S)
+        reference_b = cat("reference").astype(S)
+        self.bond_dir_i = arr(direction_b, V)
+        self.bond_dir_j = arr(direction_b, V)
+        self.bond_ref_i = arr(reference_b, V)
+        self.bond_ref_j = arr(reference_b, V)
+        self.bond_stiff = arr(cat("stiff").astype(S), V)
+        self.bond_damp = arr(cat("damp").astype(S), V)
+        self.elem_world = i32(elem_world)
+        self.elem_radius = arr(rad.astype(S), p.scalar)
+        self.elem_mass = arr(mass.astype(S), p.scalar)
+        self.elem_inv_mass = arr((1.0 / mass).astype(S), p.scalar)
+        self.elem_inv_inertia = arr((1.0 / inertia).astype(S), p.scalar)
+        self.elem_bond_start = i32(start)
+        self.elem_bond_list = i32(entries[order])
+        self.elem_pos0 = arr(pos.astype(S), V)
+        self.world_dt = arr(self.dt.astype(S), p.scalar)
+        self.world_load_steps = i32(self.n_load)
+        self.world_max_steps = i32(self.n_max)
+        self.world_plate_lo = arr(self.lo0.astype(S), p.scalar)
+        self.world_plate_hi0 = arr(self.hi0.astype(S), p.scalar)
+        self.world_travel = arr(self.travel.astype(S), p.scalar)
+        self.world_dir = arr(direction.astype(S), V)
+        self.world_center = arr(center.astype(S), V)
+        self.world_k_contact = arr(self.k_contact.astype(S), p.scalar)
+        self.world_eta = arr(np.array([w.damping for w in self.worlds], dtype=S), p.scalar)
+        self.world_area = arr(self.area, wp.float64)
+        # Data
+        self.elem_pos = arr(pos.astype(S), V)
+        quat = np.zeros((self.n_elem, 4), dtype=S)
+        quat[:, 3] = 1.0
+        self.elem_quat = arr(quat, Q)
+        self.elem_vel = wp.zeros(self.n_elem, dtype=V, device=dev)
+        self.elem_angvel = wp.zeros(self.n_elem, dtype=V, device=dev)
+        self.elem_force = wp.zeros(self.n_elem, dtype=V, device=dev)
+        self.elem_torque = wp.zeros(self.n_elem, dtype=V, device=dev)
+        self.elem_touch = wp.zeros(self.n_elem, dtype=wp.int32, device=dev)
+        self.bond_force_j = wp.zeros(self.n_bond, dtype=V, device=dev)
+        self.bond_torque_i = wp.zeros(self.n_bond, dtype=V, device=dev)
+        self.bond_torque_j = wp.zeros(self.n_bond, dtype=V, device=dev)
+        self.world_active = i32(np.ones(W))
+        self.world_status = i32(np.zeros(W))
+        self.world_step = i32(np.zeros(W))
+        self.world_nrec = i32(np.zeros(W))
+        self.world_plate_hi = arr(self.hi0.astype(S), p.scalar)
+        self.world_plate_vel = wp.zeros(W, dtype=p.scalar, device=dev)
+        self.world_reaction = wp.zeros((W, 2), dtype=wp.float64, device=dev)
+        self.world_sums = wp.zeros((W, N_SUMS), dtype=wp.float64, device=dev)
+        self.world_history = wp.zeros((W, self.n_records, len(HISTORY_FIELDS)), dtype=wp.float64, device=dev)
+        self.world_result = wp.zeros((W, len(RESULT_FIELDS)), dtype=wp.float64, device=dev)
+
+    # ----------------------------------------------------------------- stages
+    def _bond_forces(self) -> None:
+        bond_forces, _ = beam_kernels(self.p)
+        wp.launch(bond_forces, self.n_bond, device=self.device, inputs=[
+            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir_i, self.bond_dir_j,
+            self.bond_ref_i, self.bond_ref_j, self.bond_stiff, self.bond_damp,
+            self.world_active, self.elem_pos, self.elem_quat, self.elem_vel, self.elem_angvel,
+        ], outputs=[self.bond_force_j, self.bond_torque_i, self.bond_torque_j])
+
+    def _elem_correct(self, kick: float) -> None:
+        _, _, elem_correct, _, _ = step_kernels(self.p)
+        wp.launch(elem_correct, self.n_elem, device=self.device, inputs=[
+            self.elem_world, self.elem_radius, self.elem_mass, self.elem_inv_mass, self.elem_inv_inertia,
+            self.elem_bond_start, self.elem_bond_list, self.world_dt, self.world_dir, self.world_plate_lo,
+            self.world_k_contact, self.world_eta, self.p.scalar(kick),
+            self.world_active, self.world_plate_hi, self.world_plate_vel, self.elem_pos,
+            self.bond_force_j, self.bond_torque_i, self.bond_torque_j,
+        ], outputs=[self.elem_vel, self.elem_angvel, self.elem_force, self.elem_torque,
+                    self.elem_touch, self.world_reaction])
+
+    def _step(self) -> None:
+        world_begin, elem_predict, _, _, _ = step_kernels(self.p)
+        wp.launch(world_begin, self.n_world, device=self.device, inputs=[
+            self.world_dt, self.world_load_steps, self.world_plate_hi0, self.world_travel, self.world_active,
+        ], outputs=[self.world_step, self.world_plate_hi, self.world_plate_vel, self.world_reaction])
+        wp.launch(elem_predict, self.n_elem, device=self.device, inputs=[
+            self.elem_world, self.elem_inv_mass, self.elem_inv_inertia, self.world_dt,
+            self.world_active, self.elem_force, self.elem_torque,
+        ], outputs=[self.elem_pos, self.elem_quat, self.elem_vel, self.elem_angvel])
+        self._bond_forces()
+        self._elem_correct(0.5)
+
+    def _measure(self) -> None:
+        _, bond_energy = beam_kernels(self.p)
+        _, _, _, elem_sums, _ = step_kernels(self.p)
+        wp.launch(bond_energy, self.n_bond, device=self.device, inputs=[
+            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir_i, self.bond_dir_j,
+            self.bond_ref_i, self.bond_ref_j, self.bond_stiff, self.world_active, self.elem_pos, self.elem_quat,
+        ], outputs=[self.world_sums])
+        wp.launch(elem_sums, self.n_elem, device=self.device, inputs=[
+            self.elem_world, self.elem_radius, self.elem_mass, self.elem_inv_inertia, self.elem_pos0,
+            self.world_center, self.world_dir, self.world_plate_lo, self.world_k_contact,
+            self.world_active, self.world_plate_hi, self.elem_pos, self.elem_vel, self.elem_angvel, self.elem_touch,
+        ], outputs=[self.world_sums])
+
+    def _check(self) -> None:
+        _, _, _, _, world_check = step_kernels(self.p)
+        self._measure()
+        wp.launch(world_check, self.n_world, device=self.device, inputs=[
+            self.world_load_steps, self.world_max_steps, self.world_area, self.world_plate_hi0,
+            wp.float64(self.options.tolerance), self.world_plate_hi, self.world_reaction, self.world_step,
+        ], outputs=[self.world_sums, self.world_active, self.world_status, self.world_nrec,
+                    self.world_history, self.world_result])
+
+    def _chunk(self) -> None:
+        for _ in range(self.options.check_every):
+            self._step()
+        self._check()
+
+    # ------------------------------------------------------------- lower level
+    def evaluate_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Force [N] and torque [N m] (N, 3) on every element at the current state."""
+        self._bond_forces()
+        self._elem_correct(0.0)
+        return self.elem_force.numpy().astype(np.float64), self.elem_torque.numpy().astype(np.float64)
+
+    def steps(self, n: int) -> None:
+        """Advance every active world ``n`` steps (no checks)."""
+        for _ in range(n):
+            self._step()
+
+    def energies(self) -> tuple[np.ndarray, np.ndarray]:
+        """Kinetic and elastic (bonds + plates) energy [J] per world, (W,) each."""
+        self.world_sums.zero_()
+        self._measure()
+        s = self.world_sums.numpy().copy()  # on CPU numpy() is a view
+        self.world_sums.zero_()
+        return s[:, 0].copy(), s[:, 1] + s[:, 2]
+
+    def set_state(self, position=None, quaternion=None, velocity=None, angular_velocity=None) -> None:
+        """Overwrite element state arrays (N, 3) / (N, 4) (quaternions x, y, z, w)."""
+        for name, value in (("elem_pos", position), ("elem_quat", quaternion),
+                            ("elem_vel", velocity), ("elem_angvel", angular_velocity)):
+            if value is not None:
+                getattr(self, name).assign(np.asarray(value, dtype=self.p.np_dtype))
+
+    # -------------------------------------------------------------- the tests
+    def run(self, progress: Callable[[float], None] | None = None,
+            cancelled: Callable[[], bool] | None = None) -> list[WorldResult]:
+        """Run every world's compression test to its end; returns one result per world.
+
+        progress(fraction) is called once per check; cancelled() returning True
+        stops the run with ``InterruptedError``.
+        """
+        use_graph = self.device.is_cuda
+        expected = np.minimum(self.n_max, (1.3 * self.n_load + 2 * self.options.check_every)).astype(float)
+        while True:
+            if use_graph:
+                if self._graph is None:
+                    self._chunk()  # loads the modules, then capture the same launches
+                    with wp.ScopedCapture(device=self.device) as capture:
+                        self._chunk()
+                    self._graph = capture.graph
+                else:
+                    wp.capture_launch(self._graph)
+            else:
+                self._chunk()
+            active = self.world_active.numpy()
+            if progress is not None:
+                step = self.world_step.numpy()
+                frac = np.where(active == 0, 1.0, np.minimum(step / expected, 0.99))
+                progress(float(frac.mean()))
+            if not active.any():
+                break
+            if cancelled is not None and cancelled():
+                raise InterruptedError("run cancelled")
+        return self.results()
+
+    def results(self) -> list[WorldResult]:
+        res = self.world_result.numpy()
+        status = self.world_status.numpy()
+        nrec = self.world_nrec.numpy()
+        hist = self.world_history.numpy()
+        pos = self.elem_pos.numpy().astype(np.float64)
+        out = []
+        for w in range(self.n_world):
+            out.append(WorldResult(
+                E=float(res[w, 3]), force=float(res[w, 1]), strain=float(res[w, 2]), steps=int(res[w, 0]),
+                kinetic_to_elastic=float(res[w, 4]), status=int(status[w]), dt=float(self.dt[w]),
+                area=float(self.area[w]), history=hist[w, : nrec[w]].copy(),
+                position=pos[self.elem_offset[w]: self.elem_offset[w + 1]],
+            ))
+        return out
+
+
+def timed_run(batch: Batch, **kwargs) -> tuple[list[WorldResult], float]:
+    """Run ``batch`` and return its results and wall time [s] (device synchronised)."""
+    t0 = time.perf_counter()
+    results = batch.run(**kwargs)
+    wp.synchronize_device(batch.device)
+    return results, time.perf_counter() - t0

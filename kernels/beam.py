@@ -1,0 +1,204 @@
+"""The cohesive Euler–Bernoulli beam bond (method.md §2) as Warp kernels.
+
+Co-rotational small-strain beam clamped in both elements. For a bond ``i -> j``
+with chord ``d = x_j - x_i``, ``L = |d|``, ``n = d / L``:
+
+- ``theta_i``: rotation vector taking ``n`` to ``R(q_i) a_i`` (axis
+  ``n x R(q_i) a_i``, angle ``asin |n x R(q_i) a_i|``), same for ``theta_j``;
+- ``phi``: twist of ``j`` relative to ``i`` about ``n``, from the two body-frame
+  torsion references projected on the plane normal to ``n``;
+- axial ``F_j = -(E S / L0)(L - L0) n``; bending
+  ``T_i = -(2 E I / L0)(2 theta_i + theta_j)``,
+  ``T_j = -(2 E I / L0)(theta_i + 2 theta_j)``; torsion
+  ``T_i += (G J / L0) phi n``, ``T_j -= (G J / L0) phi n``;
+- shear ``F_j += -(6 E I / (L0 L)) n x (theta_i + theta_j)``, ``F_i = -F_j``.
+
+Choice (method.md is silent): the shear lever arm uses the current chord ``L``
+(``6 E I / (L0 L)`` instead of ``6 E I / L0^2``, equal to first order) so that
+``(x_j - x_i) x F_j = -(T_i + T_j)`` holds exactly and a bonded body conserves
+angular momentum to round-off.
+
+Damping (method.md §2 default): bond-level viscous damping acting on the rates
+of the same deformation measures, so that rigid motions are never damped:
+``eps_dot = (v_j - v_i).n``, ``theta_dot_e = perp_n(w_e - n x (v_j - v_i) / L)``,
+``phi_dot = (w_j - w_i).n``. Axial and torsion get ``eta`` of their critical
+damping, ``c = 2 eta sqrt(k m_red)`` with the reduced mass (inertia) of the
+pair; bending/shear get stiffness-proportional damping ``C = beta K`` with
+``beta = 2 eta / omega_b``, ``omega_b^2 = 6 E I / (L0 I_red)`` the pair's
+bending-rotation frequency, i.e. ``eta`` of critical damping of that mode.
+
+Every bond is stored with ``i < j``; the formulas are also symmetric under the
+swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
+
+Bond constants per bond (``Model``):
+  ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir_i/_j (B,) vec3``
+  body-frame chord directions; ``bond_ref_i/_j (B,) vec3`` body-frame torsion
+  references; ``bond_stiff (B,) vec3 = (E S / L0 [N/m], E I / L0 [N m],
+  G J / L0 [N m])``; ``bond_damp (B,) vec3 = (c_ax [N s/m], beta_b [s],
+  c_tor [N m s])``.
+"""
+
+
+import functools
+
+import warp as wp
+
+from .precision import Precision
+
+
+@functools.cache
+def beam_funcs(p: Precision):
+    """Warp functions of the beam model for precision ``p``."""
+    S, vec3, quat = p.scalar, p.vec3, p.quat
+
+    @wp.func
+    def end_rotation(n: vec3, b: vec3) -> vec3:
+        """Rotation vector taking unit ``n`` to unit ``b`` (angle asin|n x b|)."""
+        c = wp.cross(n, b)
+        s = wp.length(c)
+        if s < S(1.0e-12):
+            return c
+        return c * (wp.asin(wp.min(s, S(1.0))) / s)
+
+    @wp.func
+    def twist(n: vec3, t_i: vec3, t_j: vec3) -> S:
+        """Signed angle from ``t_i`` to ``t_j`` about ``n``, both projected normal to ``n``."""
+        pi = t_i - n * wp.dot(n, t_i)
+        pj = t_j - n * wp.dot(n, t_j)
+        return wp.atan2(wp.dot(n, wp.cross(pi, pj)), wp.dot(pi, pj))
+
+    @wp.func
+    def perp(n: vec3, a: vec3) -> vec3:
+        return a - n * wp.dot(n, a)
+
+    @wp.func
+    def beam_deformation(
+        x_i: vec3, x_j: vec3, q_i: quat, q_j: quat,
+        dir_i: vec3, dir_j: vec3, ref_i: vec3, ref_j: vec3,
+    ):
+        """Chord unit vector, length, end rotations and twist of one bond."""
+        d = x_j - x_i
+        length = wp.length(d)
+        n = d / length
+        theta_i = end_rotation(n, wp.quat_rotate(q_i, dir_i))
+        theta_j = end_rotation(n, wp.quat_rotate(q_j, dir_j))
+        phi = twist(n, wp.quat_rotate(q_i, ref_i), wp.quat_rotate(q_j, ref_j))
+        return n, length, theta_i, theta_j, phi
+
+    @wp.func
+    def beam_load(
+        n: vec3, length: S, len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S,
+        k_ax: S, k_b: S, k_tor: S,
+    ):
+        """Force on ``j`` and torques on ``i`` and ``j`` of the beam matrix applied to
+        generalised deformations (``ext`` axial, ``th_*`` end rotations, ``tw`` twist)."""
+        f_j = -k_ax * ext * n - (S(6.0) * k_b / length) * wp.cross(n, th_i + th_j)
+        t_i = -S(2.0) * k_b * (S(2.0) * th_i + th_j) + (k_tor * tw) * n
+        t_j = -S(2.0) * k_b * (th_i + S(2.0) * th_j) - (k_tor * tw) * n
+        return f_j, t_i, t_j
+
+    @wp.func
+    def beam_energy(len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S, k_ax: S, k_b: S, k_tor: S) -> S:
+        """Elastic energy [J] of one bond."""
+        return (
+            S(0.5) * k_ax * ext * ext
+            + S(2.0) * k_b * (wp.dot(th_i, th_i) + wp.dot(th_i, th_j) + wp.dot(th_j, th_j))
+            + S(0.5) * k_tor * tw * tw
+        )
+
+    return end_rotation, twist, perp, beam_deformation, beam_load, beam_energy
+
+
+@functools.cache
+def beam_kernels(p: Precision):
+    """Bond force and bond energy kernels for precision ``p``."""
+    S, vec3, quat = p.scalar, p.vec3, p.quat
+    end_rotation, twist, perp, beam_deformation, beam_load, beam_energy = beam_funcs(p)
+
+    @wp.kernel(module="unique")
+    def bond_forces(
+        # Model:
+        bond_elem: wp.array(dtype=wp.vec2i),
+        bond_world: wp.array(dtype=wp.int32),
+        bond_len0: wp.array(dtype=S),
+        bond_dir_i: wp.array(dtype=vec3),
+        bond_dir_j: wp.array(dtype=vec3),
+        bond_ref_i: wp.array(dtype=vec3),
+        bond_ref_j: wp.array(dtype=vec3),
+        bond_stiff: wp.array(dtype=vec3),
+        bond_damp: wp.array(dtype=vec3),
+        # Data in:
+        world_active_in: wp.array(dtype=wp.int32),
+        elem_pos_in: wp.array(dtype=vec3),
+        elem_quat_in: wp.array(dtype=quat),
+        elem_vel_in: wp.array(dtype=vec3),
+        elem_angvel_in: wp.array(dtype=vec3),
+        # Data out:
+        bond_force_j_out: wp.array(dtype=vec3),
+        bond_torque_i_out: wp.array(dtype=vec3),
+        bond_torque_j_out: wp.array(dtype=vec3),
+    ):
+        b = wp.tid()
+        if world_active_in[bond_world[b]] == 0:
+            return
+        e = bond_elem[b]
+        i = e[0]
+        j = e[1]
+        n, length, th_i, th_j, tw = beam_deformation(
+            elem_pos_in[i], elem_pos_in[j], elem_quat_in[i], elem_quat_in[j],
+            bond_dir_i[b], bond_dir_j[b], bond_ref_i[b], bond_ref_j[b],
+        )
+        len0 = bond_len0[b]
+        k = bond_stiff[b]
+        f_j, t_i, t_j = beam_load(n, length, len0, length - len0, th_i, th_j, tw, k[0], k[1], k[2])
+
+        # viscous damping on the rates of the same measures (zero for rigid motion)
+        c = bond_damp[b]
+        dv = elem_vel_in[j] - elem_vel_in[i]
+        chord_rate = wp.cross(n, dv) / length
+        w_i = elem_angvel_in[i]
+        w_j = elem_angvel_in[j]
+        dth_i = perp(n, w_i - chord_rate)
+        dth_j = perp(n, w_j - chord_rate)
+        dtw = wp.dot(w_j - w_i, n)
+        df_j, dt_i, dt_j = beam_load(n, length, len0, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0))
+        f_j = f_j + df_j - (c[0] * wp.dot(dv, n)) * n
+        t_i = t_i + dt_i + (c[2] * dtw) * n
+        t_j = t_j + dt_j - (c[2] * dtw) * n
+
+        bond_force_j_out[b] = f_j
+        bond_torque_i_out[b] = t_i
+        bond_torque_j_out[b] = t_j
+
+    @wp.kernel(module="unique")
+    def bond_energy(
+        # Model:
+        bond_elem: wp.array(dtype=wp.vec2i),
+        bond_world: wp.array(dtype=wp.int32),
+        bond_len0: wp.array(dtype=S),
+        bond_dir_i: wp.array(dtype=vec3),
+        bond_dir_j: wp.array(dtype=vec3),
+        bond_ref_i: wp.array(dtype=vec3),
+        bond_ref_j: wp.array(dtype=vec3),
+        bond_stiff: wp.array(dtype=vec3),
+        # Data in:
+        world_active_in: wp.array(dtype=wp.int32),
+        elem_pos_in: wp.array(dtype=vec3),
+        elem_quat_in: wp.array(dtype=quat),
+        # Data out:
+        world_sums_out: wp.array2d(dtype=wp.float64),
+    ):
+        b = wp.tid()
+        w = bond_world[b]
+        if world_active_in[w] == 0:
+            return
+        e = bond_elem[b]
+        n, length, th_i, th_j, tw = beam_deformation(
+            elem_pos_in[e[0]], elem_pos_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
+            bond_dir_i[b], bond_dir_j[b], bond_ref_i[b], bond_ref_j[b],
+        )
+        k = bond_stiff[b]
+        u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2])
+        wp.atomic_add(world_sums_out, w, 1, wp.float64(u))
+
+    return bond_forces, bond_energy

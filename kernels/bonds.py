@@ -1,0 +1,145 @@
+"""Bond constants of the beam model (method.md §2), computed once on the host.
+
+Section: ``r_b = radius_ratio (r_i + r_j) / 2``, ``S = pi r_b^2``,
+``I_b = pi r_b^4 / 4``, ``J = 2 I_b``, ``G = E / (2 (1 + nu))``.
+Elements are created with identity orientation, so both body-frame chord
+directions equal the initial chord ``n0`` and both torsion references equal one
+unit vector normal to ``n0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def element_mass(radius: np.ndarray, density: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mass [kg] and moment of inertia [kg m^2] of solid spheres, each (N,)."""
+    mass = density * 4.0 / 3.0 * np.pi * radius**3
+    return mass, 0.4 * mass * radius**2
+
+
+@dataclass
+class BondModel:
+    """Per-bond constants, all (B,) or (B, 3), SI.
+
+    pairs: (B, 2) int with i < j; len0 [m]; direction: (B, 3) unit n0 (body
+    frames of both ends); reference: (B, 3) unit torsion reference normal to n0;
+    radius: beam radius r_b [m]; young [Pa]; stiff: (E S / L0 [N/m],
+    E I_b / L0 [N m], G J / L0 [N m]); damp: (c_ax [N s/m], beta_b [s], c_tor [N m s]).
+    """
+
+    pairs: np.ndarray
+    len0: np.ndarray
+    direction: np.ndarray
+    reference: np.ndarray
+    radius: np.ndarray
+    young: np.ndarray
+    stiff: np.ndarray
+    damp: np.ndarray
+
+
+def canonical_pairs(pairs: np.ndarray) -> np.ndarray:
+    """Bond pairs (B, 2) with each row sorted, so that results never depend on i/j order."""
+    return np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
+
+
+def torsion_reference(n0: np.ndarray) -> np.ndarray:
+    """A unit vector normal to each unit vector of ``n0`` (B, 3)."""
+    helper = np.zeros_like(n0)
+    helper[np.arange(len(n0)), np.argmin(np.abs(n0), axis=1)] = 1.0
+    ref = np.cross(n0, helper)
+    return ref / np.linalg.norm(ref, axis=1, keepdims=True)
+
+
+def build_bonds(
+    position: np.ndarray,
+    radius: np.ndarray,
+    pairs: np.ndarray,
+    young: np.ndarray,
+    poisson: float = 0.3,
+    radius_ratio: float = 1.0,
+    density: float = 1000.0,
+    damping: float = 0.2,
+) -> BondModel:
+    """Beam constants for bonds ``pairs`` between spheres at ``position`` (N, 3) [m].
+
+    young: (B,) or scalar bond Young's modulus [Pa]; damping: fraction eta of
+    critical damping of each bond mode (see ``beam.py``).
+    """
+    pairs = canonical_pairs(pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = position[j] - position[i]
+    len0 = np.linalg.norm(d, axis=1)
+    if np.any(len0 <= 0.0):
+        raise ValueError("bonded elements must not coincide")
+    n0 = d / len0[:, None]
+    young = np.broadcast_to(np.asarray(young, dtype=np.float64), len0.shape).copy()
+    rb = radius_ratio * 0.5 * (radius[i] + radius[j])
+    area = np.pi * rb**2
+    inertia = np.pi * rb**4 / 4.0
+    shear = young / (2.0 * (1.0 + poisson))
+    k_ax = young * area / len0
+    k_b = young * inertia / len0
+    k_tor = shear * 2.0 * inertia / len0
+
+    mass, moment = element_mass(radius, density)
+    m_red = mass[i] * mass[j] / (mass[i] + mass[j])
+    i_red = moment[i] * moment[j] / (moment[i] + moment[j])
+    c_ax = 2.0 * damping * np.sqrt(k_ax * m_red)
+    beta_b = 2.0 * damping / np.sqrt(6.0 * k_b / i_red)
+    c_tor = 2.0 * damping * np.sqrt(k_tor * i_red)
+    return BondModel(
+        pairs=pairs,
+        len0=len0,
+        direction=n0,
+        reference=torsion_reference(n0),
+        radius=rb,
+        young=young,
+        stiff=np.stack([k_ax, k_b, k_tor], axis=1),
+        damp=np.stack([c_ax, beta_b, c_tor], axis=1),
+    )
+
+
+def stable_time_step(
+    radius: np.ndarray,
+    density: float,
+    bonds: BondModel,
+    k_contact: float,
+    safety: float,
+) -> float:
+    """Stable explicit time step [s] of one specimen (method.md §3).
+
+    Bounds the highest angular frequency by Gershgorin's theorem on the
+    mass-normalised stiffness matrix ``M^-1/2 K M^-1/2``: each element's
+    translational row collects per bond ``k_t / m_i`` (diagonal),
+    ``k_t / sqrt(m_i m_j)`` (neighbour) and the bending couplings
+    ``6 E I / L0^2 / sqrt(m I)``, with ``k_t = E S / L0 + 12 E I / L0^3``; the
+    rotational row ``(4 E I / L0 + G J / L0) / I_i``, ``(2 E I / L0 + G J / L0) /
+    sqrt(I_i I_j)`` and the same couplings; a plate adds ``k_contact / m_i``.
+    Every bond damping term is stiffness-proportional (``beta = c / k``), so the
+    highest mode has damping ratio ``zeta = max(beta) omega_max / 2``, and the step is
+    ``safety * 2 / omega_max * (sqrt(1 + zeta^2) - zeta)``.
+    """
+    mass, moment = element_mass(radius, density)
+    i, j = bonds.pairs[:, 0], bonds.pairs[:, 1]
+    k_ax, k_b, k_tor = bonds.stiff.T
+    l0 = bonds.len0
+    k_t = k_ax + 12.0 * k_b / l0**2
+    k_c = 6.0 * k_b / l0
+    rows_t = np.zeros(len(radius))
+    rows_r = np.zeros(len(radius))
+    for a, b in ((i, j), (j, i)):
+        rows_t += np.bincount(a, k_t / mass[a] + k_t / np.sqrt(mass[a] * mass[b])
+                              + k_c / np.sqrt(mass[a] * moment[a]) + k_c / np.sqrt(mass[a] * moment[b]),
+                              minlength=len(radius))
+        rows_r += np.bincount(a, (4.0 * k_b + k_tor) / moment[a] + (2.0 * k_b + k_tor) / np.sqrt(moment[a] * moment[b])
+                              + 2.0 * k_c / np.sqrt(mass[a] * moment[a]) + 2.0 * k_c / np.sqrt(mass[b] * moment[a]),
+                              minlength=len(radius))
+    rows_t += k_contact / mass
+    omega = np.sqrt(max(rows_t.max(), rows_r.max()))
+    # every damping term is stiffness-proportional with beta = c / k
+    beta = np.concatenate([bonds.damp[:, 0] / k_ax, bonds.damp[:, 1], bonds.damp[:, 2] / k_tor])
+    zeta = float(np.max(beta)) * omega / 2.0
+    return safety * 2.0 / omega * (np.sqrt(1.0 + zeta**2) - zeta)
