@@ -1,0 +1,6 @@
+"""Pydantic models of the contract (spec, result, job). Imports neither kernels nor service."""
+
+from .result import StudyResult
+from .spec import SpecError, StudySpec, parse_spec
+
+__all__ = ["SpecError", "StudySpec", "StudyResult", "parse_spec"]

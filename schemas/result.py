@@ -1,0 +1,70 @@
+"""The study result of contract.md (``GET /v1/jobs/{id}/result``, ``orthodem run --out``)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class SpecimenRecord(_Open):
+    replicate: int
+    elements: int
+    bonds: int
+    volume_fraction: float
+    coordination: float
+
+
+class AxisModulus(_Open):
+    E: float
+    E_std: float
+    E_replicates: list[float]
+
+
+class Anisotropy(_Open):
+    Ei_Ej: float
+    Ei_Ek: float
+    Ej_Ek: float
+
+
+class OffAxis(_Open):
+    angles_deg: list[float]
+    E: list[float]
+    E_std: list[float]
+    E_hankinson: list[float] | None = None
+    relative_error: list[float] | None = None
+    nrmse: float | None = None
+
+
+class RunRecord(_Open):
+    test: Literal["in_axis", "off_axis"]
+    axis: Literal["x", "y", "z"]
+    angle_deg: float | None
+    replicate: int
+    E: float
+    force: float
+    strain: float
+    steps: int
+    kinetic_to_elastic: float
+    converged: bool
+
+
+class Timing(_Open):
+    wall_s: float
+    device: str
+    steps: int
+    bond_steps_per_s: float
+
+
+class StudyResult(_Open):
+    spec: dict
+    specimens: list[SpecimenRecord]
+    in_axis: dict[str, AxisModulus] = {}
+    anisotropy: Anisotropy | None = None
+    off_axis: OffAxis | None = None
+    runs: list[RunRecord]
+    timing: Timing

@@ -1,0 +1,167 @@
+"""The study spec of contract.md (body of ``POST /v1/jobs``, file of ``orthodem run``).
+
+Defaults are the paper's (method.md §8): ``{}`` is the paper's packed on–off
+study. SI units. Unknown fields, NaN and infinities are refused.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Axis = Literal["x", "y", "z"]
+Law = Literal["on_off", "hankinson", "linear", "spherical"]
+PAPER_ANGLES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+class Specimen(_Strict):
+    """Specimen geometry. Regular: ``n = round(size / (2 element_radius))`` spheres per side."""
+
+    arrangement: Literal["regular", "packed"] = "packed"
+    size: Annotated[float, Field(gt=0, description="side of the cubic specimen [m]")] = 0.01
+    element_radius: Annotated[float, Field(gt=0, description="(mean) element radius [m]")] = 2.381e-4
+    radius_spread: Annotated[float, Field(ge=0, lt=1, description="radii uniform in r (1 +- spread)")] = 0.05
+    volume_fraction: Annotated[float, Field(gt=0, le=0.74)] = 0.654
+    coordination: Annotated[float, Field(gt=0, le=12, description="mean bonds per element")] = 4.53
+    density: Annotated[float, Field(gt=0, description="[kg/m^3]")] = 1000.0
+    seed: Annotated[int, Field(ge=0)] = 1
+    replicates: Annotated[int, Field(ge=1, le=100)] = 10
+    cut: Literal["centre", "inside"] = "centre"
+
+    @model_validator(mode="after")
+    def _fits(self) -> "Specimen":
+        if self.arrangement == "regular" and round(self.size / (2 * self.element_radius)) < 3:
+            raise ValueError("specimen.size must hold at least 3 elements per side (size >= 6 element_radius)")
+        return self
+
+    def lattice_n(self) -> int:
+        return int(round(self.size / (2 * self.element_radius)))
+
+    def estimated_elements(self) -> int:
+        """Elements of one specimen, before it is built."""
+        if self.arrangement == "regular":
+            return self.lattice_n() ** 3
+        r, s = self.element_radius, self.radius_spread
+        mean_volume = 4.0 / 3.0 * math.pi * r**3 * (1 + s**2)  # E[r^3] for r uniform in r(1 +- s)
+        return int(math.ceil(self.volume_fraction * self.size**3 / mean_volume))
+
+
+class YoungModulus(_Strict):
+    i: Annotated[float, Field(gt=0, description="E_bi [Pa]")] = 1.0e8
+    j: Annotated[float, Field(gt=0, description="E_bj [Pa]")] = 5.0e6
+    k: Annotated[float, Field(gt=0, description="E_bk [Pa]")] = 1.0e6
+
+
+class Bonds(_Strict):
+    young_modulus: YoungModulus = YoungModulus()
+    poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5)] = 0.3
+    radius_ratio: Annotated[float, Field(gt=0, le=2)] = 1.0
+    law: Law = "on_off"
+
+
+class Tests(_Strict):
+    in_axis: list[Axis] = ["x", "y", "z"]
+    off_axis_deg: list[Annotated[float, Field(ge=0, le=90)]] = PAPER_ANGLES
+    strain: Annotated[float, Field(gt=0, le=0.2)] = 0.05
+
+    @field_validator("in_axis")
+    @classmethod
+    def _unique_axes(cls, v: list[str]) -> list[str]:
+        return sorted(set(v), key="xyz".index)
+
+    @field_validator("off_axis_deg")
+    @classmethod
+    def _unique_angles(cls, v: list[float]) -> list[float]:
+        return sorted(set(v))
+
+    @model_validator(mode="after")
+    def _not_empty(self) -> "Tests":
+        if not self.in_axis and not self.off_axis_deg:
+            raise ValueError("tests.in_axis and tests.off_axis_deg must not both be empty")
+        return self
+
+
+class Solver(_Strict):
+    damping: Annotated[float, Field(ge=0, le=1, description="fraction of critical damping of each bond mode")] = 0.2
+    device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")] = "auto"
+    precision: Literal["float32", "float64"] = "float32"
+    safety: Annotated[float, Field(gt=0, le=1, description="fraction of the stable time step")] = 0.9
+    tolerance: Annotated[float, Field(gt=0, lt=1, description="kinetic/elastic energy ratio to read E")] = 1e-4
+    load_periods: Annotated[float, Field(gt=0, le=100)] = 3.0
+    check_every: Annotated[int, Field(ge=1, le=10000)] = 50
+    max_steps: Annotated[int | None, Field(ge=1)] = None
+
+
+class StudySpec(_Strict):
+    name: Annotated[str, Field(max_length=200)] = "study"
+    specimen: Specimen = Specimen()
+    bonds: Bonds = Bonds()
+    tests: Tests = Tests()
+    solver: Solver = Solver()
+
+    @model_validator(mode="after")
+    def _regular_has_one_replicate(self) -> "StudySpec":
+        if self.specimen.arrangement == "regular":
+            self.specimen.replicates = 1
+        return self
+
+
+class SpecError(ValueError):
+    """An invalid spec; ``str()`` names each field and its rule."""
+
+    def __init__(self, messages: list[str]):
+        super().__init__("; ".join(messages))
+        self.messages = messages
+
+
+_RULES = {
+    "greater_than": "must be > {gt}",
+    "greater_than_equal": "must be >= {ge}",
+    "less_than": "must be < {lt}",
+    "less_than_equal": "must be <= {le}",
+    "extra_forbidden": "is not a known field",
+    "finite_number": "must be a finite number",
+    "missing": "is required",
+}
+
+
+def error_messages(exc: ValidationError) -> list[str]:
+    """Readable ``field.path rule`` messages of a pydantic validation error."""
+    out = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"] if p not in ("body",))
+        template = _RULES.get(err["type"])
+        if template is not None:
+            msg = template.format(**(err.get("ctx") or {}))
+        else:
+            msg = err["msg"].removeprefix("Value error, ")
+            if msg.startswith(loc.split(".")[0] + ".") or not loc:
+                out.append(msg)
+                continue
+        out.append(f"{loc} {msg}" if loc else msg)
+    return out
+
+
+def check_element_limit(spec: StudySpec, max_elements: int) -> None:
+    """Refuse a specimen larger than ``max_elements`` (SpecError)."""
+    n = spec.specimen.estimated_elements()
+    if n > max_elements:
+        raise SpecError([f"specimen has about {n} elements, more than the limit of {max_elements} "
+                         f"(ORTHODEM_MAX_ELEMENTS); use a larger specimen.element_radius or smaller specimen.size"])
+
+
+def parse_spec(data: dict, max_elements: int | None = None) -> StudySpec:
+    """Validate ``data`` into a StudySpec or raise SpecError naming the fields."""
+    try:
+        spec = StudySpec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(error_messages(exc)) from None
+    if max_elements is not None:
+        check_element_limit(spec, max_elements)
+    return spec

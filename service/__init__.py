@@ -1,0 +1,1 @@
+"""Study driver, queue, workers, FastAPI app, dashboard and CLI."""

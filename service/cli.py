@@ -1,0 +1,179 @@
+"""``orthodem`` command line (contract.md, CLI)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from schemas.spec import SpecError, parse_spec
+
+EXIT_BAD_SPEC = 2
+
+
+def _load_spec(path: str, device: str | None = None):
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise SpecError([f"spec file {path!r} not found"]) from None
+    except json.JSONDecodeError as exc:
+        raise SpecError([f"spec file {path!r} is not valid JSON: {exc}"]) from None
+    if not isinstance(data, dict):
+        raise SpecError(["the spec must be a JSON object"])
+    if device is not None:
+        data.setdefault("solver", {})["device"] = device
+    limit = int(os.environ.get("ORTHODEM_MAX_ELEMENTS", "2000000"))
+    return parse_spec(data, max_elements=limit)
+
+
+def _write_json(path: str, obj) -> None:
+    tmp = Path(path).with_suffix(Path(path).suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.replace(path)
+
+
+def cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from service.study import run_study
+
+    spec = _load_spec(args.spec, args.device)
+    bar = tqdm(total=1000, desc=spec.name[:40], disable=args.quiet, mininterval=0.5,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
+
+    def progress(fraction: float, message: str) -> None:
+        bar.set_postfix_str(message, refresh=False)
+        bar.update(max(0, int(1000 * fraction) - bar.n))
+
+    outcome = run_study(spec, progress=progress)
+    bar.close()
+    result = outcome.result
+    if args.out:
+        _write_json(args.out, result)
+    if args.h5:
+        from service.files import write_study_h5
+
+        write_study_h5(args.h5, outcome)
+    if args.vtk:
+        from service.files import write_study_vtk
+
+        write_study_vtk(args.vtk, outcome)
+    print(format_summary(result))
+    failed = [r for r in result["runs"] if not r["converged"]]
+    if failed:
+        print(f"warning: {len(failed)} run(s) did not converge: "
+              + ", ".join(f"{r['test']} {r['axis']} {r['angle_deg'] or ''} ({r['status']})" for r in failed),
+              file=sys.stderr)
+    return 0
+
+
+def format_summary(result: dict) -> str:
+    """A short human-readable table of a result."""
+    lines = []
+    for axis, v in result.get("in_axis", {}).items():
+        lines.append(f"E_{axis} = {v['E'] / 1e6:10.4f} MPa  (std {v['E_std'] / 1e6:.4f})")
+    if result.get("anisotropy"):
+        a = result["anisotropy"]
+        lines.append(f"E_i/E_j = {a['Ei_Ej']:.3f}   E_i/E_k = {a['Ei_Ek']:.3f}   E_j/E_k = {a['Ej_Ek']:.3f}")
+    off = result.get("off_axis")
+    if off:
+        lines.append("angle   E [MPa]   E_hankinson [MPa]   rel. error")
+        for k, a in enumerate(off["angles_deg"]):
+            th = off["E_hankinson"][k] / 1e6 if off["E_hankinson"] else float("nan")
+            re = off["relative_error"][k] if off["relative_error"] else float("nan")
+            lines.append(f"{a:5.1f}  {off['E'][k] / 1e6:9.4f}   {th:9.4f}           {re:+.4f}")
+        if off.get("nrmse") is not None:
+            lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
+    t = result["timing"]
+    lines.append(f"{t['wall_s']:.1f} s on {t['device']}, {t['bond_steps_per_s']:.3g} bond-steps/s")
+    return "\n".join(lines)
+
+
+def cmd_specimen(args) -> int:
+    from service.files import write_specimen_h5
+    from service.study import plan_packed, plan_regular
+
+    spec = _load_spec(args.spec)
+    if spec.specimen.arrangement == "packed":
+        spec.specimen.replicates = args.replicate + 1
+        spec.tests.in_axis, spec.tests.off_axis_deg = ["x"], []
+        specimens, runs = plan_packed(spec)
+    else:
+        specimens, runs = plan_regular(spec)
+        if args.replicate != 0:
+            raise SpecError(["--replicate: a regular specimen has only replicate 0"])
+    specimen = specimens[args.replicate]
+    write_specimen_h5(args.out, specimen, spec)
+    if args.vtk:
+        from service.files import write_specimen_vtk
+
+        write_specimen_vtk(args.vtk, specimen)
+    print(f"{len(specimen.radius)} elements, {len(specimen.bond_pairs)} bonds, "
+          f"volume fraction {specimen.volume_fraction:.4f}, coordination {specimen.coordination:.3f} -> {args.out}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from service.bench import main as bench_main
+
+    return bench_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="orthodem", description="Orthotropic DEM studies (beam-bonded spheres).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run a study in this process")
+    p.add_argument("spec")
+    p.add_argument("--out", help="result JSON file")
+    p.add_argument("--h5", help="study HDF5 file")
+    p.add_argument("--vtk", help="VTK file prefix (specimens at their final state)")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (overrides solver.device)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("specimen", help="build one specimen and write it as HDF5")
+    p.add_argument("spec")
+    p.add_argument("--out", required=True)
+    p.add_argument("--replicate", type=int, default=0)
+    p.add_argument("--vtk", help="also write a VTK file")
+    p.set_defaults(func=cmd_specimen)
+
+    p = sub.add_parser("bench", help="performance benchmark")
+    p.add_argument("--device", action="append", help="device(s) to measure (default: cpu, and cuda if present)")
+    p.add_argument("--worlds", default="1,8,64", help="world counts for the batched CUDA figures")
+    p.add_argument("--n", type=int, default=21, help="lattice spheres per side")
+    p.add_argument("--steps", type=int, default=200, help="steps per kernel timing")
+    p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
+    p.add_argument("--json", help="write the figures as JSON")
+    p.set_defaults(func=cmd_bench)
+
+    _add_service_commands(sub)
+    return parser
+
+
+def _add_service_commands(sub) -> None:
+    try:
+        from service.server import add_commands
+    except ImportError:
+        return
+    add_commands(sub)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SpecError as exc:
+        for msg in exc.messages:
+            print(f"error: {msg}", file=sys.stderr)
+        return EXIT_BAD_SPEC
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""HDF5 and VTK files of specimens and studies (contract.md, Files)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from kernels.step import HISTORY_FIELDS
+
+
+def _atomic(path: str | os.PathLike):
+    """Write to ``path + '.tmp'``, then rename (a crash never leaves half a file)."""
+    path = Path(path)
+    return path, path.with_name(path.name + ".tmp")
+
+
+def _write_specimen_group(g: h5py.Group, specimen, spec) -> None:
+    g.create_dataset("position", data=specimen.position)
+    g.create_dataset("radius", data=specimen.radius)
+    g.create_dataset("bond_pairs", data=specimen.bond_pairs.astype(np.int64))
+    g.create_dataset("bond_radius", data=specimen.bond_radius)
+    g.create_dataset("bond_young_modulus", data=specimen.bond_young_modulus)
+    g.attrs["arrangement"] = spec.specimen.arrangement
+    g.attrs["seed"] = spec.specimen.seed + specimen.replicate
+    g.attrs["replicate"] = specimen.replicate
+    g.attrs["volume_fraction"] = specimen.volume_fraction
+    g.attrs["coordination"] = specimen.coordination
+    g.attrs["dropped_elements"] = specimen.dropped
+
+
+def write_specimen_h5(path, specimen, spec) -> None:
+    """One specimen: datasets position, radius, bond_pairs, bond_radius,
+    bond_young_modulus; attributes arrangement, seed, volume_fraction,
+    coordination, spec (normalised spec JSON)."""
+    final, tmp = _atomic(path)
+    with h5py.File(tmp, "w") as f:
+        _write_specimen_group(f, specimen, spec)
+        f.attrs["spec"] = spec.model_dump_json()
+    tmp.replace(final)
+
+
+def write_study_h5(path, outcome) -> None:
+    """The whole study: attribute ``result`` (JSON), ``specimens/<replicate>/``
+    as in the specimen file, ``runs/<index>/`` the per-run history (one dataset
+    per field of kernels.step.HISTORY_FIELDS, sampled at every check) and the
+    final element positions."""
+    from schemas.spec import StudySpec
+
+    spec = StudySpec.model_validate(outcome.result["spec"])
+    final, tmp = _atomic(path)
+    with h5py.File(tmp, "w") as f:
+        f.attrs["result"] = json.dumps(outcome.result)
+        f.attrs["spec"] = spec.model_dump_json()
+        for s in outcome.specimens:
+            _write_specimen_group(f.create_group(f"specimens/{s.replicate}"), s, spec)
+        for k, (run, res) in enumerate(zip(outcome.runs, outcome.run_results)):
+            g = f.create_group(f"runs/{k}")
+            for c, name in enumerate(HISTORY_FIELDS):
+                g.create_dataset(name, data=res.history[:, c])
+            g.create_dataset("time", data=res.history[:, 0] * res.dt)
+            g.create_dataset("final_position", data=res.position)
+            for key, value in outcome.result["runs"][k].items():
+                g.attrs[key] = "none" if value is None else value
+    tmp.replace(final)
+
+
+def _vtk_mesh(position, radius, pairs, young, displacement=None, axial_force=None):
+    import meshio
+
+    n, b = len(radius), len(pairs)
+    point_data = {"radius": radius}
+    if displacement is not None:
+        point_data["displacement"] = displacement
+    cells = [("vertex", np.arange(n).reshape(-1, 1)), ("line", pairs.astype(np.int64))]
+    cell_data = {"young_modulus": [np.zeros(n), young]}
+    if axial_force is not None:
+        cell_data["axial_force"] = [np.zeros(n), axial_force]
+    return meshio.Mesh(position, cells, point_data=point_data, cell_data=cell_data)
+
+
+def write_specimen_vtk(path, specimen, position=None, young=None) -> None:
+    """A ParaView-readable .vtu: spheres as points (radius, displacement) and
+    bonds as lines (young_modulus, axial_force = E S (L - L0) / L0, tension > 0)."""
+    pos0 = specimen.position
+    pos = pos0 if position is None else position
+    young = specimen.bond_young_modulus if young is None else young
+    i, j = specimen.bond_pairs[:, 0], specimen.bond_pairs[:, 1]
+    l0 = np.linalg.norm(pos0[j] - pos0[i], axis=1)
+    length = np.linalg.norm(pos[j] - pos[i], axis=1)
+    axial = young * np.pi * specimen.bond_radius**2 * (length - l0) / l0
+    mesh = _vtk_mesh(pos, specimen.radius, specimen.bond_pairs, young, pos - pos0, axial)
+    final, tmp = _atomic(path)
+    mesh.write(str(tmp), file_format="vtu")
+    tmp.replace(final)
+
+
+def write_study_vtk(prefix, outcome) -> list[str]:
+    """One .vtu per run at its final state: ``<prefix>_<index>.vtu``."""
+    paths = []
+    by_rep = {s.replicate: s for s in outcome.specimens}
+    for k, (run, res) in enumerate(zip(outcome.runs, outcome.run_results)):
+        w = run.world
+        specimen = by_rep[run.replicate]
+        if len(w.radius) != len(specimen.radius) or not np.array_equal(w.position, specimen.position):
+            from service.study import SpecimenData
+            specimen = SpecimenData(run.replicate, w.position, w.radius, w.bonds.pairs, w.bonds.radius,
+                                    w.bonds.young, 0.0)
+        path = f"{prefix}_{k}.vtu"
+        write_specimen_vtk(path, specimen, res.position, w.bonds.young)
+        paths.append(path)
+    return paths

@@ -1,0 +1,95 @@
+"""Regular lattice specimens and their in-axis moduli (method.md §4.1, §6, eq. 2)."""
+
+import numpy as np
+import pytest
+
+from kernels.lattice import cubic_lattice, rotated_cut_lattice
+from kernels.laws import in_axis_bond_moduli
+from tests.helpers import E_PAPER, R, Batch, SolverOptions, lattice_world
+
+MODULUS_RTOL = 5e-3        # issue: E_x = E_bi pi / 4 within 0.5 %
+BATCH_RTOL = 1e-6
+PRECISION_RTOL = 1e-3
+
+
+def test_paper_lattice_counts():
+    lat = cubic_lattice(21, R)
+    assert len(lat.radius) == 9261
+    assert len(lat.bond_pairs) == 3 * 21 * 21 * 20 == 26460
+    assert np.bincount(lat.bond_axis).tolist() == [8820] * 3
+    d = lat.position[lat.bond_pairs[:, 1]] - lat.position[lat.bond_pairs[:, 0]]
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 2 * R)
+    # every bond lies along its lattice axis
+    np.testing.assert_allclose(np.abs(d[np.arange(len(d)), lat.bond_axis]), 2 * R)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 90.0])
+def test_rotated_cut_at_right_angles_is_the_lattice(alpha):
+    lat = rotated_cut_lattice(21 * 2 * R, R, alpha)
+    assert len(lat.radius) == 9261 and len(lat.bond_pairs) == 26460
+
+
+def test_rotated_cut_off_axis_keeps_box_and_lattice_directions():
+    size = 21 * 2 * R
+    for alpha in (10.0, 40.0, 80.0):
+        lat = rotated_cut_lattice(size, R, alpha)
+        assert 9100 <= len(lat.radius) <= 9400            # method.md: about 9,180–9,330
+        assert np.all(np.abs(lat.position) <= size / 2 + 1e-12)
+        d = lat.position[lat.bond_pairs[:, 1]] - lat.position[lat.bond_pairs[:, 0]]
+        local = d @ lat.frame                             # material frame
+        np.testing.assert_allclose(np.abs(local[np.arange(len(d)), lat.bond_axis]), 2 * R, rtol=1e-12)
+        inside = rotated_cut_lattice(size, R, alpha, cut="inside")
+        assert len(inside.radius) < len(lat.radius)
+        assert np.all(np.abs(inside.position) + R <= size / 2 + 1e-12)
+
+
+def test_eq2_bond_moduli():
+    e_b = in_axis_bond_moduli((1e8 * np.pi / 4, 2.0, 3.0))
+    np.testing.assert_allclose(e_b, (1e8, 8 / np.pi, 12 / np.pi))
+
+
+def _in_axis(n, device, precision="float32", e_b=E_PAPER):
+    worlds = [lattice_world(n, e_b=e_b, axis=a) for a in range(3)]
+    return Batch(worlds, SolverOptions(precision=precision), device=device).run()
+
+
+def test_in_axis_moduli_and_paper_anisotropy(device):
+    res = _in_axis(6, device)
+    assert all(r.converged for r in res)
+    e = np.array([r.E for r in res])
+    np.testing.assert_allclose(e, E_PAPER * np.pi / 4, rtol=MODULUS_RTOL)
+    assert e[0] / e[1] == pytest.approx(20.0, rel=MODULUS_RTOL)
+    assert e[0] / e[2] == pytest.approx(100.0, rel=MODULUS_RTOL)
+
+
+@pytest.mark.slow
+def test_paper_size_in_axis_moduli(device):
+    res = _in_axis(21, device)
+    e = np.array([r.E for r in res])
+    np.testing.assert_allclose(e, E_PAPER * np.pi / 4, rtol=MODULUS_RTOL)
+    assert e[0] / e[1] == pytest.approx(20.0, rel=MODULUS_RTOL)
+    assert e[0] / e[2] == pytest.approx(100.0, rel=MODULUS_RTOL)
+
+
+def test_batched_worlds_match_each_alone(device):
+    worlds = [lattice_world(4, axis=0), lattice_world(5, e_b=[3e7, 2e7, 1e7], axis=1),
+              lattice_world(4, e_b=[1e6, 1e6, 4e6], axis=2, strain=0.02)]
+    together = Batch(worlds, SolverOptions(), device=device).run()
+    for w, t in zip(worlds, together):
+        alone = Batch([w], SolverOptions(), device=device).run()[0]
+        assert alone.steps == t.steps
+        assert t.E == pytest.approx(alone.E, rel=BATCH_RTOL)
+
+
+def test_float32_matches_float64(device):
+    e32 = [r.E for r in _in_axis(5, device, "float32")]
+    e64 = [r.E for r in _in_axis(5, device, "float64")]
+    np.testing.assert_allclose(e32, e64, rtol=PRECISION_RTOL)
+
+
+def test_plate_contact_is_unilateral(device):
+    """A specimen pulled away from the plates feels no plate force (no glue)."""
+    w = lattice_world(3, axis=0, strain=-0.05)   # the moving plate moves away
+    res = Batch([w], SolverOptions(max_steps=400), device=device).run()[0]
+    assert res.force == 0.0
+    assert np.all(res.history[:, 2] == 0.0)
