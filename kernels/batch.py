@@ -49,8 +49,10 @@ class SolverOptions:
     safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
     at which a world is read; check_every: steps between device checks;
     load_periods: ramp length in periods of the first axial mode; max_steps:
-    step budget per world (None: ``4 * load_steps + 20000``); contact_stiffness:
-    plate penalty stiffness as a multiple of the world's stiffest bond ``E S / L0``.
+    step budget per world (None: ``10 * load_steps + 50000``); contact_stiffness:
+    plate penalty stiffness as a multiple of the world's stiffest bond ``E S / L0``;
+    mass_damping: damping ratio of an added mass-proportional damping at the
+    estimated first-mode frequency (0: off, the paper's bond damping alone).
     """
 
     safety: float = 0.9
@@ -59,6 +61,7 @@ class SolverOptions:
     load_periods: float = 6.0
     max_steps: int | None = None
     contact_stiffness: float = 1.0
+    mass_damping: float = 0.0
     precision: str = "float32"
 
 
@@ -88,7 +91,10 @@ class World:
 class WorldResult:
     """Outcome of one world: modulus E [Pa], plate force [N], regression strain,
     steps taken, kinetic/elastic energy ratio when read, status code (step.py),
-    history (records, fields HISTORY_FIELDS) and final positions (N, 3) [m]."""
+    history (records, fields HISTORY_FIELDS), final positions (N, 3) [m] and
+    rotation_deg, the angle of the elements' mean orientation: a specimen with
+    jagged faces can turn bodily between frictionless plates (method.md §4.1),
+    which this makes visible."""
 
     E: float
     force: float
@@ -100,6 +106,7 @@ class WorldResult:
     area: float
     history: np.ndarray = field(repr=False)
     position: np.ndarray = field(repr=False)
+    rotation_deg: float = 0.0
 
     @property
     def converged(self) -> bool:
@@ -139,16 +146,15 @@ def modulus_estimate(world: World, volume: float) -> float:
     return 1.0 / compliance
 
 
-def load_steps(world: World, dt: float, area: float, length: float, periods: float) -> int:
-    """Steps of the loading ramp (see module docstring)."""
+def first_period(world: World, area: float, length: float) -> float:
+    """Period [s] of the first axial mode between plates, ``2 L / sqrt(E_est / rho)``."""
     volume = area * length
     e_est = modulus_estimate(world, volume)
     mass, _ = element_mass(world.radius, world.density)
     rho = mass.sum() / volume
     if e_est <= 0.0:
-        return 1
-    period = 2.0 * length / math.sqrt(e_est / rho)
-    return max(1, int(math.ceil(periods * period / dt)))
+        raise ValueError("a world needs bonds with a component along its load axis")
+    return 2.0 * length / math.sqrt(e_est / rho)
 
 
 class Batch:
@@ -201,6 +207,7 @@ class Batch:
         self.n_load = np.ones(W, dtype=np.int64)
         self.n_max = np.ones(W, dtype=np.int64)
         self.k_contact = np.zeros(W)
+        self.drag = np.zeros(W)
         direction = np.zeros((W, 3))
         center = np.zeros((W, 3))
         for w, world in enumerate(self.worlds):
@@ -213,10 +220,12 @@ class Batch:
             center[w] = 0.5 * ((world.position - world.radius[:, None]).min(0) + (world.position + world.radius[:, None]).max(0))
             if world.plates:
                 self.lo0[w], self.hi0[w], self.travel[w] = lo, hi, world.strain * length
-                self.n_load[w] = load_steps(world, self.dt[w], area, length, opt.load_periods)
+                period = first_period(world, area, length)
+                self.n_load[w] = max(1, int(math.ceil(opt.load_periods * period / self.dt[w])))
+                self.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / period)
             else:
                 self.lo0[w], self.hi0[w] = -NO_PLATE, NO_PLATE
-            self.n_max[w] = opt.max_steps or 4 * self.n_load[w] + 20000
+            self.n_max[w] = opt.max_steps or 10 * self.n_load[w] + 50000
         self.n_records = int(self.n_max.max() // opt.check_every + 2)
 
         S, V, Q = p.np_dtype, p.vec3, p.quat
@@ -252,6 +261,7 @@ class Batch:
         self.world_center = arr(center.astype(S), V)
         self.world_k_contact = arr(self.k_contact.astype(S), p.scalar)
         self.world_eta = arr(np.array([w.damping for w in self.worlds], dtype=S), p.scalar)
+        self.world_drag = arr(self.drag.astype(S), p.scalar)
         self.world_area = arr(self.area, wp.float64)
         # Data
         self.elem_pos = arr(pos.astype(S), V)
@@ -291,7 +301,7 @@ class Batch:
         wp.launch(elem_correct, self.n_elem, device=self.device, inputs=[
             self.elem_world, self.elem_radius, self.elem_mass, self.elem_inv_mass, self.elem_inv_inertia,
             self.elem_bond_start, self.elem_bond_list, self.world_dt, self.world_dir, self.world_plate_lo,
-            self.world_k_contact, self.world_eta, self.p.scalar(kick),
+            self.world_k_contact, self.world_eta, self.world_drag, self.p.scalar(kick),
             self.world_active, self.world_plate_hi, self.world_plate_vel, self.elem_pos,
             self.bond_force_j, self.bond_torque_i, self.bond_torque_j,
         ], outputs=[self.elem_vel, self.elem_angvel, self.elem_force, self.elem_torque,
@@ -401,13 +411,16 @@ class Batch:
         nrec = self.world_nrec.numpy()
         hist = self.world_history.numpy()
         pos = self.elem_pos.numpy().astype(np.float64)
+        quat = self.elem_quat.numpy().astype(np.float64)
         out = []
         for w in range(self.n_world):
+            q = quat[self.elem_offset[w]: self.elem_offset[w + 1]].mean(0)
+            angle = 2.0 * math.degrees(math.atan2(np.linalg.norm(q[:3]), abs(q[3])))
             out.append(WorldResult(
                 E=float(res[w, 3]), force=float(res[w, 1]), strain=float(res[w, 2]), steps=int(res[w, 0]),
                 kinetic_to_elastic=float(res[w, 4]), status=int(status[w]), dt=float(self.dt[w]),
                 area=float(self.area[w]), history=hist[w, : nrec[w]].copy(),
-                position=pos[self.elem_offset[w]: self.elem_offset[w + 1]],
+                position=pos[self.elem_offset[w]: self.elem_offset[w + 1]], rotation_deg=angle,
             ))
         return out
 

@@ -20,6 +20,12 @@ moving plate follows the cycloidal ramp ``u(tau) = U (tau - sin(2 pi tau) / (2 p
 start and end at zero, then holds. It leaves a residual vibration of order
 ``(P / T)^3`` of a mode of period ``P`` after a ramp of duration ``T``.
 
+Optional mass-proportional damping (``SolverOptions.mass_damping``): a drag
+``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world. It damps the
+slow modes and the rigid rocking of a specimen on frictionless plates that
+bond damping barely reaches, and vanishes at rest, so the static answer is
+unchanged; the plate reaction is read once the specimen is at rest.
+
 Plate contact: unilateral penalty on sphere–plate overlap ``delta`` with
 stiffness ``k_c`` [N/m] per world and viscous normal damping ``2 eta
 sqrt(k_c m)``; the normal force is clamped at zero (no tension, no glue,
@@ -136,6 +142,7 @@ def step_kernels(p: Precision):
         world_plate_lo: wp.array(dtype=S),
         world_k_contact: wp.array(dtype=S),
         world_eta: wp.array(dtype=S),
+        world_drag: wp.array(dtype=S),
         kick: S,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -188,6 +195,10 @@ def step_kernels(p: Precision):
             f = f - e * fn
             elem_touch_out[i] = 1
             wp.atomic_add(world_reaction_out, w, 1, wp.float64(fn))
+
+        # optional mass-proportional (global) damping, rate world_drag [1/s]
+        f = f - elem_vel_out[i] * (world_drag[w] * elem_mass[i])
+        t = t - elem_angvel_out[i] * (world_drag[w] / elem_inv_inertia[i])
 
         elem_force_out[i] = f
         elem_torque_out[i] = t

@@ -95,7 +95,10 @@ class Solver(_Strict):
     tolerance: Annotated[float, Field(gt=0, lt=1, description="kinetic/elastic energy ratio to read E")] = 1e-4
     load_periods: Annotated[float, Field(gt=0, le=100)] = 3.0
     check_every: Annotated[int, Field(ge=1, le=10000)] = 50
-    max_steps: Annotated[int | None, Field(ge=1)] = None
+    max_steps: Annotated[int | None, Field(ge=1, description="step budget per run (default 10 x ramp + 50,000)")] = None
+    mass_damping: Annotated[float, Field(ge=0, le=10, description=(
+        "optional mass-proportional damping, as a damping ratio at the estimated first-mode frequency; "
+        "0 = the paper's bond damping alone"))] = 0.0
 
 
 class StudySpec(_Strict):

@@ -143,7 +143,8 @@ def plan_packed(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
 def solver_options(spec: StudySpec) -> SolverOptions:
     s = spec.solver
     return SolverOptions(safety=s.safety, tolerance=s.tolerance, check_every=s.check_every,
-                         load_periods=s.load_periods, max_steps=s.max_steps, precision=s.precision)
+                         load_periods=s.load_periods, max_steps=s.max_steps, precision=s.precision,
+                         mass_damping=s.mass_damping)
 
 
 def batches(runs: list[Run], max_elements: int) -> list[list[int]]:
@@ -211,7 +212,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
             "E": res.E, "force": res.force, "strain": res.strain, "steps": res.steps,
             "kinetic_to_elastic": res.kinetic_to_elastic, "converged": res.converged,
             "status": ["running", "converged", "step budget exhausted", "diverged"][res.status],
-            "dt": res.dt, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
+            "dt": res.dt, "rotation_deg": res.rotation_deg, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
         })
     out: dict = {
         "spec": spec.model_dump(mode="json"),
