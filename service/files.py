@@ -29,7 +29,7 @@ def _write_specimen_group(g: h5py.Group, specimen, spec) -> None:
     g.attrs["replicate"] = specimen.replicate
     g.attrs["volume_fraction"] = specimen.volume_fraction
     g.attrs["coordination"] = specimen.coordination
-    g.attrs["dropped_elements"] = specimen.dropped
+    g.attrs["reattached_bonds"] = specimen.reattached
 
 
 def write_specimen_h5(path, specimen, spec) -> None:

@@ -41,7 +41,7 @@ class SpecimenData:
     bond_young_modulus: np.ndarray
     volume_fraction: float
     frame: np.ndarray = field(default_factory=lambda: np.eye(3))
-    dropped: int = 0
+    reattached: int = 0
 
     @property
     def coordination(self) -> float:
@@ -127,7 +127,7 @@ def plan_packed(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
         branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
         young0 = law_modulus(direction_cosines(branch, np.eye(3)), e_b, b.law)
         rec = _specimen_record(spec, rep, pk.position, pk.radius, pk.bond_pairs, young0, np.eye(3))
-        rec.volume_fraction, rec.dropped = pk.volume_fraction, pk.dropped
+        rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
         specimens.append(rec)
         for a in spec.tests.in_axis:
             runs.append(Run("in_axis", a, None, rep,
@@ -218,7 +218,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
         "spec": spec.model_dump(mode="json"),
         "specimens": [{"replicate": s.replicate, "elements": int(len(s.radius)), "bonds": int(len(s.bond_pairs)),
                        "volume_fraction": s.volume_fraction, "coordination": s.coordination,
-                       "dropped_elements": s.dropped} for s in specimens],
+                       "reattached_bonds": s.reattached} for s in specimens],
         "in_axis": {},
         "runs": records,
     }

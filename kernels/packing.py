@@ -1,0 +1,275 @@
+"""Random packed specimens (method.md §4.2).
+
+Packing: ``N`` spheres with radii uniform in ``r_mean (1 +- spread)`` are
+drawn from ``seed``, then all radii are scaled by one factor (a fraction of a
+percent) so that their volume is exactly ``volume_fraction`` of the cube: the
+nominal volume fraction is met by construction, and the compaction's job is
+to place the spheres so that they barely overlap. Compaction by radius growth:
+spheres start at random centres with radii ``start_scale`` of their final size
+and grow in ``stages`` steps to full size; after each growth step overlaps
+with other spheres and with the six walls of the cube are relaxed by Jacobi
+position corrections (each sphere moves by half of every overlap it has, along
+the centre line; a wall pushes a sphere fully back inside) with heavy-ball
+momentum (``x += dx + momentum (x - x_prev)``, which spreads corrections
+through the packing far faster than plain Jacobi), neighbours from a
+``wp.HashGrid``. A last ``final_iterations`` relaxation at full size
+leaves the residual overlaps of a jammed packing (reported as mean and max
+overlap over the mean radius). The walls make the six faces flat, as the
+paper's compaction against box walls does.
+
+Bonds: every pair with surface gap ``d - r_i - r_j`` below ``0.25 r_mean``
+is a candidate (hash-grid query); candidates are taken smallest gap first
+(ties by element index, so the choice is deterministic) until
+``2 B / N = coordination``. Closest-gap-first bonding leaves a few small
+islands cut off from the main body (about 1 element in 1,000); each is bonded
+to the main body by its smallest-gap pair with it (``reattach_islands``)
+rather than dropped, so that the volume fraction stays the requested one even
+in small specimens; the closest-gap selection is then redone with fewer bonds
+so that the total still meets the coordination. The bonds added are reported
+(``reattached``). In a well-relaxed packing at 0.654 about 3 % of the spheres
+are rattlers that the closest-gap rule leaves unbonded, far more than the
+issue's estimate of 5-20 per 10,000; dropping them would lose 0.02 in volume
+fraction, hence reattachment.
+"""
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .bonds import canonical_pairs
+
+
+@dataclass
+class Packing:
+    """position (N, 3) [m] in a cube centred on the origin; radius (N,) [m];
+    bond_pairs (B, 2), i < j; volume_fraction (nominal: sphere volumes over the
+    cube); reattached: bonds added to join islands to the main body;
+    overlap_mean / overlap_max: residual overlap of bonded pairs over r_mean."""
+
+    position: np.ndarray
+    radius: np.ndarray
+    bond_pairs: np.ndarray
+    volume_fraction: float
+    reattached: int
+    overlap_mean: float
+    overlap_max: float
+
+
+@functools.cache
+def _kernels():
+    @wp.kernel
+    def relax_overlaps(
+        # Model:
+        grid: wp.uint64,
+        radius: wp.array(dtype=float),
+        r_max: float,
+        half: float,
+        momentum: float,
+        # Data in:
+        pos_in: wp.array(dtype=wp.vec3),
+        # Data in/out: the previous iterate in, the next one out
+        pos_out: wp.array(dtype=wp.vec3),
+    ):
+        i = wp.tid()
+        x = pos_in[i]
+        r = radius[i]
+        dx = wp.vec3(0.0, 0.0, 0.0)
+        query = wp.hash_grid_query(grid, x, r + r_max)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j != i:
+                d = x - pos_in[j]
+                dist = wp.length(d)
+                over = r + radius[j] - dist
+                if over > 0.0 and dist > 0.0:
+                    dx = dx + d * (0.5 * over / dist)
+        y = x + dx + (x - pos_out[i]) * momentum
+        for a in range(3):  # walls of the cube [-half, half]^3
+            lo = -half + r
+            hi = half - r
+            if y[a] < lo:
+                y[a] = lo
+            if y[a] > hi:
+                y[a] = hi
+        pos_out[i] = y
+
+    @wp.kernel
+    def close_pairs(
+        # Model:
+        grid: wp.uint64,
+        radius: wp.array(dtype=float),
+        r_max: float,
+        gap_max: float,
+        # Data in:
+        pos_in: wp.array(dtype=wp.vec3),
+        # Data out:
+        count_out: wp.array(dtype=int),
+        pairs_out: wp.array(dtype=wp.vec2i),
+        gaps_out: wp.array(dtype=float),
+    ):
+        i = wp.tid()
+        x = pos_in[i]
+        r = radius[i]
+        query = wp.hash_grid_query(grid, x, r + r_max + gap_max)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j > i:
+                gap = wp.length(x - pos_in[j]) - r - radius[j]
+                if gap < gap_max:
+                    slot = wp.atomic_add(count_out, 0, 1)
+                    if slot < pairs_out.shape[0]:
+                        pairs_out[slot] = wp.vec2i(i, j)
+                        gaps_out[slot] = gap
+
+    return relax_overlaps, close_pairs
+
+
+def draw_radii(size: float, r_mean: float, spread: float, volume_fraction: float, rng) -> np.ndarray:
+    """Radii uniform in r_mean (1 +- spread), scaled to fill exactly ``volume_fraction`` of the cube."""
+    mean_volume = 4.0 / 3.0 * np.pi * r_mean**3 * (1.0 + spread**2)
+    n = max(2, int(round(volume_fraction * size**3 / mean_volume)))
+    radius = r_mean * (1.0 + spread * rng.uniform(-1.0, 1.0, n))
+    scale = (volume_fraction * size**3 / np.sum(4.0 / 3.0 * np.pi * radius**3)) ** (1.0 / 3.0)
+    return radius * scale
+
+
+def _grid(size: float, cell: float, device) -> wp.HashGrid:
+    dim = int(min(128, max(4, np.ceil(size / cell))))
+    return wp.HashGrid(dim, dim, dim, device=device)
+
+
+def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: float = 0.6, stages: int = 40,
+            iterations: int = 10, final_iterations: int = 1000, momentum: float = 0.9) -> np.ndarray:
+    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` in the cube of side ``size``."""
+    relax, _ = _kernels()
+    n = len(radius)
+    half = size / 2.0
+    pos0 = rng.uniform(-half, half, size=(n, 3)) * (1.0 - radius.max() / half)
+    a = wp.array(pos0.astype(np.float32), dtype=wp.vec3, device=device)
+    b = wp.clone(a)
+    grid = _grid(size, 2.0 * radius.max(), device)
+    r_full = radius.astype(np.float32)
+    scales = list(np.linspace(start_scale, 1.0, stages)) + [1.0]
+    r_dev = wp.array(r_full * scales[0], dtype=float, device=device)
+    for k, s in enumerate(scales):
+        r_dev.assign(r_full * np.float32(s))
+        r_max = float(r_full.max() * s)
+        for _ in range(final_iterations if k == len(scales) - 1 else iterations):
+            grid.build(a, 2.0 * r_max)
+            wp.launch(relax, n, inputs=[grid.id, r_dev, r_max, half, momentum, a], outputs=[b], device=device)
+            a, b = b, a
+    return a.numpy().astype(np.float64)
+
+
+def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (P, 2), i < j, with surface gap below ``gap_max`` [m], and their gaps (P,)."""
+    _, close = _kernels()
+    n = len(radius)
+    size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
+    r_max = float(radius.max())
+    pos = wp.array(position.astype(np.float32), dtype=wp.vec3, device=device)
+    r_dev = wp.array(radius.astype(np.float32), dtype=float, device=device)
+    grid = _grid(size, 2.0 * r_max + gap_max, device)
+    grid.build(pos, 2.0 * r_max + gap_max)
+    cap = 16 * n
+    while True:
+        count = wp.zeros(1, dtype=int, device=device)
+        pairs = wp.empty(cap, dtype=wp.vec2i, device=device)
+        gaps = wp.empty(cap, dtype=float, device=device)
+        wp.launch(close, n, inputs=[grid.id, r_dev, r_max, gap_max, pos], outputs=[count, pairs, gaps], device=device)
+        m = int(count.numpy()[0])
+        if m <= cap:
+            break
+        cap = m
+    p = pairs.numpy()[:m].astype(np.int64)
+    # gaps recomputed in float64 for the ordering
+    g = np.linalg.norm(position[p[:, 1]] - position[p[:, 0]], axis=1) - radius[p[:, 0]] - radius[p[:, 1]]
+    return p, g
+
+
+def clusters(n: int, pairs: np.ndarray) -> np.ndarray:
+    """Cluster label (n,) of every element in the bond graph; label 0 is the largest."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    order = np.argsort(-np.bincount(label), kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return rank[label]
+
+
+def reattach_islands(position, radius, pairs: np.ndarray, device="cpu") -> tuple[np.ndarray, int]:
+    """Bond every cluster cut off from the main body to it, by the smallest-gap pair
+    between the two, until one cluster remains. Returns the new pairs and the
+    number of bonds added."""
+    added = 0
+    while True:
+        label = clusters(len(radius), pairs)
+        if label.max() == 0:
+            return pairs, added
+        gap_max = 0.25 * float(radius.mean())
+        while True:
+            cand, gaps = candidate_pairs(position, radius, gap_max, device)
+            link = label[cand[:, 0]] != label[cand[:, 1]]
+            if link.any():
+                break
+            gap_max *= 2.0
+        cand, gaps = cand[link], gaps[link]
+        new = []
+        for c in range(1, label.max() + 1):
+            touches = (label[cand[:, 0]] == c) | (label[cand[:, 1]] == c)
+            if touches.any():
+                k = np.flatnonzero(touches)
+                new.append(cand[k[np.lexsort((cand[k, 1], cand[k, 0], gaps[k]))[0]]])
+        pairs = canonical_pairs(np.concatenate([pairs, np.array(new)]))
+        pairs = np.unique(pairs, axis=0)
+        added += len(new)
+
+
+def bond_closest_gaps(position, radius, coordination: float, device="cpu", iterations: int = 6) -> tuple[np.ndarray, int]:
+    """Bond pairs (B, 2), smallest surface gap first, islands reattached, with
+    ``2 B / N`` as close to ``coordination`` as the rule allows.
+
+    The closest-gap selection takes ``B0`` bonds and ``reattach_islands`` adds
+    ``k`` more; ``B0`` is lowered by the excess and the selection redone (a few
+    passes) so that the total meets the target. Returns the pairs and ``k``.
+    """
+    n = len(radius)
+    r_mean = float(radius.mean())
+    want = int(round(coordination * n / 2.0))
+    gap_max = 0.25 * r_mean
+    while True:
+        pairs, gaps = candidate_pairs(position, radius, gap_max, device)
+        if len(pairs) >= want or gap_max > 4 * r_mean:
+            break
+        gap_max *= 2.0
+    if len(pairs) < want:
+        raise ValueError(f"only {len(pairs)} neighbour pairs for {want} bonds: coordination too high")
+    order = pairs[np.lexsort((pairs[:, 1], pairs[:, 0], gaps))]
+    best = None
+    take = want
+    for _ in range(iterations):
+        bonds, added = reattach_islands(position, radius, canonical_pairs(order[:take]), device)
+        if best is None or abs(len(bonds) - want) < abs(len(best[0]) - want):
+            best = (bonds, added)
+        if len(bonds) == want:
+            break
+        take = max(1, take - (len(bonds) - want))
+    return best
+
+
+def pack_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, coordination: float,
+                  seed: int, device="cpu") -> Packing:
+    """A bonded random packing, reproducible from ``seed`` on a given device (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    radius = draw_radii(size, r_mean, spread, volume_fraction, rng)
+    position = compact(size, radius, rng, device=device)
+    pairs, reattached = bond_closest_gaps(position, radius, coordination, device)
+    d = np.linalg.norm(position[pairs[:, 1]] - position[pairs[:, 0]], axis=1)
+    over = np.maximum(radius[pairs[:, 0]] + radius[pairs[:, 1]] - d, 0.0) / r_mean
+    vf = float(np.sum(4.0 / 3.0 * np.pi * radius**3) / size**3)
+    return Packing(position, radius, pairs, vf, reattached, float(over.mean()), float(over.max()))

@@ -1,0 +1,89 @@
+"""Random packed specimens (method.md §4.2)."""
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from kernels.packing import candidate_pairs, draw_radii, pack_specimen
+
+R = 2.381e-4
+SIZE = 0.003          # a small cube, ~300 spheres
+VF_TOL = 0.005        # issue: within +-0.005
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return pack_specimen(SIZE, R, 0.05, 0.654, 4.53, seed=7)
+
+
+def test_volume_fraction_radii_and_box(packing):
+    assert abs(packing.volume_fraction - 0.654) <= VF_TOL
+    assert packing.radius.min() >= R * 0.95 * 0.99 and packing.radius.max() <= R * 1.05 * 1.01
+    assert np.all(np.abs(packing.position) + packing.radius[:, None] <= SIZE / 2 + 1e-9)
+    # the walls make flat faces: every face has spheres touching it
+    for a in range(3):
+        assert np.sum(packing.position[:, a] + packing.radius >= SIZE / 2 - 1e-3 * R) > 10
+        assert np.sum(packing.position[:, a] - packing.radius <= -SIZE / 2 + 1e-3 * R) > 10
+
+
+def test_compaction_leaves_small_overlaps(packing):
+    tree = cKDTree(packing.position)
+    pairs = tree.query_pairs(3 * R, output_type="ndarray")
+    d = np.linalg.norm(packing.position[pairs[:, 0]] - packing.position[pairs[:, 1]], axis=1)
+    over = (packing.radius[pairs[:, 0]] + packing.radius[pairs[:, 1]] - d) / R
+    # 0.654 is above random close packing (~0.64): a jammed packing must overlap a
+    # little, more so in a small box whose wall layers are looser than the bulk
+    assert over.max() < 0.3
+    assert over[over > 0].mean() < 0.07
+
+
+def test_coordination_and_single_cluster(packing):
+    n, b = len(packing.radius), len(packing.bond_pairs)
+    assert 2 * b / n == pytest.approx(4.53, abs=2 / n)
+    assert packing.reattached < 0.05 * n
+    assert np.all(packing.bond_pairs[:, 0] < packing.bond_pairs[:, 1])
+    assert len({tuple(p) for p in packing.bond_pairs}) == b
+    g = coo_matrix((np.ones(b), tuple(packing.bond_pairs.T)), shape=(n, n))
+    assert connected_components(g, directed=False)[0] == 1
+
+
+def test_bonds_take_the_smallest_gaps_first(packing):
+    """Apart from the bonds that reattach islands, no unbonded pair is closer than a bond."""
+    p, r = packing.position, packing.radius
+    i, j = packing.bond_pairs.T
+    bonded = np.sort(np.linalg.norm(p[j] - p[i], axis=1) - r[i] - r[j])
+    widest_closest_gap_bond = bonded[len(bonded) - packing.reattached - 1]
+    near = cKDTree(p).query_pairs(2.6 * R, output_type="ndarray")
+    gaps = np.linalg.norm(p[near[:, 1]] - p[near[:, 0]], axis=1) - r[near[:, 0]] - r[near[:, 1]]
+    bonded_set = {tuple(x) for x in packing.bond_pairs}
+    free = np.array([g for (a, b_), g in zip(near, gaps) if (min(a, b_), max(a, b_)) not in bonded_set])
+    assert free.min() >= widest_closest_gap_bond - 1e-12
+
+
+def test_hash_grid_pairs_match_brute_force(packing):
+    gap_max = 0.3 * R
+    pairs, gaps = candidate_pairs(packing.position, packing.radius, gap_max)
+    p, r = packing.position, packing.radius
+    i, j = np.triu_indices(len(r), 1)
+    g = np.linalg.norm(p[j] - p[i], axis=1) - r[i] - r[j]
+    ref = {(a, b) for a, b in zip(i[g < gap_max], j[g < gap_max])}
+    got = {tuple(x) for x in np.sort(pairs, axis=1)}
+    assert got == ref
+
+
+def test_reproducible_from_seed():
+    a = pack_specimen(0.0025, R, 0.05, 0.654, 4.53, seed=3)
+    b = pack_specimen(0.0025, R, 0.05, 0.654, 4.53, seed=3)
+    c = pack_specimen(0.0025, R, 0.05, 0.654, 4.53, seed=4)
+    np.testing.assert_array_equal(a.position, b.position)
+    np.testing.assert_array_equal(a.bond_pairs, b.bond_pairs)
+    assert not np.array_equal(a.radius, c.radius)
+
+
+def test_radii_fill_the_requested_fraction(rng):
+    r = draw_radii(0.01, R, 0.05, 0.6, rng)
+    assert np.sum(4 / 3 * np.pi * r**3) / 0.01**3 == pytest.approx(0.6, rel=1e-12)
+    spread = (r.max() - r.min()) / (r.max() + r.min())
+    assert 0.049 < spread <= 0.05 + 1e-12
