@@ -62,7 +62,7 @@ class SolverOptions:
     max_steps: int | None = None
     contact_stiffness: float = 1.0
     mass_damping: float = 0.0
-    precision: str = "float32"
+    precision: str = "float64"
 
 
 @dataclass

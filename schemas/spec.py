@@ -90,7 +90,7 @@ class Tests(_Strict):
 class Solver(_Strict):
     damping: Annotated[float, Field(ge=0, le=1, description="fraction of critical damping of each bond mode")] = 0.2
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")] = "auto"
-    precision: Literal["float32", "float64"] = "float32"
+    precision: Literal["float32", "float64"] = "float64"
     safety: Annotated[float, Field(gt=0, le=1, description="fraction of the stable time step")] = 0.9
     tolerance: Annotated[float, Field(gt=0, lt=1, description="kinetic/elastic energy ratio to read E")] = 1e-4
     load_periods: Annotated[float, Field(gt=0, le=100)] = 3.0

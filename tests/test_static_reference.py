@@ -1,0 +1,45 @@
+"""Explicit DEM against the independent linear static solution (tests/reference_static.py)."""
+
+import numpy as np
+import pytest
+
+from kernels.batch import Batch, SolverOptions, World
+from kernels.bonds import build_bonds
+from kernels.lattice import rotation_z
+from kernels.laws import direction_cosines, law_modulus
+from kernels.packing import pack_specimen
+from tests.helpers import E_PAPER, lattice_world
+from tests.reference_static import static_modulus
+
+REFERENCE_RTOL = 1e-2      # issue: within 1 %
+R = 2.381e-4
+
+
+def test_static_reference_reproduces_the_lattice_closed_form():
+    for axis in range(3):
+        assert static_modulus(lattice_world(5, axis=axis))["E"] == pytest.approx(E_PAPER[axis] * np.pi / 4, rel=1e-6)
+
+
+def test_regular_lattice_dem_matches_static(device):
+    worlds = [lattice_world(5, e_b=[4e7, 1e7, 2e6], axis=a, strain=0.002) for a in range(3)]
+    res = Batch(worlds, SolverOptions(tolerance=1e-6), device=device).run()
+    for w, r in zip(worlds, res):
+        assert r.E == pytest.approx(static_modulus(w)["E"], rel=REFERENCE_RTOL)
+
+
+@pytest.mark.parametrize("law", ["on_off", "hankinson"])
+def test_packed_dem_matches_static(device, law):
+    """Small strain (0.2 %) and a tight energy tolerance keep the explicit run in the
+    linear regime the reference solves; in-axis X, Y, Z and off-axis 30 and 60 deg."""
+    pk = pack_specimen(0.003, R, 0.05, 0.654, 4.53, seed=11)
+    branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
+    worlds = []
+    for axis, angle in [(0, 0.0), (1, 0.0), (2, 0.0), (0, 30.0), (0, 60.0)]:
+        frame = rotation_z(angle)
+        young = law_modulus(direction_cosines(branch, frame), E_PAPER, law)
+        bonds = build_bonds(pk.position, pk.radius, pk.bond_pairs, young)
+        worlds.append(World(pk.position, pk.radius, bonds, axis=axis, strain=0.002, frame=frame))
+    res = Batch(worlds, SolverOptions(tolerance=1e-5, mass_damping=0.5), device=device).run()
+    for w, r in zip(worlds, res):
+        assert r.converged
+        assert r.E == pytest.approx(static_modulus(w)["E"], rel=REFERENCE_RTOL)
