@@ -1,0 +1,116 @@
+"""The study driver and CLI end to end: contract names, files, exit codes."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from schemas.spec import SpecError, StudySpec, parse_spec
+from service.analysis import hankinson, nrmse, relative_error
+from service.cli import main
+
+RTOL = 5e-3
+SMALL_REGULAR = {
+    "name": "small regular",
+    "specimen": {"arrangement": "regular", "size": 6 * 2 * 2.381e-4, "element_radius": 2.381e-4},
+    "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [], "strain": 0.05},
+    "solver": {"device": "cpu"},
+}
+
+
+def _write(tmp_path, spec, name="spec.json"):
+    p = tmp_path / name
+    p.write_text(json.dumps(spec))
+    return str(p)
+
+
+def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
+    out, h5 = tmp_path / "result.json", tmp_path / "result.h5"
+    assert main(["run", _write(tmp_path, SMALL_REGULAR), "--out", str(out), "--h5", str(h5), "--quiet"]) == 0
+    result = json.loads(out.read_text())
+    e = {a: result["in_axis"][a]["E"] for a in "xyz"}
+    np.testing.assert_allclose([e["x"], e["y"], e["z"]], np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=RTOL)
+    assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20, rel=RTOL)
+    assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100, rel=RTOL)
+    assert "off_axis" not in result or result["off_axis"] is None
+    assert result["specimens"] == [{"replicate": 0, "elements": 216, "bonds": 540, "volume_fraction": pytest.approx(np.pi / 6),
+                                    "coordination": 5.0, "reattached_bonds": 0}]
+    run = result["runs"][0]
+    for key in ("test", "axis", "angle_deg", "replicate", "E", "force", "strain", "steps", "kinetic_to_elastic", "converged"):
+        assert key in run
+    assert result["timing"]["device"] == "cpu" and result["timing"]["bond_steps_per_s"] > 0
+    with h5py.File(h5) as f:
+        assert json.loads(f.attrs["result"])["in_axis"]["x"]["E"] == result["in_axis"]["x"]["E"]
+        g = f["specimens/0"]
+        assert g["position"].shape == (216, 3) and g["bond_pairs"].shape == (540, 2)
+        assert set(g) == {"position", "radius", "bond_pairs", "bond_radius", "bond_young_modulus"}
+        assert set(f["runs"]) == {"0", "1", "2"}
+        assert f["runs/0/force"].shape == f["runs/0/strain"].shape
+    assert "E_x" in capsys.readouterr().out
+
+
+def test_regular_off_axis_study_reports_hankinson_and_nrmse(tmp_path):
+    spec = dict(SMALL_REGULAR, tests={"in_axis": [], "off_axis_deg": [0, 45, 90], "strain": 0.05},
+                solver={"device": "cpu", "mass_damping": 0.5})
+    out = tmp_path / "r.json"
+    assert main(["run", _write(tmp_path, spec), "--out", str(out), "--quiet"]) == 0
+    off = json.loads(out.read_text())["off_axis"]
+    assert off["angles_deg"] == [0, 45, 90]
+    e0, e90 = off["E"][0], off["E"][2]
+    assert e0 == pytest.approx(1e8 * np.pi / 4, rel=RTOL) and e90 == pytest.approx(5e6 * np.pi / 4, rel=RTOL)
+    assert off["E_hankinson"][1] == pytest.approx(2 * e0 * e90 / (e0 + e90))
+    assert off["relative_error"][1] == pytest.approx(off["E"][1] / off["E_hankinson"][1] - 1)
+    assert off["nrmse"] == pytest.approx(abs(off["E"][1] - off["E_hankinson"][1]) / (e0 - min(off["E"])))
+
+
+def test_specimen_command_writes_the_contract_layout(tmp_path):
+    out = tmp_path / "s.h5"
+    assert main(["specimen", _write(tmp_path, SMALL_REGULAR), "--out", str(out)]) == 0
+    with h5py.File(out) as f:
+        assert f["position"].shape == (216, 3)
+        np.testing.assert_allclose(np.unique(f["bond_young_modulus"][:]), [1e6, 5e6, 1e8])
+        np.testing.assert_allclose(f["bond_radius"][:], 2.381e-4)
+        for key in ("arrangement", "seed", "volume_fraction", "coordination", "spec"):
+            assert key in f.attrs
+        assert StudySpec.model_validate_json(f.attrs["spec"]).specimen.arrangement == "regular"
+
+
+@pytest.mark.parametrize("patch, field", [
+    ({"specimen": {"element_radius": -1.0}}, "specimen.element_radius must be > 0"),
+    ({"specimen": {"radius_spread": 1.0}}, "specimen.radius_spread must be < 1"),
+    ({"specimen": {"volume_fraction": 0.8}}, "specimen.volume_fraction must be <= 0.74"),
+    ({"specimen": {"volume_fraction": 0.0}}, "specimen.volume_fraction must be > 0"),
+    ({"bonds": {"law": "cubic"}}, "bonds.law"),
+    ({"tests": {"in_axis": [], "off_axis_deg": []}}, "tests.in_axis and tests.off_axis_deg must not both be empty"),
+    ({"tests": {"off_axis_deg": [95]}}, "tests.off_axis_deg.0 must be <= 90"),
+    ({"specimen": {"colour": "red"}}, "specimen.colour is not a known field"),
+    ({"bonds": {"young_modulus": {"i": float("nan")}}}, "bonds.young_modulus.i must be a finite number"),
+    ({"specimen": {"seed": "one"}}, "specimen.seed"),
+])
+def test_bad_specs_exit_2_naming_the_field(tmp_path, capsys, patch, field):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(patch))
+    assert main(["run", str(path), "--quiet"]) == 2
+    assert field in capsys.readouterr().err
+
+
+def test_element_limit_is_refused_before_work():
+    with pytest.raises(SpecError, match="more than the limit of 1000"):
+        parse_spec({}, max_elements=1000)
+
+
+def test_empty_spec_is_the_papers_packed_on_off_study():
+    s = parse_spec({})
+    assert s.specimen.arrangement == "packed" and s.bonds.law == "on_off" and s.specimen.replicates == 10
+    assert (s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k) == (1e8, 5e6, 1e6)
+    assert s.tests.off_axis_deg == [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+    assert 11000 < s.specimen.estimated_elements() < 12000
+
+
+def test_analysis_formulas_by_hand():
+    assert hankinson([0, 90], 10.0, 2.0).tolist() == [10.0, 2.0]
+    assert hankinson([45], 10.0, 2.0)[0] == pytest.approx(2 * 10 * 2 / 12)
+    assert relative_error([11.0], [10.0])[0] == pytest.approx(0.1)
+    # eq. 12 as printed: sqrt(sum d^2) / (n (max - min)), inner angles only
+    assert nrmse([0, 30, 60, 90], [10, 6, 3, 2], [10, 5, 4, 2]) == pytest.approx(np.sqrt(2) / (2 * 8))
