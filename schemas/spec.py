@@ -141,13 +141,14 @@ def error_messages(exc: ValidationError) -> list[str]:
         loc = ".".join(str(p) for p in err["loc"] if p not in ("body",))
         template = _RULES.get(err["type"])
         if template is not None:
-            msg = template.format(**(err.get("ctx") or {}))
+            ctx = {k: f"{v:g}" if isinstance(v, float) else v for k, v in (err.get("ctx") or {}).items()}
+            msg = template.format(**ctx)
         else:
             msg = err["msg"].removeprefix("Value error, ")
             if msg.startswith(loc.split(".")[0] + ".") or not loc:
                 out.append(msg)
                 continue
-        out.append(f"{loc} {msg}" if loc else msg)
+        out.append(f"{loc} {msg}" if loc else f"the request body {msg}")
     return out
 
 

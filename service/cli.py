@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 from schemas.spec import SpecError, parse_spec
+from service.server import add_commands
 
 EXIT_BAD_SPEC = 2
 
@@ -24,8 +24,9 @@ def _load_spec(path: str, device: str | None = None):
         raise SpecError(["the spec must be a JSON object"])
     if device is not None:
         data.setdefault("solver", {})["device"] = device
-    limit = int(os.environ.get("ORTHODEM_MAX_ELEMENTS", "2000000"))
-    return parse_spec(data, max_elements=limit)
+    from service.settings import Settings
+
+    return parse_spec(data, max_elements=Settings().max_elements)
 
 
 def _write_json(path: str, obj) -> None:
@@ -150,16 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the figures as JSON")
     p.set_defaults(func=cmd_bench)
 
-    _add_service_commands(sub)
-    return parser
-
-
-def _add_service_commands(sub) -> None:
-    try:
-        from service.server import add_commands
-    except ImportError:
-        return
     add_commands(sub)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

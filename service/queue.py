@@ -1,0 +1,224 @@
+"""The embedded durable job queue: one SQLite file (WAL), no server.
+
+Every state change is one short ``BEGIN IMMEDIATE`` transaction, so any number
+of API and worker processes share the file safely. A worker claims the oldest
+queued job atomically and holds it under a lease it renews by heartbeat; the
+reaper (run by every worker and by the API) puts a running job whose lease
+expired back to ``queued``, or to ``failed`` once it has used ``max_attempts``
+runs. Transitions are guarded by the current status (and, for a running job,
+by the claiming worker and attempt), so a late worker can never overwrite a
+job that was reaped, cancelled or finished meanwhile:
+
+    queued  -> running (claim) | cancelled (cancel)
+    running -> succeeded | failed | cancelled (its worker) | queued | failed (reaper)
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+import uuid
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+
+from schemas.job import TERMINAL, Job
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    owner TEXT NOT NULL DEFAULT '',
+    idempotency_key TEXT,
+    name TEXT NOT NULL,
+    kind TEXT NOT NULL DEFAULT 'study',
+    spec TEXT NOT NULL,
+    status TEXT NOT NULL,
+    progress REAL NOT NULL DEFAULT 0,
+    message TEXT NOT NULL DEFAULT '',
+    created_at TEXT NOT NULL,
+    created_ns INTEGER NOT NULL,
+    started_at TEXT,
+    finished_at TEXT,
+    error TEXT,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    worker TEXT,
+    lease_until REAL,
+    cancel_requested INTEGER NOT NULL DEFAULT 0
+);
+CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idempotency_key) WHERE idempotency_key IS NOT NULL;
+CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_ns);
+"""
+
+
+def now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+class Queue:
+    """Jobs in the SQLite file ``path``; ``clock`` is time.time (tests may replace it)."""
+
+    def __init__(self, path: str | Path, lease_s: float = 30.0, max_attempts: int = 3, clock=time.time):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.lease_s, self.max_attempts, self.clock = lease_s, max_attempts, clock
+        with self._connect() as db:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.executescript(SCHEMA)
+
+    @contextmanager
+    def _connect(self):
+        db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        db.row_factory = sqlite3.Row
+        db.execute("PRAGMA busy_timeout=30000")
+        db.execute("PRAGMA synchronous=NORMAL")
+        try:
+            yield db
+        finally:
+            db.close()
+
+    @contextmanager
+    def _write(self):
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                yield db
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+
+    @staticmethod
+    def _job(row) -> Job:
+        return Job(id=row["id"], name=row["name"], kind=row["kind"], status=row["status"],
+                   progress=row["progress"], message=row["message"], created_at=row["created_at"],
+                   started_at=row["started_at"], finished_at=row["finished_at"], error=row["error"],
+                   attempts=row["attempts"])
+
+    # ------------------------------------------------------------------ API side
+    def submit(self, spec: dict, name: str, owner: str = "", idempotency_key: str | None = None,
+               kind: str = "study") -> tuple[Job, bool]:
+        """Queue a job; returns (job, created). A known idempotency key returns its job."""
+        with self._write() as db:
+            if idempotency_key is not None:
+                row = db.execute("SELECT * FROM jobs WHERE owner=? AND idempotency_key=?",
+                                 (owner, idempotency_key)).fetchone()
+                if row is not None:
+                    return self._job(row), False
+            job_id = uuid.uuid4().hex
+            db.execute(
+                "INSERT INTO jobs (id, owner, idempotency_key, name, kind, spec, status, created_at, created_ns)"
+                " VALUES (?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
+                (job_id, owner, idempotency_key, name, kind, json.dumps(spec), now_iso(), time.time_ns()))
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return self._job(row), True
+
+    def get(self, job_id: str, owner: str | None = None) -> Job | None:
+        with self._connect() as db:
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        if row is None or (owner is not None and row["owner"] != owner):
+            return None
+        return self._job(row)
+
+    def spec(self, job_id: str) -> dict:
+        with self._connect() as db:
+            return json.loads(db.execute("SELECT spec FROM jobs WHERE id=?", (job_id,)).fetchone()["spec"])
+
+    def list(self, owner: str | None = None, status: str | None = None, limit: int = 50,
+             offset: int = 0) -> tuple[list[Job], int]:
+        where, args = [], []
+        if owner is not None:
+            where.append("owner=?")
+            args.append(owner)
+        if status:
+            where.append("status=?")
+            args.append(status)
+        clause = ("WHERE " + " AND ".join(where)) if where else ""
+        with self._connect() as db:
+            count = db.execute(f"SELECT COUNT(*) FROM jobs {clause}", args).fetchone()[0]
+            rows = db.execute(f"SELECT * FROM jobs {clause} ORDER BY created_ns DESC LIMIT ? OFFSET ?",
+                              [*args, limit, offset]).fetchall()
+        return [self._job(r) for r in rows], count
+
+    def cancel(self, job_id: str, owner: str | None = None) -> Job | None:
+        """A queued job is cancelled at once; a running one is asked to stop."""
+        with self._write() as db:
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+            if row is None or (owner is not None and row["owner"] != owner):
+                return None
+            if row["status"] == "queued":
+                db.execute("UPDATE jobs SET status='cancelled', finished_at=?, message='cancelled before start'"
+                           " WHERE id=? AND status='queued'", (now_iso(), job_id))
+            elif row["status"] == "running":
+                db.execute("UPDATE jobs SET cancel_requested=1 WHERE id=? AND status='running'", (job_id,))
+        return self.get(job_id)
+
+    def ping(self) -> bool:
+        with self._connect() as db:
+            return db.execute("SELECT 1").fetchone()[0] == 1
+
+    # --------------------------------------------------------------- worker side
+    def claim(self, worker: str) -> tuple[Job, dict] | None:
+        """Atomically take the oldest queued job: (job, spec), or None."""
+        self.reap()
+        with self._write() as db:
+            row = db.execute("SELECT * FROM jobs WHERE status='queued' ORDER BY created_ns LIMIT 1").fetchone()
+            if row is None:
+                return None
+            db.execute(
+                "UPDATE jobs SET status='running', worker=?, attempts=attempts+1, lease_until=?,"
+                " started_at=?, progress=0, message='started', error=NULL WHERE id=? AND status='queued'",
+                (worker, self.clock() + self.lease_s, now_iso(), row["id"]))
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (row["id"],)).fetchone()
+        return self._job(row), json.loads(row["spec"])
+
+    def heartbeat(self, job_id: str, worker: str, attempt: int, progress: float | None = None,
+                  message: str | None = None) -> bool:
+        """Renew the lease (and progress); returns False when the worker must stop
+        (cancel requested, or the job is no longer this worker's)."""
+        with self._write() as db:
+            row = db.execute("SELECT status, worker, attempts, cancel_requested FROM jobs WHERE id=?",
+                             (job_id,)).fetchone()
+            if row is None or row["status"] != "running" or row["worker"] != worker or row["attempts"] != attempt:
+                return False
+            sets, args = ["lease_until=?"], [self.clock() + self.lease_s]
+            if progress is not None:
+                sets.append("progress=?")
+                args.append(min(max(progress, 0.0), 1.0))
+            if message is not None:
+                sets.append("message=?")
+                args.append(message)
+            db.execute(f"UPDATE jobs SET {', '.join(sets)} WHERE id=?", [*args, job_id])
+            return not row["cancel_requested"]
+
+    def finish(self, job_id: str, worker: str, attempt: int, status: str, error: str | None = None,
+               message: str = "") -> bool:
+        """Move this worker's running job to a terminal status; False if it was not its job any more."""
+        assert status in TERMINAL
+        with self._write() as db:
+            cur = db.execute(
+                "UPDATE jobs SET status=?, error=?, message=?, finished_at=?, lease_until=NULL,"
+                " progress=CASE WHEN ?='succeeded' THEN 1.0 ELSE progress END"
+                " WHERE id=? AND status='running' AND worker=? AND attempts=?",
+                (status, error, message, now_iso(), status, job_id, worker, attempt))
+            return cur.rowcount == 1
+
+    def reap(self) -> int:
+        """Requeue (or fail, past max_attempts) running jobs whose lease expired."""
+        t = self.clock()
+        with self._write() as db:
+            cancelled = db.execute(
+                "UPDATE jobs SET status='cancelled', finished_at=?, lease_until=NULL, message='cancelled'"
+                " WHERE status='running' AND lease_until < ? AND cancel_requested=1",
+                (now_iso(), t)).rowcount
+            failed = db.execute(
+                "UPDATE jobs SET status='failed', finished_at=?, lease_until=NULL,"
+                " error='worker lost ' || attempts || ' time(s): attempts exhausted'"
+                " WHERE status='running' AND lease_until < ? AND attempts >= ?",
+                (now_iso(), t, self.max_attempts)).rowcount
+            requeued = db.execute(
+                "UPDATE jobs SET status='queued', worker=NULL, lease_until=NULL,"
+                " message='worker lost, queued again'"
+                " WHERE status='running' AND lease_until < ?",
+                (t,)).rowcount
+        return failed + requeued + cancelled
