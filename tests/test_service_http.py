@@ -1,0 +1,223 @@
+"""The service end to end over HTTP: a real ``orthodem serve`` (uvicorn + worker
+processes) on a temporary data directory."""
+
+import json
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+
+import h5py
+import httpx
+import numpy as np
+import pytest
+
+R = 2.381e-4
+RTOL = 5e-3
+
+
+def small_study(name="small", n=4, axes=("x",)):
+    return {"name": name, "specimen": {"arrangement": "regular", "size": n * 2 * R, "element_radius": R},
+            "tests": {"in_axis": list(axes), "off_axis_deg": []}, "solver": {"device": "cpu"}}
+
+
+def long_study(name="long"):
+    """Several seconds of stepping on one CPU core."""
+    s = small_study(name, n=7, axes=("x", "y", "z"))
+    s["solver"]["tolerance"] = 1e-9
+    return s
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, data_dir, workers=1, **env):
+        self.data_dir, self.workers, self.port = data_dir, workers, free_port()
+        self.env = dict(os.environ, ORTHODEM_DATA_DIR=str(data_dir), ORTHODEM_LEASE_S="3",
+                        ORTHODEM_HEARTBEAT_S="0.5", ORTHODEM_POLL_S="0.2", **env)
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc = None
+
+    def start(self):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port), "--workers", str(self.workers)],
+            env=self.env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        raise RuntimeError("server did not start")
+
+    def kill(self):
+        """kill -9 the server and its workers (the whole process group)."""
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
+
+    def stop(self):
+        if self.proc and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+    def worker_pid(self, job_id) -> int:
+        db = sqlite3.connect(self.data_dir / "queue.sqlite3")
+        worker = db.execute("SELECT worker FROM jobs WHERE id=?", (job_id,)).fetchone()[0]
+        db.close()
+        return int(worker.split(":")[1])
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    s = Server(tmp_path_factory.mktemp("service")).start()
+    yield s
+    s.stop()
+
+
+def wait_for(client, job_id, statuses, timeout=120.0, pred=None):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}").json()
+        if job["status"] in statuses and (pred is None or pred(job)):
+            return job
+        time.sleep(0.2)
+    raise AssertionError(f"job {job_id} stayed {job['status']}")
+
+
+def test_submit_poll_fetch_result_and_h5(server, tmp_path):
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        r = c.post("/v1/jobs", json=small_study())
+        assert r.status_code == 202 and r.json()["status"] == "queued"
+        job = wait_for(c, r.json()["id"], {"succeeded", "failed"})
+        assert job["status"] == "succeeded" and job["progress"] == 1.0 and job["attempts"] == 1
+        result = c.get(f"/v1/jobs/{job['id']}/result").json()
+        assert result["in_axis"]["x"]["E"] == pytest.approx(1e8 * np.pi / 4, rel=RTOL)
+        h5 = c.get(f"/v1/jobs/{job['id']}/result.h5")
+        assert h5.status_code == 200
+        path = tmp_path / "r.h5"
+        path.write_bytes(h5.content)
+        with h5py.File(path) as f:
+            assert json.loads(f.attrs["result"])["in_axis"]["x"]["E"] == result["in_axis"]["x"]["E"]
+            assert f["specimens/0/position"].shape == (64, 3)
+        listed = c.get("/v1/jobs", params={"status": "succeeded"}).json()
+        assert job["id"] in [j["id"] for j in listed["data"]]
+
+
+def test_not_found_not_ready_and_idempotency(server):
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        assert c.get("/v1/jobs/nope").status_code == 404
+        assert c.get("/v1/jobs/nope").json() == {"detail": "job not found"}
+        a = c.post("/v1/jobs", json=long_study("idem"), headers={"Idempotency-Key": "k-1"}).json()
+        b = c.post("/v1/jobs", json=long_study("idem"), headers={"Idempotency-Key": "k-1"}).json()
+        assert a["id"] == b["id"]
+        assert c.get(f"/v1/jobs/{a['id']}/result").status_code == 409
+        c.delete(f"/v1/jobs/{a['id']}")
+        wait_for(c, a["id"], {"cancelled"}, timeout=30)
+
+
+def test_cancel_running_stops_within_seconds(server):
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        job = c.post("/v1/jobs", json=long_study("to cancel")).json()
+        wait_for(c, job["id"], {"running"}, pred=lambda j: j["progress"] > 0.05)
+        t0 = time.time()
+        c.delete(f"/v1/jobs/{job['id']}")
+        wait_for(c, job["id"], {"cancelled"}, timeout=10)
+        assert time.time() - t0 < 5.0
+
+
+def test_sse_stream_delivers_progress_and_the_end(server):
+    with httpx.Client(base_url=server.url, timeout=60) as c:
+        job = c.post("/v1/jobs", json=small_study("sse", n=5, axes=("x", "y"))).json()
+        seen = []
+        with c.stream("GET", f"/v1/jobs/{job['id']}/events") as stream:
+            for line in stream.iter_lines():
+                if line.startswith("data:"):
+                    seen.append(json.loads(line[5:]))
+        assert seen[-1]["status"] == "succeeded"
+        assert {"queued", "running"} & {s["status"] for s in seen[:-1]}
+        progress = [s["progress"] for s in seen]
+        assert progress == sorted(progress)
+
+
+@pytest.mark.parametrize("body, field", [
+    ('{"specimen": {"element_radius": -0.001}}', "specimen.element_radius must be > 0"),
+    ('{"bonds": {"young_modulus": {"i": NaN}}}', "bonds.young_modulus.i must be a finite number"),
+    ('{"specimen": {"size": "big"}}', "specimen.size"),
+    ('{"specimen": {"size": 1.0}}', "more than the limit"),
+    ('{"tests": {"strain": 0.05, "colour": 1}}', "tests.colour is not a known field"),
+    ('{"tests": {"in_axis": ["w"]}}', "tests.in_axis.0"),
+    ('not json', "JSON"),
+])
+def test_bad_input_is_422_naming_the_field_and_queues_nothing(server, body, field):
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        before = c.get("/v1/jobs").json()["count"]
+        r = c.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 422
+        assert any(field in m for m in r.json()["detail"])
+        assert c.get("/v1/jobs").json()["count"] == before
+
+
+def test_killed_worker_job_runs_again(tmp_path):
+    s = Server(tmp_path / "crash").start()
+    try:
+        with httpx.Client(base_url=s.url, timeout=30) as c:
+            job = c.post("/v1/jobs", json=long_study("crash")).json()
+            wait_for(c, job["id"], {"running"}, pred=lambda j: j["progress"] > 0.05)
+            os.kill(s.worker_pid(job["id"]), signal.SIGKILL)
+            requeued = wait_for(c, job["id"], {"queued", "running"}, timeout=30, pred=lambda j: j["attempts"] == 2)
+            assert requeued["attempts"] == 2
+            done = wait_for(c, job["id"], {"succeeded", "failed"}, timeout=300)
+            assert done["status"] == "succeeded" and done["attempts"] == 2
+            assert c.get(f"/v1/jobs/{job['id']}/result").status_code == 200
+        assert sorted(p.name for p in (tmp_path / "crash" / "results").iterdir()) == [f"{job['id']}.h5", f"{job['id']}.json"]
+    finally:
+        s.stop()
+
+
+def test_killed_server_loses_no_accepted_job(tmp_path):
+    s = Server(tmp_path / "restart", workers=1).start()
+    with httpx.Client(base_url=s.url, timeout=30) as c:
+        ids = [c.post("/v1/jobs", json=long_study(f"j{k}")).json()["id"] for k in range(3)]
+        wait_for(c, ids[0], {"running"})
+    s.kill()
+    s2 = Server(tmp_path / "restart", workers=1)
+    s2.port, s2.url = s.port, s.url
+    s2.start()
+    try:
+        with httpx.Client(base_url=s2.url, timeout=30) as c:
+            listed = {j["id"]: j for j in c.get("/v1/jobs").json()["data"]}
+            assert set(ids) <= set(listed)
+            first = wait_for(c, ids[0], {"succeeded"}, timeout=300)
+            assert first["attempts"] == 2
+            for job_id in ids[1:]:
+                c.delete(f"/v1/jobs/{job_id}")
+    finally:
+        s2.stop()
+
+
+def test_bearer_tokens_isolate_owners(tmp_path):
+    s = Server(tmp_path / "auth", workers=0, ORTHODEM_API_TOKENS="alpha,beta").start()
+    try:
+        with httpx.Client(base_url=s.url, timeout=30) as c:
+            assert c.get("/v1/jobs").status_code == 401
+            assert c.get("/healthz").status_code == 200
+            a = {"Authorization": "Bearer alpha"}
+            b = {"Authorization": "Bearer beta"}
+            job = c.post("/v1/jobs", json=small_study(), headers=a).json()
+            assert c.get(f"/v1/jobs/{job['id']}", headers=a).status_code == 200
+            assert c.get(f"/v1/jobs/{job['id']}", headers=b).status_code == 404
+            assert c.get("/v1/jobs", headers=b).json()["count"] == 0
+            assert c.post("/v1/jobs", json=small_study(), headers={"Authorization": "Bearer gamma"}).status_code == 401
+    finally:
+        s.stop()
