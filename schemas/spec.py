@@ -41,15 +41,18 @@ class Specimen(_Strict):
         return self
 
     def lattice_n(self) -> int:
-        return int(round(self.size / (2 * self.element_radius)))
+        ratio = self.size / (2 * self.element_radius)
+        return int(round(ratio)) if ratio < 1e6 else 10**6  # beyond any element limit
 
     def estimated_elements(self) -> int:
         """Elements of one specimen, before it is built."""
         if self.arrangement == "regular":
             return self.lattice_n() ** 3
-        r, s = self.element_radius, self.radius_spread
-        mean_volume = 4.0 / 3.0 * math.pi * r**3 * (1 + s**2)  # E[r^3] for r uniform in r(1 +- s)
-        return int(math.ceil(self.volume_fraction * self.size**3 / mean_volume))
+        ratio = self.size / self.element_radius  # no r**3: it underflows for tiny radii
+        if not ratio < 1e6:
+            return 10**18
+        mean_volume = 4.0 / 3.0 * math.pi * (1 + self.radius_spread**2)  # E[r^3] / r^3, r uniform in r(1 +- s)
+        return int(math.ceil(self.volume_fraction * ratio**3 / mean_volume))
 
 
 class YoungModulus(_Strict):

@@ -42,7 +42,7 @@ def submit(
     try:
         check_element_limit(spec, settings.max_elements)
     except SpecError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, exc.messages) from None
+        raise HTTPException(422, exc.messages) from None
     job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key)
     return JSONResponse(job.model_dump(), status_code=status.HTTP_202_ACCEPTED if created else status.HTTP_200_OK)
 

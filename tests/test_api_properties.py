@@ -1,0 +1,20 @@
+"""Property-based API tests (schemathesis) against the ASGI app: no 5xx, ever."""
+
+import tempfile
+from pathlib import Path
+
+import schemathesis
+from hypothesis import HealthCheck, settings
+
+from service.app import create_app
+from service.settings import Settings
+
+app = create_app(Settings(data_dir=Path(tempfile.mkdtemp(prefix="orthodem-schemathesis-")), max_elements=50_000))
+schema = schemathesis.openapi.from_asgi("/openapi.json", app)
+
+
+@schema.parametrize()
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+def test_no_server_errors(case):
+    response = case.call()
+    assert response.status_code < 500, response.text
