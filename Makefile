@@ -3,7 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-EXAMPLE ?= examples/regular_in_axis_small.json
+HOST ?= 127.0.0.1
+PORT ?= 8000
 
 .PHONY: run test install bench clean
 
@@ -18,7 +19,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/orthodem run $(EXAMPLE) --out result.json
+	$(BIN)/orthodem serve --host $(HOST) --port $(PORT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
