@@ -21,7 +21,13 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/orthodem serve --host $(HOST) --port $(PORT)
 
+# the dashboard tests drive Debian's Chromium through Playwright
+CHROMIUM := $(shell command -v chromium 2>/dev/null)
+
 test: $(STAMP)
+ifeq ($(CHROMIUM),)
+	-(apt-get update -qq && apt-get install -y -qq chromium) >/dev/null 2>&1 || echo "warning: could not install chromium; dashboard browser tests will be skipped"
+endif
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 bench: $(STAMP)

@@ -20,11 +20,14 @@ def get_queue(request: Request) -> Queue:
 
 
 def get_owner(request: Request, settings: Annotated[Settings, Depends(get_settings)]) -> str | None:
-    """The caller: None without auth (everyone sees every job), else a hash of the bearer token."""
+    """The caller: None without auth (everyone sees every job), else a hash of the bearer
+    token, from the ``Authorization`` header or, for EventSource and links, ``?access_token=``."""
     if not settings.api_tokens:
         return None
     auth = request.headers.get("authorization", "")
     scheme, _, token = auth.partition(" ")
+    if not auth:  # EventSource and download links cannot send headers
+        scheme, token = "bearer", request.query_params.get("access_token", "")
     if scheme.lower() != "bearer" or token not in settings.api_tokens:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid bearer token is required",
                             headers={"WWW-Authenticate": "Bearer"})

@@ -62,6 +62,7 @@ def write_study_h5(path, outcome) -> None:
             for c, name in enumerate(HISTORY_FIELDS):
                 g.create_dataset(name, data=res.history[:, c])
             g.create_dataset("time", data=res.history[:, 0] * res.dt)
+            g.create_dataset("initial_position", data=run.world.position)
             g.create_dataset("final_position", data=res.position)
             for key, value in outcome.result["runs"][k].items():
                 g.attrs[key] = "none" if value is None else value
@@ -113,3 +114,19 @@ def write_study_vtk(prefix, outcome) -> list[str]:
         write_specimen_vtk(path, specimen, res.position, w.bonds.young)
         paths.append(path)
     return paths
+
+
+def specimen_vtk_bytes(study_h5, replicate: int) -> bytes:
+    """The .vtu of specimen ``replicate`` of a study HDF5 file."""
+    import tempfile
+
+    from service.study import SpecimenData
+
+    with h5py.File(study_h5) as f:
+        g = f[f"specimens/{replicate}"]
+        specimen = SpecimenData(replicate, g["position"][:], g["radius"][:], g["bond_pairs"][:],
+                                g["bond_radius"][:], g["bond_young_modulus"][:], float(g.attrs["volume_fraction"]))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "specimen.vtu"
+        write_specimen_vtk(path, specimen)
+        return path.read_bytes()

@@ -114,3 +114,22 @@ def test_analysis_formulas_by_hand():
     assert relative_error([11.0], [10.0])[0] == pytest.approx(0.1)
     # eq. 12 as printed: sqrt(sum d^2) / (n (max - min)), inner angles only
     assert nrmse([0, 30, 60, 90], [10, 6, 3, 2], [10, 5, 4, 2]) == pytest.approx(np.sqrt(2) / (2 * 8))
+
+
+def test_vtk_files_read_back(tmp_path):
+    import meshio
+
+    spec = dict(SMALL_REGULAR, tests={"in_axis": ["x"], "off_axis_deg": [], "strain": 0.05})
+    assert main(["run", _write(tmp_path, spec), "--vtk", str(tmp_path / "run"), "--quiet"]) == 0
+    mesh = meshio.read(tmp_path / "run_0.vtu")
+    assert mesh.points.shape == (216, 3)
+    lines = dict(mesh.cells_dict)["line"]
+    assert lines.shape == (540, 2)
+    disp = mesh.point_data["displacement"]
+    # compressed along X by the moving (upper) plate: displacement falls with x
+    assert np.corrcoef(mesh.points[:, 0], disp[:, 0])[0, 1] < -0.9
+    k = list(mesh.cells_dict).index("line")
+    force = mesh.cell_data["axial_force"][k]
+    along_x = np.abs(mesh.points[lines[:, 1], 0] - mesh.points[lines[:, 0], 0]) > 1e-4
+    assert np.all(force[along_x] < 0)          # compressed bonds along the load
+    np.testing.assert_allclose(np.unique(mesh.cell_data["young_modulus"][k]), [1e6, 5e6, 1e8])

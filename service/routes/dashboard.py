@@ -1,57 +1,55 @@
-"""``GET /``: a minimal dashboard (job list with live progress, JSON submit form).
+"""``GET /``: the dashboard (Jinja2 page, plain JavaScript, Plotly from the installed package)."""
 
-The full dashboard with plots is its own issue; this page already lets a
-person submit a spec, watch jobs progress and download their results.
-"""
+from __future__ import annotations
 
-from fastapi import APIRouter
-from fastapi.responses import HTMLResponse
+import json
+from pathlib import Path
 
-router = APIRouter(tags=["dashboard"])
+import plotly
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.templating import Jinja2Templates
 
-PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>orthodem</title>
-<style>
-body{font-family:system-ui,sans-serif;margin:2rem;max-width:70rem}
-table{border-collapse:collapse;width:100%}td,th{border-bottom:1px solid #ddd;padding:.3rem .5rem;text-align:left}
-progress{width:8rem}textarea{width:100%;height:12rem;font-family:monospace}.err{color:#b00020;white-space:pre-wrap}
-</style></head><body>
-<h1>orthodem</h1>
-<p>Orthotropic elastic solids with beam-bonded discrete elements. API: <a href="/docs">/docs</a>.</p>
-<h2>Submit a study</h2>
-<textarea id="spec">{
-  "name": "regular lattice, in-axis, 7^3",
-  "specimen": {"arrangement": "regular", "size": 0.0033334, "element_radius": 0.0002381},
-  "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": []}
-}</textarea>
-<p><button id="submit">Submit</button> <span id="error" class="err"></span></p>
-<h2>Jobs</h2>
-<table><thead><tr><th>name</th><th>status</th><th>progress</th><th>created</th><th></th></tr></thead>
-<tbody id="jobs"></tbody></table>
-<script>
-const token = sessionStorage.getItem("orthodem-token");
-const headers = token ? {"Authorization": "Bearer " + token} : {};
-async function refresh() {
-  const r = await fetch("/v1/jobs?limit=50", {headers});
-  if (!r.ok) return;
-  const body = await r.json();
-  document.getElementById("jobs").innerHTML = body.data.map(j => `<tr><td>${j.name}</td><td>${j.status}</td>
-    <td><progress max="1" value="${j.progress}"></progress></td><td>${j.created_at}</td>
-    <td>${j.status === "succeeded" ? `<a href="/v1/jobs/${j.id}/result">JSON</a> <a href="/v1/jobs/${j.id}/result.h5">HDF5</a>` :
-        (j.status === "queued" || j.status === "running") ? `<button onclick="cancelJob('${j.id}')">cancel</button>` : (j.error || "")}</td></tr>`).join("");
+HERE = Path(__file__).resolve().parent.parent
+templates = Jinja2Templates(directory=str(HERE / "templates"))
+PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+router = APIRouter(include_in_schema=False)
+
+R = 2.381e-4
+PAPER_ANGLES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+
+
+def _preset(label, arrangement, law="on_off", size=0.01, replicates=10, angles=PAPER_ANGLES, solver=None):
+    return {"label": label, "spec": {
+        "name": label, "specimen": {"arrangement": arrangement, "size": size, "element_radius": R,
+                                    "replicates": replicates, "seed": 1},
+        "bonds": {"young_modulus": {"i": 1e8, "j": 5e6, "k": 1e6}, "law": law},
+        "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": angles},
+        "solver": {"device": "auto", **(solver or {})}}}
+
+
+PRESETS = {
+    "quick": _preset("quick regular 6³ (seconds)", "regular", size=6 * 2 * R, replicates=1, angles=[]),
+    "regular": _preset("paper: regular", "regular", replicates=1, solver={"mass_damping": 0.5}),
+    **{law: _preset(f"paper: packed, {law}", "packed", law, solver={"mass_damping": 0.5})
+       for law in ("on_off", "hankinson", "linear", "spherical")},
 }
-async function cancelJob(id) { await fetch("/v1/jobs/" + id, {method: "DELETE", headers}); refresh(); }
-document.getElementById("submit").onclick = async () => {
-  const err = document.getElementById("error"); err.textContent = "";
-  let spec; try { spec = JSON.parse(document.getElementById("spec").value); } catch (e) { err.textContent = e; return; }
-  const r = await fetch("/v1/jobs", {method: "POST", headers: {...headers, "Content-Type": "application/json"}, body: JSON.stringify(spec)});
-  if (!r.ok) { const b = await r.json(); err.textContent = [].concat(b.detail).join("\\n"); }
-  refresh();
-};
-refresh(); setInterval(refresh, 1000);
-</script></body></html>"""
 
 
-@router.get("/", response_class=HTMLResponse, include_in_schema=False)
-def dashboard() -> str:
-    return PAGE
+@router.get("/", response_class=HTMLResponse)
+def dashboard(request: Request):
+    return templates.TemplateResponse(request, "index.html",
+                                      {"presets": PRESETS, "presets_json": json.dumps(PRESETS)})
+
+
+@router.get("/static/plotly.min.js")
+def plotly_js():
+    return FileResponse(PLOTLY_JS, media_type="text/javascript")
+
+
+@router.get("/static/{name}")
+def static(name: str):
+    path = HERE / "static" / name
+    if name not in ("dashboard.js", "dashboard.css") or not path.exists():
+        return HTMLResponse("not found", status_code=404)
+    return FileResponse(path, media_type="text/javascript" if name.endswith(".js") else "text/css")

@@ -7,7 +7,7 @@ import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, Header, HTTPException, Query, Request, status
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 from sse_starlette.sse import EventSourceResponse
 
 from schemas.job import TERMINAL, Job, JobList
@@ -84,6 +84,47 @@ def get_result_h5(job_id: str, queue: QueueDep, owner: OwnerDep, settings: Setti
     """The whole study as HDF5."""
     path = _finished(job_id, queue, owner, settings, 1)
     return FileResponse(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
+
+
+@router.get("/{job_id}/spec")
+def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep) -> dict:
+    """The normalised spec the job was submitted with (to re-run it)."""
+    _found(queue.get(job_id, owner))
+    return queue.spec(job_id)
+
+
+@router.get("/{job_id}/specimen.vtu")
+def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
+                     replicate: Annotated[int, Query(ge=0)] = 0):
+    """One specimen of the study as a VTK unstructured grid (ParaView)."""
+    from service.files import specimen_vtk_bytes
+
+    path = _finished(job_id, queue, owner, settings, 1)
+    try:
+        data = specimen_vtk_bytes(path, replicate)
+    except KeyError:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no replicate {replicate}") from None
+    return Response(data, media_type="application/xml",
+                    headers={"Content-Disposition": f'attachment; filename="{job_id}_{replicate}.vtu"'})
+
+
+MAX_VIEW_ELEMENTS = 20_000
+
+
+@router.get("/{job_id}/runs/{index}/elements")
+def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> dict:
+    """Initial positions [m] and final displacements [m] of a run's elements (for the 3D view)."""
+    import h5py
+
+    path = _finished(job_id, queue, owner, settings, 1)
+    with h5py.File(path) as f:
+        if f"runs/{index}" not in f:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, f"no run {index}")
+        final = f[f"runs/{index}/final_position"][:]
+        initial = f[f"runs/{index}/initial_position"][:]
+    if len(final) > MAX_VIEW_ELEMENTS:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}")
+    return {"position": initial.tolist(), "displacement": (final - initial).tolist()}
 
 
 @router.get("/{job_id}/events")
