@@ -235,12 +235,8 @@ class Batch:
         self.bond_elem = arr(pairs.astype(np.int32), wp.vec2i)
         self.bond_world = i32(bond_world)
         self.bond_len0 = arr(cat("len0").astype(S), p.scalar)
-        direction_b = cat("direction").astype(S)
-        reference_b = cat("reference").astype(S)
-        self.bond_dir_i = arr(direction_b, V)
-        self.bond_dir_j = arr(direction_b, V)
-        self.bond_ref_i = arr(reference_b, V)
-        self.bond_ref_j = arr(reference_b, V)
+        self.bond_dir = arr(cat("direction").astype(S), V)
+        self.bond_ref = arr(cat("reference").astype(S), V)
         self.bond_stiff = arr(cat("stiff").astype(S), V)
         self.bond_damp = arr(cat("damp").astype(S), V)
         self.elem_world = i32(elem_world)
@@ -291,8 +287,8 @@ class Batch:
     def _bond_forces(self) -> None:
         bond_forces, _ = beam_kernels(self.p)
         wp.launch(bond_forces, self.n_bond, device=self.device, inputs=[
-            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir_i, self.bond_dir_j,
-            self.bond_ref_i, self.bond_ref_j, self.bond_stiff, self.bond_damp,
+            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir, self.bond_ref,
+            self.bond_stiff, self.bond_damp,
             self.world_active, self.elem_pos, self.elem_quat, self.elem_vel, self.elem_angvel,
         ], outputs=[self.bond_force_j, self.bond_torque_i, self.bond_torque_j])
 
@@ -323,8 +319,8 @@ class Batch:
         _, bond_energy = beam_kernels(self.p)
         _, _, _, elem_sums, _ = step_kernels(self.p)
         wp.launch(bond_energy, self.n_bond, device=self.device, inputs=[
-            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir_i, self.bond_dir_j,
-            self.bond_ref_i, self.bond_ref_j, self.bond_stiff, self.world_active, self.elem_pos, self.elem_quat,
+            self.bond_elem, self.bond_world, self.bond_len0, self.bond_dir, self.bond_ref,
+            self.bond_stiff, self.world_active, self.elem_pos, self.elem_quat,
         ], outputs=[self.world_sums])
         wp.launch(elem_sums, self.n_elem, device=self.device, inputs=[
             self.elem_world, self.elem_radius, self.elem_mass, self.elem_inv_inertia, self.elem_pos0,

@@ -31,9 +31,10 @@ Every bond is stored with ``i < j``; the formulas are also symmetric under the
 swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 
 Bond constants per bond (``Model``):
-  ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir_i/_j (B,) vec3``
-  body-frame chord directions; ``bond_ref_i/_j (B,) vec3`` body-frame torsion
-  references; ``bond_stiff (B,) vec3 = (E S / L0 [N/m], E I / L0 [N m],
+  ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir (B,) vec3`` the
+  chord direction and ``bond_ref (B,) vec3`` the torsion reference, both in the
+  body frames of the two ends (elements are created with identity orientation,
+  so ``a_i = a_j = n0``: one array serves both ends); ``bond_stiff (B,) vec3 = (E S / L0 [N/m], E I / L0 [N m],
   G J / L0 [N m])``; ``bond_damp (B,) vec3 = (c_ax [N s/m], beta_b [s],
   c_tor [N m s])``.
 """
@@ -74,15 +75,15 @@ def beam_funcs(p: Precision):
     @wp.func
     def beam_deformation(
         x_i: vec3, x_j: vec3, q_i: quat, q_j: quat,
-        dir_i: vec3, dir_j: vec3, ref_i: vec3, ref_j: vec3,
+        dir0: vec3, ref0: vec3,
     ):
         """Chord unit vector, length, end rotations and twist of one bond."""
         d = x_j - x_i
         length = wp.length(d)
         n = d / length
-        theta_i = end_rotation(n, wp.quat_rotate(q_i, dir_i))
-        theta_j = end_rotation(n, wp.quat_rotate(q_j, dir_j))
-        phi = twist(n, wp.quat_rotate(q_i, ref_i), wp.quat_rotate(q_j, ref_j))
+        theta_i = end_rotation(n, wp.quat_rotate(q_i, dir0))
+        theta_j = end_rotation(n, wp.quat_rotate(q_j, dir0))
+        phi = twist(n, wp.quat_rotate(q_i, ref0), wp.quat_rotate(q_j, ref0))
         return n, length, theta_i, theta_j, phi
 
     @wp.func
@@ -121,10 +122,8 @@ def beam_kernels(p: Precision):
         bond_elem: wp.array(dtype=wp.vec2i),
         bond_world: wp.array(dtype=wp.int32),
         bond_len0: wp.array(dtype=S),
-        bond_dir_i: wp.array(dtype=vec3),
-        bond_dir_j: wp.array(dtype=vec3),
-        bond_ref_i: wp.array(dtype=vec3),
-        bond_ref_j: wp.array(dtype=vec3),
+        bond_dir: wp.array(dtype=vec3),
+        bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec3),
         bond_damp: wp.array(dtype=vec3),
         # Data in:
@@ -146,7 +145,7 @@ def beam_kernels(p: Precision):
         j = e[1]
         n, length, th_i, th_j, tw = beam_deformation(
             elem_pos_in[i], elem_pos_in[j], elem_quat_in[i], elem_quat_in[j],
-            bond_dir_i[b], bond_dir_j[b], bond_ref_i[b], bond_ref_j[b],
+            bond_dir[b], bond_ref[b],
         )
         len0 = bond_len0[b]
         k = bond_stiff[b]
@@ -176,10 +175,8 @@ def beam_kernels(p: Precision):
         bond_elem: wp.array(dtype=wp.vec2i),
         bond_world: wp.array(dtype=wp.int32),
         bond_len0: wp.array(dtype=S),
-        bond_dir_i: wp.array(dtype=vec3),
-        bond_dir_j: wp.array(dtype=vec3),
-        bond_ref_i: wp.array(dtype=vec3),
-        bond_ref_j: wp.array(dtype=vec3),
+        bond_dir: wp.array(dtype=vec3),
+        bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec3),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -195,7 +192,7 @@ def beam_kernels(p: Precision):
         e = bond_elem[b]
         n, length, th_i, th_j, tw = beam_deformation(
             elem_pos_in[e[0]], elem_pos_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
-            bond_dir_i[b], bond_dir_j[b], bond_ref_i[b], bond_ref_j[b],
+            bond_dir[b], bond_ref[b],
         )
         k = bond_stiff[b]
         u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2])
