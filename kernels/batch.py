@@ -237,7 +237,7 @@ class Batch:
         self.bond_len0 = arr(cat("len0").astype(S), p.scalar)
         self.bond_dir = arr(cat("direction").astype(S), V)
         self.bond_ref = arr(cat("reference").astype(S), V)
-        self.bond_stiff = arr(cat("stiff").astype(S), V)
+        self.bond_stiff = arr(cat("stiff").astype(S), p.vec4)
         self.bond_damp = arr(cat("damp").astype(S), V)
         self.elem_world = i32(elem_world)
         self.elem_radius = arr(rad.astype(S), p.scalar)

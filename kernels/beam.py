@@ -13,6 +13,13 @@ with chord ``d = x_j - x_i``, ``L = |d|``, ``n = d / L``:
   ``T_i += (G J / L0) phi n``, ``T_j -= (G J / L0) phi n``;
 - shear ``F_j += -(6 E I / (L0 L)) n x (theta_i + theta_j)``, ``F_i = -F_j``.
 
+Optional Timoshenko bonds (shear deflection): with the shear parameter
+``Phi = 12 E I / (k G S L0^2)`` (``k`` the shear coefficient) the bending
+terms become ``T_i = -(2 E I / L0) ((2 + Phi/2) theta_i + (1 - Phi/2) theta_j) / (1 + Phi)``
+(and symmetrically for ``j``), the shear ``6 E I / (L0 L (1 + Phi))``: the
+classical Timoshenko beam matrix in the chord frame. ``Phi = 0`` is
+Euler–Bernoulli; a cantilever deflects ``P L^3 / (3 E I) + P L / (k G S)``.
+
 Choice (method.md is silent): the shear lever arm uses the current chord ``L``
 (``6 E I / (L0 L)`` instead of ``6 E I / L0^2``, equal to first order) so that
 ``(x_j - x_i) x F_j = -(T_i + T_j)`` holds exactly and a bonded body conserves
@@ -34,8 +41,8 @@ Bond constants per bond (``Model``):
   ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir (B,) vec3`` the
   chord direction and ``bond_ref (B,) vec3`` the torsion reference, both in the
   body frames of the two ends (elements are created with identity orientation,
-  so ``a_i = a_j = n0``: one array serves both ends); ``bond_stiff (B,) vec3 = (E S / L0 [N/m], E I / L0 [N m],
-  G J / L0 [N m])``; ``bond_damp (B,) vec3 = (c_ax [N s/m], beta_b [s],
+  so ``a_i = a_j = n0``: one array serves both ends); ``bond_stiff (B,) vec4 = (E S / L0 [N/m], E I / L0 [N m],
+  G J / L0 [N m], Phi)``; ``bond_damp (B,) vec3 = (c_ax [N s/m], beta_b [s],
   c_tor [N m s])``.
 """
 
@@ -89,21 +96,28 @@ def beam_funcs(p: Precision):
     @wp.func
     def beam_load(
         n: vec3, length: S, len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S,
-        k_ax: S, k_b: S, k_tor: S,
+        k_ax: S, k_b: S, k_tor: S, phi: S,
     ):
         """Force on ``j`` and torques on ``i`` and ``j`` of the beam matrix applied to
-        generalised deformations (``ext`` axial, ``th_*`` end rotations, ``tw`` twist)."""
-        f_j = -k_ax * ext * n - (S(6.0) * k_b / length) * wp.cross(n, th_i + th_j)
-        t_i = -S(2.0) * k_b * (S(2.0) * th_i + th_j) + (k_tor * tw) * n
-        t_j = -S(2.0) * k_b * (th_i + S(2.0) * th_j) - (k_tor * tw) * n
+        generalised deformations (``ext`` axial, ``th_*`` end rotations, ``tw`` twist);
+        ``phi`` the Timoshenko shear parameter (0: Euler–Bernoulli)."""
+        g = S(1.0) / (S(1.0) + phi)
+        near = (S(2.0) + S(0.5) * phi) * g   # 2 for Euler-Bernoulli
+        far = (S(1.0) - S(0.5) * phi) * g    # 1 for Euler-Bernoulli
+        f_j = -k_ax * ext * n - (S(6.0) * k_b * g / length) * wp.cross(n, th_i + th_j)
+        t_i = -S(2.0) * k_b * (near * th_i + far * th_j) + (k_tor * tw) * n
+        t_j = -S(2.0) * k_b * (far * th_i + near * th_j) - (k_tor * tw) * n
         return f_j, t_i, t_j
 
     @wp.func
-    def beam_energy(len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S, k_ax: S, k_b: S, k_tor: S) -> S:
+    def beam_energy(len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S, k_ax: S, k_b: S, k_tor: S, phi: S) -> S:
         """Elastic energy [J] of one bond."""
+        g = S(1.0) / (S(1.0) + phi)
+        near = (S(2.0) + S(0.5) * phi) * g
+        far = (S(1.0) - S(0.5) * phi) * g
         return (
             S(0.5) * k_ax * ext * ext
-            + S(2.0) * k_b * (wp.dot(th_i, th_i) + wp.dot(th_i, th_j) + wp.dot(th_j, th_j))
+            + k_b * (near * (wp.dot(th_i, th_i) + wp.dot(th_j, th_j)) + S(2.0) * far * wp.dot(th_i, th_j))
             + S(0.5) * k_tor * tw * tw
         )
 
@@ -113,7 +127,7 @@ def beam_funcs(p: Precision):
 @functools.cache
 def beam_kernels(p: Precision):
     """Bond force and bond energy kernels for precision ``p``."""
-    S, vec3, quat = p.scalar, p.vec3, p.quat
+    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
     end_rotation, twist, perp, beam_deformation, beam_load, beam_energy = beam_funcs(p)
 
     @wp.kernel(module="unique")
@@ -124,7 +138,7 @@ def beam_kernels(p: Precision):
         bond_len0: wp.array(dtype=S),
         bond_dir: wp.array(dtype=vec3),
         bond_ref: wp.array(dtype=vec3),
-        bond_stiff: wp.array(dtype=vec3),
+        bond_stiff: wp.array(dtype=vec4),
         bond_damp: wp.array(dtype=vec3),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -149,7 +163,7 @@ def beam_kernels(p: Precision):
         )
         len0 = bond_len0[b]
         k = bond_stiff[b]
-        f_j, t_i, t_j = beam_load(n, length, len0, length - len0, th_i, th_j, tw, k[0], k[1], k[2])
+        f_j, t_i, t_j = beam_load(n, length, len0, length - len0, th_i, th_j, tw, k[0], k[1], k[2], k[3])
 
         # viscous damping on the rates of the same measures (zero for rigid motion)
         c = bond_damp[b]
@@ -160,7 +174,7 @@ def beam_kernels(p: Precision):
         dth_i = perp(n, w_i - chord_rate)
         dth_j = perp(n, w_j - chord_rate)
         dtw = wp.dot(w_j - w_i, n)
-        df_j, dt_i, dt_j = beam_load(n, length, len0, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0))
+        df_j, dt_i, dt_j = beam_load(n, length, len0, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0), k[3])
         f_j = f_j + df_j - (c[0] * wp.dot(dv, n)) * n
         t_i = t_i + dt_i + (c[2] * dtw) * n
         t_j = t_j + dt_j - (c[2] * dtw) * n
@@ -177,7 +191,7 @@ def beam_kernels(p: Precision):
         bond_len0: wp.array(dtype=S),
         bond_dir: wp.array(dtype=vec3),
         bond_ref: wp.array(dtype=vec3),
-        bond_stiff: wp.array(dtype=vec3),
+        bond_stiff: wp.array(dtype=vec4),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         elem_pos_in: wp.array(dtype=vec3),
@@ -195,7 +209,7 @@ def beam_kernels(p: Precision):
             bond_dir[b], bond_ref[b],
         )
         k = bond_stiff[b]
-        u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2])
+        u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2], k[3])
         wp.atomic_add(world_sums_out, w, 1, wp.float64(u))
 
     return bond_forces, bond_energy

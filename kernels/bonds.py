@@ -27,7 +27,8 @@ class BondModel:
     pairs: (B, 2) int with i < j; len0 [m]; direction: (B, 3) unit n0 (body
     frames of both ends); reference: (B, 3) unit torsion reference normal to n0;
     radius: beam radius r_b [m]; young [Pa]; stiff: (E S / L0 [N/m],
-    E I_b / L0 [N m], G J / L0 [N m]); damp: (c_ax [N s/m], beta_b [s], c_tor [N m s]).
+    E I_b / L0 [N m], G J / L0 [N m], Phi), Phi the Timoshenko shear parameter
+    (0 for Euler–Bernoulli); damp: (c_ax [N s/m], beta_b [s], c_tor [N m s]).
     """
 
     pairs: np.ndarray
@@ -62,11 +63,16 @@ def build_bonds(
     radius_ratio: float = 1.0,
     density: float = 1000.0,
     damping: float = 0.2,
+    model: str = "euler_bernoulli",
+    shear_coefficient: float | None = None,
 ) -> BondModel:
     """Beam constants for bonds ``pairs`` between spheres at ``position`` (N, 3) [m].
 
     young: (B,) or scalar bond Young's modulus [Pa]; damping: fraction eta of
-    critical damping of each bond mode (see ``beam.py``).
+    critical damping of each bond mode (see ``beam.py``); model:
+    ``"euler_bernoulli"`` or ``"timoshenko"``, the latter with shear
+    coefficient ``k`` (default ``6 (1 + nu) / (7 + 6 nu)``, a solid circle) and
+    shear parameter ``Phi = 12 E I / (k G S L0^2)``.
     """
     pairs = canonical_pairs(pairs)
     i, j = pairs[:, 0], pairs[:, 1]
@@ -83,6 +89,15 @@ def build_bonds(
     k_ax = young * area / len0
     k_b = young * inertia / len0
     k_tor = shear * 2.0 * inertia / len0
+    if model == "timoshenko":
+        kappa = shear_coefficient if shear_coefficient is not None else 6 * (1 + poisson) / (7 + 6 * poisson)
+        if kappa <= 0:
+            raise ValueError("shear_coefficient must be > 0")
+        phi = 12.0 * young * inertia / (kappa * shear * area * len0**2)
+    elif model == "euler_bernoulli":
+        phi = np.zeros_like(len0)
+    else:
+        raise ValueError(f"model must be 'euler_bernoulli' or 'timoshenko', not {model!r}")
 
     mass, moment = element_mass(radius, density)
     m_red = mass[i] * mass[j] / (mass[i] + mass[j])
@@ -97,7 +112,7 @@ def build_bonds(
         reference=torsion_reference(n0),
         radius=rb,
         young=young,
-        stiff=np.stack([k_ax, k_b, k_tor], axis=1),
+        stiff=np.stack([k_ax, k_b, k_tor, phi], axis=1),
         damp=np.stack([c_ax, beta_b, c_tor], axis=1),
     )
 
@@ -124,7 +139,7 @@ def stable_time_step(
     """
     mass, moment = element_mass(radius, density)
     i, j = bonds.pairs[:, 0], bonds.pairs[:, 1]
-    k_ax, k_b, k_tor = bonds.stiff.T
+    k_ax, k_b, k_tor = bonds.stiff[:, :3].T  # Euler-Bernoulli bounds Timoshenko from above
     l0 = bonds.len0
     k_t = k_ax + 12.0 * k_b / l0**2
     k_c = 6.0 * k_b / l0

@@ -66,6 +66,9 @@ class Bonds(_Strict):
     poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5)] = 0.3
     radius_ratio: Annotated[float, Field(gt=0, le=2)] = 1.0
     law: Law = "on_off"
+    model: Literal["euler_bernoulli", "timoshenko"] = "euler_bernoulli"
+    shear_coefficient: Annotated[float | None, Field(gt=0, description=(
+        "Timoshenko shear coefficient k (default 6 (1 + nu) / (7 + 6 nu), a solid circle)"))] = None
 
 
 class Tests(_Strict):

@@ -94,7 +94,8 @@ def _specimen_record(spec: StudySpec, replicate: int, position, radius, pairs, y
 def _world(spec: StudySpec, position, radius, pairs, young, axis: int, frame) -> World:
     b = spec.bonds
     bonds = build_bonds(position, radius, pairs, young, poisson=b.poisson_ratio, radius_ratio=b.radius_ratio,
-                        density=spec.specimen.density, damping=spec.solver.damping)
+                        density=spec.specimen.density, damping=spec.solver.damping, model=b.model,
+                        shear_coefficient=b.shear_coefficient)
     return World(position, radius, bonds, density=spec.specimen.density, axis=axis,
                  strain=spec.tests.strain, damping=spec.solver.damping, frame=frame)
 

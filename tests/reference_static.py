@@ -30,8 +30,13 @@ def _skew(v):
                      np.stack([-v[:, 1], v[:, 0], z], -1)], 1)
 
 
-def bond_stiffness(n, len0, k_ax, k_b, k_t) -> np.ndarray:
-    """(B, 12, 12) beam stiffness matrices, DOF order (u_i, theta_i, u_j, theta_j)."""
+def bond_stiffness(n, len0, k_ax, k_b, k_t, phi=None) -> np.ndarray:
+    """(B, 12, 12) beam stiffness matrices, DOF order (u_i, theta_i, u_j, theta_j).
+
+    With a Timoshenko shear parameter ``phi`` the bending energy is
+    ``k_b / (1 + phi) ((2 + phi/2)(a.a + b.b) + 2 (1 - phi/2) a.b)``.
+    """
+    phi = np.zeros_like(len0) if phi is None else phi
     B = len(n)
     eye = np.broadcast_to(np.eye(3), (B, 3, 3))
     proj = eye - n[:, :, None] * n[:, None, :]
@@ -43,7 +48,8 @@ def bond_stiffness(n, len0, k_ax, k_b, k_t) -> np.ndarray:
     g_p = np.concatenate([np.zeros((B, 3)), -n, np.zeros((B, 3)), n], 1)[:, None, :]
     t = lambda m: np.transpose(m, (0, 2, 1))  # noqa: E731
     k = (k_ax[:, None, None] * t(g_e) @ g_e
-         + 2 * k_b[:, None, None] * (2 * t(g_a) @ g_a + t(g_a) @ g_b + t(g_b) @ g_a + 2 * t(g_b) @ g_b)
+         + (2 * k_b / (1 + phi))[:, None, None] * ((2 + phi / 2)[:, None, None] * (t(g_a) @ g_a + t(g_b) @ g_b)
+                                                   + (1 - phi / 2)[:, None, None] * (t(g_a) @ g_b + t(g_b) @ g_a))
          + k_t[:, None, None] * t(g_p) @ g_p)
     return k
 
@@ -52,7 +58,7 @@ def static_modulus(world: World, k_contact_factor: float = 1.0, touch_tol: float
     """Small-strain modulus [Pa] of ``world`` under its compression test."""
     b = world.bonds
     n_el = len(world.radius)
-    k = bond_stiffness(b.direction, b.len0, b.stiff[:, 0], b.stiff[:, 1], b.stiff[:, 2])
+    k = bond_stiffness(b.direction, b.len0, b.stiff[:, 0], b.stiff[:, 1], b.stiff[:, 2], b.stiff[:, 3])
     dofs = np.concatenate([6 * b.pairs[:, :1] + np.arange(6), 6 * b.pairs[:, 1:] + np.arange(6)], 1)
     rows = np.repeat(dofs, 12, axis=1)
     cols = np.tile(dofs, (1, 12))

@@ -155,3 +155,34 @@ def test_rigid_motion_gives_no_force_and_rotates_loads(device, rng, deformed):
     np.testing.assert_allclose(t1, t0 @ rot.T, rtol=0, atol=1e-9 * scale_t)
     if not deformed:
         assert np.abs(f1).max() < 1e-9 * scale_f
+
+
+def timoshenko_bond(device, kappa):
+    from kernels.batch import World
+    pos = np.array([[0.0, 0.0, 0.0], L0 * N0]) + 1e-3
+    bonds = build_bonds(pos, np.array([R, R]), np.array([[0, 1]]), E, poisson=NU, model="timoshenko",
+                        shear_coefficient=kappa)
+    return Batch([World(pos, np.array([R, R]), bonds, plates=False)], **f64(device)), pos
+
+
+def test_timoshenko_cantilever_adds_shear_deflection(device):
+    kappa = 6 * (1 + NU) / (7 + 6 * NU)
+    batch, pos = timoshenko_bond(device, kappa)
+    P = 1e-7 * E * I_B / L0**2
+    delta = P * L0**3 / (3 * E * I_B) + P * L0 / (kappa * G * S_B)   # closed form with shear
+    theta = P * L0**2 / (2 * E * I_B)                                  # cross-section rotation
+    f_j, t_j, _, _ = load_on_j(batch, pos, dx=delta * T0, rot_axis=np.cross(N0, T0), angle=theta)
+    np.testing.assert_allclose(f_j, -P * T0, rtol=0, atol=CLOSED_FORM_RTOL * P)
+    assert np.linalg.norm(t_j) < CLOSED_FORM_RTOL * P * L0
+    assert P * L0 / (kappa * G * S_B) > 0.5 * P * L0**3 / (3 * E * I_B)   # the shear term matters here
+
+
+def test_timoshenko_tends_to_euler_bernoulli(device, rng):
+    stiff, _ = timoshenko_bond(device, 1e12)
+    eb, pos = one_bond(device)
+    dx = rng.normal(scale=1e-4 * L0, size=3)
+    axis = rng.normal(size=3)
+    a = load_on_j(stiff, pos, dx=dx, rot_axis=axis, angle=1e-4)
+    b = load_on_j(eb, pos, dx=dx, rot_axis=axis, angle=1e-4)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * np.abs(y).max())
