@@ -94,7 +94,9 @@ class WorldResult:
     history (records, fields HISTORY_FIELDS), final positions (N, 3) [m] and
     rotation_deg, the angle of the elements' mean orientation: a specimen with
     jagged faces can turn bodily between frictionless plates (method.md §4.1),
-    which this makes visible."""
+    which this makes visible; poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3)
+    for load axis a, lateral expansion over axial compression by the same
+    regression over elements that never touched a plate."""
 
     E: float
     force: float
@@ -107,6 +109,7 @@ class WorldResult:
     history: np.ndarray = field(repr=False)
     position: np.ndarray = field(repr=False)
     rotation_deg: float = 0.0
+    poisson: tuple[float, float] = (0.0, 0.0)
 
     @property
     def converged(self) -> bool:
@@ -254,6 +257,7 @@ class Batch:
         self.world_plate_hi0 = arr(self.hi0.astype(S), p.scalar)
         self.world_travel = arr(self.travel.astype(S), p.scalar)
         self.world_dir = arr(direction.astype(S), V)
+        self.world_axis = i32([w.axis for w in self.worlds])
         self.world_center = arr(center.astype(S), V)
         self.world_k_contact = arr(self.k_contact.astype(S), p.scalar)
         self.world_eta = arr(np.array([w.damping for w in self.worlds], dtype=S), p.scalar)
@@ -324,7 +328,7 @@ class Batch:
         ], outputs=[self.world_sums])
         wp.launch(elem_sums, self.n_elem, device=self.device, inputs=[
             self.elem_world, self.elem_radius, self.elem_mass, self.elem_inv_inertia, self.elem_pos0,
-            self.world_center, self.world_dir, self.world_plate_lo, self.world_k_contact,
+            self.world_center, self.world_dir, self.world_axis, self.world_plate_lo, self.world_k_contact,
             self.world_active, self.world_plate_hi, self.elem_pos, self.elem_vel, self.elem_angvel, self.elem_touch,
         ], outputs=[self.world_sums])
 
@@ -417,6 +421,7 @@ class Batch:
                 kinetic_to_elastic=float(res[w, 4]), status=int(status[w]), dt=float(self.dt[w]),
                 area=float(self.area[w]), history=hist[w, : nrec[w]].copy(),
                 position=pos[self.elem_offset[w]: self.elem_offset[w + 1]], rotation_deg=angle,
+                poisson=(float(res[w, 5]), float(res[w, 6])),
             ))
         return out
 

@@ -48,12 +48,13 @@ RUNNING, CONVERGED, BUDGET_EXHAUSTED, DIVERGED = 0, 1, 2, 3
 # columns of world_sums (float64, per world), filled at each check
 SUM_KINETIC, SUM_BOND_ENERGY, SUM_CONTACT_ENERGY = 0, 1, 2
 SUM_N, SUM_X, SUM_U, SUM_XU, SUM_XX = 3, 4, 5, 6, 7
-N_SUMS = 8
+# then, for the two lateral axes (axis + 1) % 3 and (axis + 2) % 3: sum y0, u_y, y0 u_y, y0^2
+N_SUMS = 16
 
 # columns of world_history rows and world_result
 HISTORY_FIELDS = ("step", "plate_displacement", "force", "strain", "kinetic_energy",
                   "elastic_energy", "force_fixed_plate", "force_moving_plate")
-RESULT_FIELDS = ("step", "force", "strain", "E", "kinetic_to_elastic")
+RESULT_FIELDS = ("step", "force", "strain", "E", "kinetic_to_elastic", "poisson_1", "poisson_2")
 
 
 @functools.cache
@@ -216,6 +217,7 @@ def step_kernels(p: Precision):
         elem_pos0: wp.array(dtype=vec3),
         world_center: wp.array(dtype=vec3),
         world_dir: wp.array(dtype=vec3),
+        world_axis: wp.array(dtype=wp.int32),
         world_plate_lo: wp.array(dtype=S),
         world_k_contact: wp.array(dtype=S),
         # Data in:
@@ -254,6 +256,16 @@ def step_kernels(p: Precision):
             wp.atomic_add(world_sums_out, w, 5, u)
             wp.atomic_add(world_sums_out, w, 6, x0 * u)
             wp.atomic_add(world_sums_out, w, 7, x0 * x0)
+            rel0 = elem_pos0[i] - world_center[w]
+            disp = elem_pos_in[i] - elem_pos0[i]
+            for k in range(2):
+                a = (world_axis[w] + 1 + k) % 3
+                y0 = wp.float64(rel0[a])
+                uy = wp.float64(disp[a])
+                wp.atomic_add(world_sums_out, w, 8 + 4 * k, y0)
+                wp.atomic_add(world_sums_out, w, 9 + 4 * k, uy)
+                wp.atomic_add(world_sums_out, w, 10 + 4 * k, y0 * uy)
+                wp.atomic_add(world_sums_out, w, 11 + 4 * k, y0 * y0)
 
     @wp.kernel(module="unique")
     def world_check(
@@ -290,6 +302,22 @@ def step_kernels(p: Precision):
             var = world_sums_out[w, 7] / n - mx * mx
             if var > wp.float64(0.0):
                 strain = -cov / var
+        # lateral strains (expansion positive) -> Poisson ratios nu = eps_lateral / eps_load
+        nu_1 = wp.float64(0.0)
+        nu_2 = wp.float64(0.0)
+        if n > wp.float64(1.0) and strain != wp.float64(0.0):
+            for k in range(2):
+                my = world_sums_out[w, 8 + 4 * k] / n
+                muy = world_sums_out[w, 9 + 4 * k] / n
+                cov_y = world_sums_out[w, 10 + 4 * k] / n - my * muy
+                var_y = world_sums_out[w, 11 + 4 * k] / n - my * my
+                nu = wp.float64(0.0)
+                if var_y > wp.float64(0.0):
+                    nu = cov_y / var_y / strain
+                if k == 0:
+                    nu_1 = nu
+                else:
+                    nu_2 = nu
         f_lo = world_reaction_in[w, 0]
         f_hi = world_reaction_in[w, 1]
         force = wp.float64(0.5) * (f_lo + f_hi)
@@ -324,7 +352,9 @@ def step_kernels(p: Precision):
             world_result_out[w, 2] = strain
             world_result_out[w, 3] = modulus
             world_result_out[w, 4] = ke / eel
-        for c in range(8):
+            world_result_out[w, 5] = nu_1
+            world_result_out[w, 6] = nu_2
+        for c in range(16):
             world_sums_out[w, c] = wp.float64(0.0)
 
     return world_begin, elem_predict, elem_correct, elem_sums, world_check

@@ -213,6 +213,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
             "E": res.E, "force": res.force, "strain": res.strain, "steps": res.steps,
             "kinetic_to_elastic": res.kinetic_to_elastic, "converged": res.converged,
             "status": ["running", "converged", "step budget exhausted", "diverged"][res.status],
+            "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: res.poisson[k] for k in range(2)},
             "dt": res.dt, "rotation_deg": res.rotation_deg, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
         })
     out: dict = {
@@ -227,7 +228,9 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     for axis in spec.tests.in_axis:
         values = [r["E"] for r in records if r["test"] == "in_axis" and r["axis"] == axis]
         e, sd = mean_std(values)
-        out["in_axis"][axis] = {"E": e, "E_std": sd, "E_replicates": values,
+        mine = [r for r in records if r["test"] == "in_axis" and r["axis"] == axis]
+        poisson = {lat: mean_std([r["poisson"][lat] for r in mine])[0] for lat in mine[0]["poisson"]}
+        out["in_axis"][axis] = {"E": e, "E_std": sd, "E_replicates": values, "poisson": poisson,
                                 "converged": all(ok(r) for r in records if r["test"] == "in_axis" and r["axis"] == axis)}
     if set(spec.tests.in_axis) == set(AXES):
         ratios = [anisotropy(*(r["E"] for r in sorted(

@@ -87,5 +87,16 @@ def static_modulus(world: World, k_contact_factor: float = 1.0, touch_tol: float
     x0 = s[inner] - s[inner].mean()
     eps = -np.sum(x0 * (u[inner, ax] - u[inner, ax].mean())) / np.sum(x0**2)
     force = 0.5 * (f_low + f_high)
-    return {"E": force / (area * eps), "force": force, "strain": eps,
+    center = 0.5 * ((world.position - world.radius[:, None]).min(0) + (world.position + world.radius[:, None]).max(0))
+    poisson = {}
+    for lat in [(ax + 1) % 3, (ax + 2) % 3]:
+        y0 = world.position[inner, lat] - center[lat]
+        y0 = y0 - y0.mean()
+        poisson[lat] = np.sum(y0 * (u[inner, lat] - u[inner, lat].mean())) / np.sum(y0**2) / eps
+    return {"E": force / (area * eps), "force": force, "strain": eps, "poisson": poisson,
             "reaction_balance": (f_high - f_low) / force, "touching": int((low | high).sum())}
+
+
+def static_poisson(world: World, **kw) -> dict[int, float]:
+    """Poisson ratios {lateral axis: nu} of the static solution, read as the DEM reads them."""
+    return static_modulus(world, **kw)["poisson"]

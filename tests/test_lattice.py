@@ -60,6 +60,8 @@ def test_in_axis_moduli_and_paper_anisotropy(device):
     np.testing.assert_allclose(e, E_PAPER * np.pi / 4, rtol=MODULUS_RTOL)
     assert e[0] / e[1] == pytest.approx(20.0, rel=MODULUS_RTOL)
     assert e[0] / e[2] == pytest.approx(100.0, rel=MODULUS_RTOL)
+    # no diagonal bonds: the lattice has no Poisson effect
+    assert np.abs([r.poisson for r in res]).max() < 1e-6
 
 
 @pytest.mark.slow

@@ -12,6 +12,7 @@ from tests.helpers import E_PAPER, lattice_world
 from tests.reference_static import static_modulus
 
 REFERENCE_RTOL = 1e-2      # issue: within 1 %
+POISSON_ATOL = 0.02
 R = 2.381e-4
 
 
@@ -42,4 +43,9 @@ def test_packed_dem_matches_static(device, law):
     res = Batch(worlds, SolverOptions(tolerance=1e-5, mass_damping=0.5), device=device).run()
     for w, r in zip(worlds, res):
         assert r.converged
-        assert r.E == pytest.approx(static_modulus(w)["E"], rel=REFERENCE_RTOL)
+        ref = static_modulus(w)
+        assert r.E == pytest.approx(ref["E"], rel=REFERENCE_RTOL)
+        lateral = [(w.axis + 1) % 3, (w.axis + 2) % 3]
+        print(law, w.axis, "nu dem", r.poisson, "static", [ref["poisson"][a] for a in lateral])
+        for k, a in enumerate(lateral):
+            assert r.poisson[k] == pytest.approx(ref["poisson"][a], abs=POISSON_ATOL)
