@@ -65,7 +65,7 @@ def write_study_h5(path, outcome) -> None:
             g.create_dataset("initial_position", data=run.world.position)
             g.create_dataset("final_position", data=res.position)
             for key, value in outcome.result["runs"][k].items():
-                g.attrs[key] = "none" if value is None else value
+                g.attrs[key] = "none" if value is None else json.dumps(value) if isinstance(value, dict) else value
     tmp.replace(final)
 
 
