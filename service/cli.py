@@ -94,18 +94,17 @@ def format_summary(result: dict) -> str:
 
 def cmd_specimen(args) -> int:
     from service.files import write_specimen_h5
-    from service.study import plan_packed, plan_regular
+    from service.study import packed_specimen, plan_regular, resolve_device
 
     spec = _load_spec(args.spec)
     if spec.specimen.arrangement == "packed":
-        spec.specimen.replicates = args.replicate + 1
-        spec.tests.in_axis, spec.tests.off_axis_deg = ["x"], []
-        specimens, runs = plan_packed(spec)
+        if not 0 <= args.replicate < spec.specimen.replicates:
+            raise SpecError([f"--replicate must be in 0..{spec.specimen.replicates - 1}"])
+        specimen = packed_specimen(spec, args.replicate, resolve_device(spec.solver.device))
     else:
-        specimens, runs = plan_regular(spec)
         if args.replicate != 0:
             raise SpecError(["--replicate: a regular specimen has only replicate 0"])
-    specimen = specimens[args.replicate]
+        specimen = plan_regular(spec)[0][0]
     write_specimen_h5(args.out, specimen, spec)
     if args.vtk:
         from service.files import write_specimen_vtk

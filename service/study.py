@@ -115,29 +115,41 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     return specimens, runs
 
 
-def plan_packed(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
-    from kernels.laws import direction_cosines, law_modulus
+def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu") -> SpecimenData:
+    """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg."""
     from kernels.packing import pack_specimen
 
-    sp, b = spec.specimen, spec.bonds
+    sp = spec.specimen
+    pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
+                       sp.coordination, sp.seed + replicate, device=device)
+    rec = _specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
+                           packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
+    rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
+    return rec
+
+
+def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np.ndarray:
+    """Bond moduli [Pa] of the spec's law with the material frame rotated by ``angle_deg`` about Z."""
+    from kernels.laws import direction_cosines, law_modulus
+
+    b = spec.bonds
+    branch = position[pairs[:, 1]] - position[pairs[:, 0]]
     e_b = (b.young_modulus.i, b.young_modulus.j, b.young_modulus.k)
+    return law_modulus(direction_cosines(branch, rotation_z(angle_deg)), e_b, b.law)
+
+
+def plan_packed(spec: StudySpec, device: str = "cpu") -> tuple[list[SpecimenData], list[Run]]:
     specimens, runs = [], []
-    for rep in range(sp.replicates):
-        pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
-                           sp.coordination, sp.seed + rep)
-        branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
-        young0 = law_modulus(direction_cosines(branch, np.eye(3)), e_b, b.law)
-        rec = _specimen_record(spec, rep, pk.position, pk.radius, pk.bond_pairs, young0, np.eye(3))
-        rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
-        specimens.append(rec)
+    for rep in range(spec.specimen.replicates):
+        s = packed_specimen(spec, rep, device)
+        specimens.append(s)
         for a in spec.tests.in_axis:
-            runs.append(Run("in_axis", a, None, rep,
-                            _world(spec, pk.position, pk.radius, pk.bond_pairs, young0, AXES.index(a), np.eye(3))))
+            runs.append(Run("in_axis", a, None, rep, _world(spec, s.position, s.radius, s.bond_pairs,
+                                                            s.bond_young_modulus, AXES.index(a), np.eye(3))))
         for angle in spec.tests.off_axis_deg:
-            frame = rotation_z(angle)
-            young = law_modulus(direction_cosines(branch, frame), e_b, b.law)
+            young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
             runs.append(Run("off_axis", "x", float(angle), rep,
-                            _world(spec, pk.position, pk.radius, pk.bond_pairs, young, 0, frame)))
+                            _world(spec, s.position, s.radius, s.bond_pairs, young, 0, rotation_z(angle))))
     return specimens, runs
 
 
@@ -178,7 +190,7 @@ def run_study(
     if spec.specimen.arrangement == "regular":
         specimens, runs = plan_regular(spec)
     else:
-        specimens, runs = plan_packed(spec)
+        specimens, runs = plan_packed(spec, device)
     report(0.05, f"{len(runs)} runs on {device}")
 
     groups = batches(runs, max_batch_elements)

@@ -133,3 +133,17 @@ def test_vtk_files_read_back(tmp_path):
     along_x = np.abs(mesh.points[lines[:, 1], 0] - mesh.points[lines[:, 0], 0]) > 1e-4
     assert np.all(force[along_x] < 0)          # compressed bonds along the load
     np.testing.assert_allclose(np.unique(mesh.cell_data["young_modulus"][k]), [1e6, 5e6, 1e8])
+
+
+def test_packed_specimen_command(tmp_path):
+    spec = {"specimen": {"size": 0.002, "seed": 4, "replicates": 3}, "bonds": {"law": "spherical"}}
+    out = tmp_path / "p.h5"
+    assert main(["specimen", _write(tmp_path, spec), "--out", str(out), "--replicate", "2"]) == 0
+    from kernels.packing import pack_specimen
+    ref = pack_specimen(0.002, 2.381e-4, 0.05, 0.654, 4.53, seed=6)
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(f["position"][:], ref.position)
+        assert f.attrs["seed"] == 6
+        e = f["bond_young_modulus"][:]
+        assert 1e6 <= e.min() and e.max() <= np.linalg.norm([1e8, 5e6, 1e6])  # eq. 7 peaks at |E_b|
+    assert main(["specimen", _write(tmp_path, spec), "--out", str(out), "--replicate", "3"]) == 2
