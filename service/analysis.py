@@ -43,3 +43,28 @@ def mean_std(values) -> tuple[float, float]:
 def anisotropy(e_i: float, e_j: float, e_k: float) -> dict[str, float]:
     """Degrees of anisotropy ``E_i/E_j``, ``E_i/E_k``, ``E_j/E_k``."""
     return {"Ei_Ej": e_i / e_j, "Ei_Ek": e_i / e_k, "Ej_Ek": e_j / e_k}
+
+
+def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
+    """Least-squares fit of the orthotropic compliance law to an off-axis curve:
+
+        1 / E(a) = cos^4 a / E_i + sin^4 a / E_j + (1 / G_ij - 2 nu_ij / E_i) sin^2 a cos^2 a
+
+    with ``E_i = E(0)``, ``E_j = E(90)`` the measured ends and ``nu_ij`` the
+    measured Poisson ratio; the one unknown coefficient of ``sin^2 cos^2`` is
+    fitted linearly in compliance over the inner angles. Returns G [Pa], nu,
+    E_fit (at every angle) and rmse [Pa] of E_fit against the measurement.
+    """
+    a = np.deg2rad(np.asarray(alpha_deg, float))
+    e = np.asarray(measured, float)
+    e_i, e_j = e[np.argmin(a)], e[np.argmax(a)]
+    c2, s2 = np.cos(a) ** 2, np.sin(a) ** 2
+    base = c2**2 / e_i + s2**2 / e_j
+    mixed = s2 * c2
+    inner = mixed > 1e-12
+    if not inner.any():
+        return {"G": float("nan"), "nu": nu_ij, "E_fit": e.tolist(), "rmse": float("nan")}
+    coef = float(np.sum(mixed[inner] * (1.0 / e[inner] - base[inner])) / np.sum(mixed[inner] ** 2))
+    e_fit = 1.0 / (base + coef * mixed)
+    g = 1.0 / (coef + 2.0 * nu_ij / e_i)
+    return {"G": float(g), "nu": float(nu_ij), "E_fit": e_fit.tolist(), "rmse": float(np.sqrt(np.mean((e_fit - e) ** 2)))}

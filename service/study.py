@@ -23,7 +23,7 @@ from kernels.batch import Batch, SolverOptions, World, WorldResult
 from kernels.bonds import build_bonds
 from kernels.lattice import cubic_lattice, rotated_cut_lattice, rotation_z
 from schemas.spec import SpecError, StudySpec
-from service.analysis import anisotropy, hankinson, mean_std, nrmse, relative_error
+from service.analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
 
 AXES = "xyz"
 
@@ -273,6 +273,9 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
                 per_rep.append(nrmse(angles, e_rep, th_rep))
             if len(per_rep) > 1:
                 off["nrmse_replicates"] = per_rep
+            nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y", 0.0)
+            off["orthotropic_fit"] = orthotropic_fit(angles, e_mean, nu)
+            off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e_mean) - th) ** 2)))
         out["off_axis"] = off
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)

@@ -147,3 +147,14 @@ def test_packed_specimen_command(tmp_path):
         e = f["bond_young_modulus"][:]
         assert 1e6 <= e.min() and e.max() <= np.linalg.norm([1e8, 5e6, 1e6])  # eq. 7 peaks at |E_b|
     assert main(["specimen", _write(tmp_path, spec), "--out", str(out), "--replicate", "3"]) == 2
+
+
+def test_orthotropic_fit_recovers_the_shear_modulus():
+    from service.analysis import orthotropic_fit
+
+    e_i, e_j, g, nu = 80e6, 4e6, 2.5e6, 0.1
+    a = np.deg2rad(np.arange(0, 91, 10))
+    exact = 1 / (np.cos(a) ** 4 / e_i + np.sin(a) ** 4 / e_j + (1 / g - 2 * nu / e_i) * np.sin(a) ** 2 * np.cos(a) ** 2)
+    fit = orthotropic_fit(np.arange(0, 91, 10), exact, nu)
+    assert fit["G"] == pytest.approx(g, rel=1e-10)
+    assert fit["rmse"] < 1e-6 * e_j
