@@ -58,11 +58,12 @@ class SolverOptions:
     safety: float = 0.9
     tolerance: float = 1.0e-4
     check_every: int = 50
-    load_periods: float = 6.0
+    load_periods: float = 3.0
     max_steps: int | None = None
     contact_stiffness: float = 1.0
     mass_damping: float = 0.0
     precision: str = "float64"
+    cuda_graph: bool = True
 
 
 @dataclass
@@ -381,7 +382,7 @@ class Batch:
         progress(fraction) is called once per check; cancelled() returning True
         stops the run with ``InterruptedError``.
         """
-        use_graph = self.device.is_cuda
+        use_graph = self.device.is_cuda and self.options.cuda_graph
         expected = np.minimum(self.n_max, (1.3 * self.n_load + 2 * self.options.check_every)).astype(float)
         while True:
             if use_graph:
