@@ -141,8 +141,14 @@ def _grid(size: float, cell: float, device) -> wp.HashGrid:
 
 
 def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: float = 0.6, stages: int = 40,
-            iterations: int = 10, final_iterations: int = 1000, momentum: float = 0.9) -> np.ndarray:
-    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` in the cube of side ``size``."""
+            iterations: int = 10, final_iterations: int = 1000, momentum: float = 0.9,
+            cancelled=None) -> np.ndarray:
+    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` in the cube of side ``size``.
+
+    cancelled: optional callable polled between growth stages (and every 100
+    final iterations); when it returns True the compaction stops with
+    ``InterruptedError``.
+    """
     relax, _ = _kernels()
     n = len(radius)
     half = size / 2.0
@@ -156,7 +162,9 @@ def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: flo
     for k, s in enumerate(scales):
         r_dev.assign(r_full * np.float32(s))
         r_max = float(r_full.max() * s)
-        for _ in range(final_iterations if k == len(scales) - 1 else iterations):
+        for it in range(final_iterations if k == len(scales) - 1 else iterations):
+            if cancelled is not None and it % 100 == 0 and cancelled():
+                raise InterruptedError("packing cancelled")
             grid.build(a, 2.0 * r_max)
             wp.launch(relax, n, inputs=[grid.id, r_dev, r_max, half, momentum, a], outputs=[b], device=device)
             a, b = b, a
@@ -263,11 +271,11 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
 
 
 def pack_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, coordination: float,
-                  seed: int, device="cpu") -> Packing:
+                  seed: int, device="cpu", cancelled=None) -> Packing:
     """A bonded random packing, reproducible from ``seed`` on a given device (see module docstring)."""
     rng = np.random.default_rng(seed)
     radius = draw_radii(size, r_mean, spread, volume_fraction, rng)
-    position = compact(size, radius, rng, device=device)
+    position = compact(size, radius, rng, device=device, cancelled=cancelled)
     pairs, reattached = bond_closest_gaps(position, radius, coordination, device)
     d = np.linalg.norm(position[pairs[:, 1]] - position[pairs[:, 0]], axis=1)
     over = np.maximum(radius[pairs[:, 0]] + radius[pairs[:, 1]] - d, 0.0) / r_mean

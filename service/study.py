@@ -115,13 +115,13 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     return specimens, runs
 
 
-def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu") -> SpecimenData:
+def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancelled=None) -> SpecimenData:
     """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg."""
     from kernels.packing import pack_specimen
 
     sp = spec.specimen
     pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
-                       sp.coordination, sp.seed + replicate, device=device)
+                       sp.coordination, sp.seed + replicate, device=device, cancelled=cancelled)
     rec = _specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
                            packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
@@ -138,10 +138,13 @@ def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np
     return law_modulus(direction_cosines(branch, rotation_z(angle_deg)), e_b, b.law)
 
 
-def plan_packed(spec: StudySpec, device: str = "cpu") -> tuple[list[SpecimenData], list[Run]]:
+def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=None) -> tuple[list[SpecimenData], list[Run]]:
+    """Packings of every replicate and their runs; progress(fraction) after each packing."""
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
-        s = packed_specimen(spec, rep, device)
+        s = packed_specimen(spec, rep, device, cancelled)
+        if progress is not None:
+            progress((rep + 1) / spec.specimen.replicates)
         specimens.append(s)
         for a in spec.tests.in_axis:
             runs.append(Run("in_axis", a, None, rep, _world(spec, s.position, s.radius, s.bond_pairs,
@@ -190,7 +193,7 @@ def run_study(
     if spec.specimen.arrangement == "regular":
         specimens, runs = plan_regular(spec)
     else:
-        specimens, runs = plan_packed(spec, device)
+        specimens, runs = plan_packed(spec, device, lambda f: report(0.05 * f, "packing"), cancelled)
     report(0.05, f"{len(runs)} runs on {device}")
 
     groups = batches(runs, max_batch_elements)

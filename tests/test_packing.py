@@ -87,3 +87,15 @@ def test_radii_fill_the_requested_fraction(rng):
     assert np.sum(4 / 3 * np.pi * r**3) / 0.01**3 == pytest.approx(0.6, rel=1e-12)
     spread = (r.max() - r.min()) / (r.max() + r.min())
     assert 0.049 < spread <= 0.05 + 1e-12
+
+
+def test_packing_can_be_cancelled():
+    calls = []
+
+    def cancelled():
+        calls.append(1)
+        return len(calls) > 3
+
+    with pytest.raises(InterruptedError):
+        pack_specimen(0.003, R, 0.05, 0.654, 4.53, seed=1, cancelled=cancelled)
+    assert len(calls) == 4
