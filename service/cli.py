@@ -115,6 +115,27 @@ def cmd_specimen(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from service.calibrate import calibrate
+    from service.settings import Settings
+
+    try:
+        data = json.loads(Path(args.target).read_text())
+    except (FileNotFoundError, json.JSONDecodeError) as exc:
+        raise SpecError([f"target file {args.target!r}: {exc}"]) from None
+    if not isinstance(data, dict):
+        raise SpecError(["the target file must be a JSON object"])
+    answer = calibrate(data, device=args.device, max_elements=Settings().max_elements)
+    if args.out:
+        _write_json(args.out, answer)
+    e = answer["bond_young_modulus"]
+    print(f"{'reachable' if answer['reachable'] else 'NOT reachable'}: E_bi = {e['i']:.4g} Pa, "
+          f"E_bj = {e['j']:.4g} Pa, E_bk = {e['k']:.4g} Pa after {len(answer['iterations'])} iteration(s)")
+    if answer["message"]:
+        print(answer["message"])
+    return 0
+
+
 def cmd_bench(args) -> int:
     from service.bench import main as bench_main
 
@@ -140,6 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicate", type=int, default=0)
     p.add_argument("--vtk", help="also write a VTK file")
     p.set_defaults(func=cmd_specimen)
+
+    p = sub.add_parser("calibrate", help="bond moduli that give target in-axis moduli")
+    p.add_argument("target")
+    p.add_argument("--out", help="calibration JSON file")
+    p.add_argument("--device", help="cpu, cuda or cuda:N")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("bench", help="performance benchmark")
     p.add_argument("--device", action="append", help="device(s) to measure (default: cpu, and cuda if present)")

@@ -1,0 +1,124 @@
+"""Calibration: which bond moduli give the in-axis moduli I want? (contract.md, Calibration)
+
+Regular arrangement: eq. (2) in closed form, checked by one run of X, Y, Z.
+Packed arrangement: Newton iterations on the log-moduli, ``x = log E_b``,
+``y = log E_measured`` (mean over replicates). Each iteration runs the current
+point and three points perturbed by ``log(1.25)`` in one batch (worlds of the
+same packings), builds the sensitivity matrix ``J = dy/dx`` by differences and
+steps ``x += J^-1 (y* - y)``, the step limited to a factor 3 per modulus. It
+stops when every modulus is within ``tolerance`` of its target. A target that
+the law cannot reach (packed specimens saturate in anisotropy, the paper's
+finding) ends after ``max_iterations`` or when the bond-moduli ratio passes
+1e5, with the closest point met, the ratio out of reach and a suggestion.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from kernels.batch import Batch
+from kernels.laws import in_axis_bond_moduli
+from schemas.spec import SpecError, StudySpec, parse_spec
+from service.study import AXES, _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
+
+KEYS = ("E_i", "E_j", "E_k")
+STEP = np.log(1.25)
+MAX_RATIO = 1e5
+
+
+def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec, np.ndarray, float]:
+    """The study spec (in-axis X, Y, Z only), the target moduli [Pa] (3,) and the tolerance."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    bonds = data.setdefault("bonds", {})
+    target = bonds.pop("target", None)
+    tolerance = data.pop("tolerance", bonds.pop("tolerance", 0.01))
+    if not isinstance(target, dict) or any(k not in target for k in KEYS):
+        raise SpecError(["bonds.target must give E_i, E_j and E_k [Pa]"])
+    values = np.array([target[k] for k in KEYS], dtype=float)
+    if not np.all(np.isfinite(values)) or np.any(values <= 0):
+        raise SpecError(["bonds.target.E_i, E_j, E_k must be finite and > 0"])
+    if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
+        raise SpecError(["tolerance must be in (0, 1)"])
+    bonds.pop("young_modulus", None)
+    data["tests"] = {**data.get("tests", {}), "in_axis": ["x", "y", "z"], "off_axis_deg": []}
+    return parse_spec(data, max_elements), values, float(tolerance)
+
+
+def _measure(spec: StudySpec, specimens, points: list[np.ndarray], device: str, cancelled) -> np.ndarray:
+    """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all in one batch."""
+    worlds = []
+    for e_b in points:
+        s = spec.model_copy(deep=True)
+        s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k = (float(v) for v in e_b)
+        for sp in specimens:
+            young = packed_bond_moduli(s, sp.position, sp.bond_pairs, 0.0) if spec.specimen.arrangement == "packed" \
+                else np.asarray(e_b)[_lattice_axis(sp)]
+            worlds += [_world(s, sp.position, sp.radius, sp.bond_pairs, young, a, np.eye(3)) for a in range(3)]
+    res = Batch(worlds, solver_options(spec), device=device).run(cancelled=cancelled)
+    e = np.array([r.E for r in res]).reshape(len(points), len(specimens), 3)
+    return e.mean(axis=1)
+
+
+def _lattice_axis(specimen) -> np.ndarray:
+    d = specimen.position[specimen.bond_pairs[:, 1]] - specimen.position[specimen.bond_pairs[:, 0]]
+    return np.argmax(np.abs(d), axis=1)
+
+
+def _entry(e_b, achieved) -> dict:
+    return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, map(float, achieved)))}
+
+
+def calibrate(data: dict, device: str | None = None, progress: Callable[[float, str], None] | None = None,
+              cancelled: Callable[[], bool] | None = None, max_iterations: int = 8,
+              max_elements: int | None = None) -> dict:
+    """The contract's calibration answer for the target file ``data``."""
+    spec, target, tol = parse_target(data, max_elements)
+    device = resolve_device(device or spec.solver.device)
+    report = progress or (lambda f, m: None)
+    if spec.specimen.arrangement == "regular":
+        from service.study import plan_regular
+
+        e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.radius_ratio))
+        specimens = plan_regular(spec)[0]
+        achieved = _measure(spec, specimens, [e_b], device, cancelled)[0]
+        ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
+        report(1.0, "done")
+        return {"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
+                "message": "" if ok else "the regular lattice missed the closed form (eq. 2): check the solver settings"}
+
+    specimens = [packed_specimen(spec, r, device, cancelled) for r in range(spec.specimen.replicates)]
+    x = np.log(target)
+    y_star = np.log(target)
+    iterations, best = [], None
+    for it in range(max_iterations):
+        report(it / max_iterations, f"iteration {it + 1}")
+        points = [np.exp(x)] + [np.exp(x + STEP * np.eye(3)[m]) for m in range(3)]
+        e = _measure(spec, specimens, points, device, cancelled)
+        iterations.append(_entry(points[0], e[0]))
+        err = np.abs(e[0] / target - 1)
+        if best is None or err.max() < best[2].max():
+            best = (points[0], e[0], err)
+        if err.max() <= tol:
+            report(1.0, "done")
+            return {"reachable": True, **_entry(points[0], e[0]), "iterations": iterations, "message": ""}
+        y = np.log(e)
+        jac = (y[1:] - y[0]).T / STEP          # J[a, m] = d log E_a / d log E_bm
+        try:
+            dx = np.linalg.solve(jac, y_star - y[0])
+        except np.linalg.LinAlgError:
+            break
+        x = x + np.clip(dx, -np.log(3.0), np.log(3.0))
+        if np.exp(x.max() - x.min()) > MAX_RATIO:
+            break
+    e_b, achieved, err = best
+    ratios = {"E_i/E_j": (0, 1), "E_i/E_k": (0, 2), "E_j/E_k": (1, 2)}
+    miss = {name: (achieved[a] / achieved[b], target[a] / target[b]) for name, (a, b) in ratios.items()}
+    worst = max(miss, key=lambda k: abs(np.log(miss[k][0] / miss[k][1])))
+    got, want = miss[worst]
+    report(1.0, "done")
+    return {"reachable": False, **_entry(e_b, achieved), "iterations": iterations,
+            "message": (f"{worst} = {want:.3g} is out of reach of the packed arrangement with the {spec.bonds.law} law "
+                        f"(closest reached: {got:.3g}, moduli within {100 * err.max():.1f} %); "
+                        f"try another law, or the regular arrangement, whose anisotropy is the bond moduli's own")}
