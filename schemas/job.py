@@ -13,7 +13,7 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 class Job(BaseModel):
     id: str
     name: str
-    kind: Literal["study"] = "study"
+    kind: Literal["study", "calibration"] = "study"
     status: Status
     progress: float
     message: str = ""

@@ -7,9 +7,9 @@ study. SI units. Unknown fields, NaN and infinities are refused.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
 Axis = Literal["x", "y", "z"]
 Law = Literal["on_off", "hankinson", "linear", "spherical"]
@@ -36,7 +36,7 @@ class Specimen(_Strict):
 
     @model_validator(mode="after")
     def _fits(self) -> "Specimen":
-        if self.arrangement == "regular" and round(self.size / (2 * self.element_radius)) < 3:
+        if self.arrangement == "regular" and self.lattice_n() < 3:
             raise ValueError("specimen.size must hold at least 3 elements per side (size >= 6 element_radius)")
         return self
 
@@ -61,14 +61,17 @@ class YoungModulus(_Strict):
     k: Annotated[float, Field(gt=0, description="E_bk [Pa]")] = 1.0e6
 
 
-class Bonds(_Strict):
-    young_modulus: YoungModulus = YoungModulus()
+class _BondModel(_Strict):
     poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5)] = 0.3
     radius_ratio: Annotated[float, Field(gt=0, le=2)] = 1.0
     law: Law = "on_off"
     model: Literal["euler_bernoulli", "timoshenko"] = "euler_bernoulli"
     shear_coefficient: Annotated[float | None, Field(gt=0, description=(
         "Timoshenko shear coefficient k (default 6 (1 + nu) / (7 + 6 nu), a solid circle)"))] = None
+
+
+class Bonds(_BondModel):
+    young_modulus: YoungModulus = YoungModulus()
 
 
 class Tests(_Strict):
@@ -108,6 +111,7 @@ class Solver(_Strict):
 
 
 class StudySpec(_Strict):
+    kind: Literal["study"] = "study"
     name: Annotated[str, Field(max_length=200)] = "study"
     specimen: Specimen = Specimen()
     bonds: Bonds = Bonds()
@@ -119,6 +123,43 @@ class StudySpec(_Strict):
         if self.specimen.arrangement == "regular":
             self.specimen.replicates = 1
         return self
+
+
+class Target(_Strict):
+    E_i: Annotated[float, Field(gt=0, description="target in-axis modulus along i [Pa]")] = 5.0e7
+    E_j: Annotated[float, Field(gt=0, description="[Pa]")] = 5.0e6
+    E_k: Annotated[float, Field(gt=0, description="[Pa]")] = 1.0e6
+
+
+class CalibrationBonds(_BondModel):
+    target: Target = Target()
+
+
+class CalibrationSpec(_Strict):
+    """A study spec whose bond moduli are the unknowns (contract.md, Calibration)."""
+
+    kind: Literal["calibration"] = "calibration"
+    name: Annotated[str, Field(max_length=200)] = "calibration"
+    specimen: Specimen = Specimen()
+    bonds: CalibrationBonds = CalibrationBonds()
+    tests: Tests = Tests(off_axis_deg=[])
+    solver: Solver = Solver()
+    tolerance: Annotated[float, Field(gt=0, lt=1, description="relative tolerance on every target")] = 0.01
+
+    def study(self, e_b: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> StudySpec:
+        """The in-axis X, Y, Z study of this specimen with bond moduli ``e_b`` [Pa]."""
+        bonds = Bonds(young_modulus=YoungModulus(i=e_b[0], j=e_b[1], k=e_b[2]),
+                      **self.bonds.model_dump(exclude={"target"}))
+        tests = Tests(in_axis=["x", "y", "z"], off_axis_deg=[], strain=self.tests.strain)
+        return StudySpec(name=self.name, specimen=self.specimen, bonds=bonds, tests=tests, solver=self.solver)
+
+
+def _kind(value) -> str:
+    return value.get("kind", "study") if isinstance(value, dict) else getattr(value, "kind", "study")
+
+
+JobSpec = Annotated[Union[Annotated[StudySpec, Tag("study")], Annotated[CalibrationSpec, Tag("calibration")]],
+                    Discriminator(_kind)]
 
 
 class SpecError(ValueError):
@@ -164,6 +205,17 @@ def check_element_limit(spec: StudySpec, max_elements: int) -> None:
     if n > max_elements:
         raise SpecError([f"specimen has about {n} elements, more than the limit of {max_elements} "
                          f"(ORTHODEM_MAX_ELEMENTS); use a larger specimen.element_radius or smaller specimen.size"])
+
+
+def parse_calibration(data: dict, max_elements: int | None = None) -> CalibrationSpec:
+    """Validate a calibration target file into a CalibrationSpec or raise SpecError."""
+    try:
+        spec = CalibrationSpec.model_validate({**data, "kind": "calibration"})
+    except ValidationError as exc:
+        raise SpecError(error_messages(exc)) from None
+    if max_elements is not None:
+        check_element_limit(spec.study(), max_elements)
+    return spec
 
 
 def parse_spec(data: dict, max_elements: int | None = None) -> StudySpec:

@@ -20,8 +20,8 @@ import numpy as np
 
 from kernels.batch import Batch
 from kernels.laws import in_axis_bond_moduli
-from schemas.spec import SpecError, StudySpec, parse_spec
-from service.study import AXES, _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
+from schemas.spec import StudySpec, parse_calibration
+from service.study import _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
 
 KEYS = ("E_i", "E_j", "E_k")
 STEP = np.log(1.25)
@@ -29,21 +29,10 @@ MAX_RATIO = 1e5
 
 
 def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec, np.ndarray, float]:
-    """The study spec (in-axis X, Y, Z only), the target moduli [Pa] (3,) and the tolerance."""
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
-    bonds = data.setdefault("bonds", {})
-    target = bonds.pop("target", None)
-    tolerance = data.pop("tolerance", bonds.pop("tolerance", 0.01))
-    if not isinstance(target, dict) or any(k not in target for k in KEYS):
-        raise SpecError(["bonds.target must give E_i, E_j and E_k [Pa]"])
-    values = np.array([target[k] for k in KEYS], dtype=float)
-    if not np.all(np.isfinite(values)) or np.any(values <= 0):
-        raise SpecError(["bonds.target.E_i, E_j, E_k must be finite and > 0"])
-    if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
-        raise SpecError(["tolerance must be in (0, 1)"])
-    bonds.pop("young_modulus", None)
-    data["tests"] = {**data.get("tests", {}), "in_axis": ["x", "y", "z"], "off_axis_deg": []}
-    return parse_spec(data, max_elements), values, float(tolerance)
+    """The in-axis study of the target's specimen, the target moduli [Pa] (3,) and the tolerance."""
+    cal = parse_calibration(data, max_elements)
+    t = cal.bonds.target
+    return cal.study(), np.array([t.E_i, t.E_j, t.E_k]), cal.tolerance
 
 
 def _measure(spec: StudySpec, specimens, points: list[np.ndarray], device: str, cancelled) -> np.ndarray:

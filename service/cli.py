@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from schemas.spec import SpecError, parse_spec
+from service.files import write_json
 from service.server import add_commands
 
 EXIT_BAD_SPEC = 2
@@ -29,12 +30,6 @@ def _load_spec(path: str, device: str | None = None):
     return parse_spec(data, max_elements=Settings().max_elements)
 
 
-def _write_json(path: str, obj) -> None:
-    tmp = Path(path).with_suffix(Path(path).suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    tmp.replace(path)
-
-
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
@@ -52,7 +47,7 @@ def cmd_run(args) -> int:
     bar.close()
     result = outcome.result
     if args.out:
-        _write_json(args.out, result)
+        write_json(args.out, result)
     if args.h5:
         from service.files import write_study_h5
 
@@ -127,7 +122,7 @@ def cmd_calibrate(args) -> int:
         raise SpecError(["the target file must be a JSON object"])
     answer = calibrate(data, device=args.device, max_elements=Settings().max_elements)
     if args.out:
-        _write_json(args.out, answer)
+        write_json(args.out, answer)
     e = answer["bond_young_modulus"]
     print(f"{'reachable' if answer['reachable'] else 'NOT reachable'}: E_bi = {e['i']:.4g} Pa, "
           f"E_bj = {e['j']:.4g} Pa, E_bk = {e['k']:.4g} Pa after {len(answer['iterations'])} iteration(s)")

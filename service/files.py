@@ -18,6 +18,14 @@ def _atomic(path: str | os.PathLike):
     return path, path.with_name(path.name + ".tmp")
 
 
+def write_json(path, obj) -> None:
+    """Write JSON atomically (temporary file + rename)."""
+    final, tmp = _atomic(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_text(json.dumps(obj, indent=1))
+    tmp.replace(final)
+
+
 def _write_specimen_group(g: h5py.Group, specimen, spec) -> None:
     g.create_dataset("position", data=specimen.position)
     g.create_dataset("radius", data=specimen.radius)
@@ -72,7 +80,7 @@ def write_study_h5(path, outcome) -> None:
 def _vtk_mesh(position, radius, pairs, young, displacement=None, axial_force=None):
     import meshio
 
-    n, b = len(radius), len(pairs)
+    n = len(radius)
     point_data = {"radius": radius}
     if displacement is not None:
         point_data["displacement"] = displacement

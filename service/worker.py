@@ -10,11 +10,9 @@ so there is never a duplicate result.
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import threading
-import time
 import traceback
 import uuid
 from pathlib import Path
@@ -52,14 +50,13 @@ def result_paths(settings: Settings, job_id: str) -> tuple[Path, Path]:
 
 
 def write_result(settings: Settings, job_id: str, outcome) -> None:
-    from service.files import write_study_h5
+    from service.files import write_json, write_study_h5
 
     settings.results_dir.mkdir(parents=True, exist_ok=True)
     json_path, h5_path = result_paths(settings, job_id)
     write_study_h5(h5_path, outcome)
-    tmp = json_path.with_name(json_path.name + ".tmp")
-    tmp.write_text(json.dumps(outcome.result))
-    os.replace(tmp, json_path)
+    write_json(json_path, outcome.result)
+
 
 
 class Worker:
@@ -91,13 +88,22 @@ class Worker:
             state["progress"], state["message"] = fraction, message
 
         try:
-            spec = parse_spec(spec_data, max_elements=self.settings.max_elements)
-            outcome = self.executor.run(spec, progress, stop.is_set)
-            write_result(self.settings, job.id, outcome)
+            if job.kind == "calibration":
+                from service.calibrate import calibrate
+                from service.files import write_json
+
+                answer = calibrate(spec_data, device=self.settings.device, progress=progress, cancelled=stop.is_set,
+                                   max_elements=self.settings.max_elements)
+                write_json(result_paths(self.settings, job.id)[0], answer)
+                note = "reachable" if answer["reachable"] else answer["message"][:200]
+            else:
+                spec = parse_spec(spec_data, max_elements=self.settings.max_elements)
+                outcome = self.executor.run(spec, progress, stop.is_set)
+                write_result(self.settings, job.id, outcome)
+                failed = [r for r in outcome.result["runs"] if not r["converged"]]
+                note = f"{len(failed)} run(s) did not converge" if failed else "done"
             done.set()
             beater.join()
-            failed = [r for r in outcome.result["runs"] if not r["converged"]]
-            note = f"{len(failed)} run(s) did not converge" if failed else "done"
             self.queue.finish(job.id, self.id, job.attempts, "succeeded", message=note)
         except InterruptedError:
             done.set()

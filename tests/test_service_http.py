@@ -221,3 +221,19 @@ def test_bearer_tokens_isolate_owners(tmp_path):
             assert c.post("/v1/jobs", json=small_study(), headers={"Authorization": "Bearer gamma"}).status_code == 401
     finally:
         s.stop()
+
+
+def test_calibration_job(server):
+    body = {"kind": "calibration", "name": "calibrate", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
+            "bonds": {"target": {"E_i": 5e7, "E_j": 5e6, "E_k": 1e6}}, "tolerance": 0.01, "solver": {"device": "cpu"}}
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        bad = c.post("/v1/jobs", json={**body, "bonds": {"target": {"E_i": -1}}})
+        assert bad.status_code == 422 and any("bonds.target.E_i must be > 0" in m for m in bad.json()["detail"])
+        job = c.post("/v1/jobs", json=body).json()
+        assert job["kind"] == "calibration"
+        done = wait_for(c, job["id"], {"succeeded", "failed"})
+        assert done["status"] == "succeeded", done
+        answer = c.get(f"/v1/jobs/{job['id']}/result").json()
+        assert answer["reachable"] is True
+        assert answer["bond_young_modulus"]["i"] == pytest.approx(5e7 * 4 / np.pi)
+        assert answer["achieved"]["E_i"] == pytest.approx(5e7, rel=0.01)

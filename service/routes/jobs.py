@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from sse_starlette.sse import EventSourceResponse
 
 from schemas.job import TERMINAL, Job, JobList
-from schemas.spec import SpecError, StudySpec, check_element_limit
+from schemas.spec import CalibrationSpec, JobSpec, SpecError, check_element_limit
 from service.deps import OwnerDep, QueueDep, SettingsDep
 from service.worker import result_paths
 
@@ -25,6 +25,13 @@ EXAMPLE_SPEC = {
 }
 
 
+EXAMPLE_CALIBRATION = {
+    "kind": "calibration", "name": "regular lattice to 50 / 5 / 1 MPa",
+    "specimen": {"arrangement": "regular", "size": 0.0033334, "element_radius": 0.0002381},
+    "bonds": {"target": {"E_i": 5.0e7, "E_j": 5.0e6, "E_k": 1.0e6}}, "tolerance": 0.01,
+}
+
+
 def _found(job: Job | None) -> Job:
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
@@ -33,17 +40,19 @@ def _found(job: Job | None) -> Job:
 
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=Job)
 def submit(
-    spec: Annotated[StudySpec, Body(openapi_examples={"regular": {"summary": "small regular lattice",
-                                                                  "value": EXAMPLE_SPEC}})],
+    spec: Annotated[JobSpec, Body(openapi_examples={
+        "regular": {"summary": "small regular lattice", "value": EXAMPLE_SPEC},
+        "calibration": {"summary": "calibrate a regular lattice", "value": EXAMPLE_CALIBRATION}})],
     queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ):
-    """Queue a study (202). The same ``Idempotency-Key`` returns the same job."""
+    """Queue a study, or a calibration (``"kind": "calibration"``) (202).
+    The same ``Idempotency-Key`` returns the same job."""
     try:
-        check_element_limit(spec, settings.max_elements)
+        check_element_limit(spec.study() if isinstance(spec, CalibrationSpec) else spec, settings.max_elements)
     except SpecError as exc:
         raise HTTPException(422, exc.messages) from None
-    job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key)
+    job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)
     return JSONResponse(job.model_dump(), status_code=status.HTTP_202_ACCEPTED if created else status.HTTP_200_OK)
 
 
@@ -52,7 +61,7 @@ def list_jobs(queue: QueueDep, owner: OwnerDep,
               status_: Annotated[Literal["queued", "running", "succeeded", "failed", "cancelled"] | None,
                                  Query(alias="status")] = None,
               limit: Annotated[int, Query(ge=1, le=500)] = 50,
-              offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
+              offset: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0) -> JobList:
     """Jobs, newest first."""
     jobs, count = queue.list(owner, status_, limit, offset)
     return JobList(data=jobs, count=count)
