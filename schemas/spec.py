@@ -154,6 +154,9 @@ class CalibrationSpec(_Strict):
         return StudySpec(name=self.name, specimen=self.specimen, bonds=bonds, tests=tests, solver=self.solver)
 
 
+JOB_KINDS = ("study", "calibration")
+
+
 def _kind(value) -> str:
     return value.get("kind", "study") if isinstance(value, dict) else getattr(value, "kind", "study")
 
@@ -185,7 +188,10 @@ def error_messages(exc: ValidationError) -> list[str]:
     """Readable ``field.path rule`` messages of a pydantic validation error."""
     out = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"] if p not in ("body",))
+        parts = [str(p) for p in err["loc"] if p != "body"]
+        if parts and parts[0] in JOB_KINDS:  # the tag of the study/calibration union
+            parts = parts[1:]
+        loc = ".".join(parts)
         template = _RULES.get(err["type"])
         if template is not None:
             ctx = {k: f"{v:g}" if isinstance(v, float) else v for k, v in (err.get("ctx") or {}).items()}

@@ -99,3 +99,16 @@ def test_invalid_form_shows_the_error_next_to_the_field(page):
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard-invalid.png"))
     assert page.console_errors == [] or all("422" in e for e in page.console_errors)
+
+
+def test_calibration_form(page):
+    page.fill("#calibrate-form input[name=size]", str(4 * 2 * R))
+    page.click("#calibrate")
+    row = page.locator("#jobs tbody tr", has_text="calibration regular on_off").first
+    row.locator(".status", has_text="succeeded").wait_for(timeout=120_000)
+    row.locator("button.view").click()
+    verdict = page.locator("#calibration-verdict")
+    verdict.wait_for(timeout=10_000)
+    assert verdict.inner_text().startswith("reachable: E_bi = 63.662 MPa")   # 50 MPa * 4 / pi
+    assert page.locator("#calibration-table tbody tr").count() == 1
+    assert page.console_errors == []

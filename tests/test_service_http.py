@@ -165,6 +165,7 @@ def test_bad_input_is_422_naming_the_field_and_queues_nothing(server, body, fiel
         r = c.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
         assert r.status_code == 422
         assert any(field in m for m in r.json()["detail"])
+        assert not any(m.startswith(("study.", "calibration.")) for m in r.json()["detail"])  # no union tags
         assert c.get("/v1/jobs").json()["count"] == before
 
 

@@ -76,7 +76,7 @@ $("#jobs tbody").addEventListener("click", async (e) => {
   const row = e.target.closest("tr");
   if (!row) return;
   const id = row.dataset.job;
-  if (e.target.classList.contains("view")) showResult(id);
+  if (e.target.classList.contains("view")) (jobs.get(id) || {}).kind === "calibration" ? showCalibration(id) : showResult(id);
   if (e.target.classList.contains("cancel")) { await api(`/v1/jobs/${id}`, {method: "DELETE"}); }
   if (e.target.classList.contains("rerun")) {
     const spec = await (await api(`/v1/jobs/${id}/spec`)).json();
@@ -258,6 +258,49 @@ $("#view3d").addEventListener("click", async () => {
     z: body.position.map((p) => p[2]), marker: {size: 3, color: disp, colorscale: "Viridis", colorbar: {title: {text: "|u| [m]"}}}}],
     {title: {text: `Specimen of run 0 (${body.position.length} elements), coloured by displacement`}, margin: {t: 40, r: 0, b: 0, l: 0}}, PLOT_CONFIG);
 });
+
+// ---------------------------------------------------------------- calibration
+const calForm = $("#calibrate-form");
+calForm.addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const f = calForm.elements;
+  calForm.querySelectorAll(".field-error").forEach((el) => el.remove());
+  const body = {kind: "calibration", name: `calibration ${f.arrangement.value} ${f.law.value}`,
+    specimen: {arrangement: f.arrangement.value, size: Number(f.size.value), replicates: Number(f.replicates.value)},
+    bonds: {law: f.law.value, target: {E_i: Number(f.E_i.value), E_j: Number(f.E_j.value), E_k: Number(f.E_k.value)}},
+    tolerance: Number(f.tolerance.value)};
+  const r = await api("/v1/jobs", {method: "POST", headers: {"Content-Type": "application/json"}, body: JSON.stringify(body)});
+  const out = await r.json();
+  if (!r.ok) {
+    const general = [];
+    for (const msg of [].concat(out.detail)) {
+      const target = [...calForm.querySelectorAll("[data-field]")].find((el) => msg.startsWith(el.dataset.field + " "));
+      if (!target) { general.push(msg); continue; }
+      const note = document.createElement("span");
+      note.className = "error field-error"; note.dataset.errorFor = target.dataset.field; note.textContent = msg;
+      target.closest("label").appendChild(note);
+    }
+    $("#calibrate-error").textContent = general.join("\n");
+    return;
+  }
+  jobs.set(out.id, out); follow(out); renderJobs();
+});
+
+async function showCalibration(id) {
+  const r = await api(`/v1/jobs/${id}/result`);
+  if (!r.ok) return;
+  const a = await r.json();
+  $("#calibration-panel").hidden = false;
+  $("#calibration-panel").dataset.job = id;
+  $("#calibration-name").textContent = (jobs.get(id) || {}).name || id;
+  const e = a.bond_young_modulus;
+  $("#calibration-verdict").textContent = (a.reachable ? "reachable: " : "NOT reachable: ") +
+    `E_bi = ${(e.i / MPA).toPrecision(5)} MPa, E_bj = ${(e.j / MPA).toPrecision(5)} MPa, E_bk = ${(e.k / MPA).toPrecision(5)} MPa` +
+    (a.message ? ". " + a.message : "");
+  $("#calibration-table tbody").innerHTML = a.iterations.map((it, k) => `<tr><td>${k + 1}</td>` +
+    ["i", "j", "k"].map((x) => `<td>${(it.bond_young_modulus[x] / MPA).toPrecision(5)}</td>`).join("") +
+    ["E_i", "E_j", "E_k"].map((x) => `<td>${(it.achieved[x] / MPA).toPrecision(5)}</td>`).join("") + "</tr>").join("");
+}
 
 // -------------------------------------------------------------------- compare
 $("#compare-btn").addEventListener("click", async () => {
