@@ -27,7 +27,6 @@ volume.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -425,11 +424,3 @@ class Batch:
                 poisson=(float(res[w, 5]), float(res[w, 6])),
             ))
         return out
-
-
-def timed_run(batch: Batch, **kwargs) -> tuple[list[WorldResult], float]:
-    """Run ``batch`` and return its results and wall time [s] (device synchronised)."""
-    t0 = time.perf_counter()
-    results = batch.run(**kwargs)
-    wp.synchronize_device(batch.device)
-    return results, time.perf_counter() - t0

@@ -45,10 +45,10 @@ from .precision import Precision
 
 RUNNING, CONVERGED, BUDGET_EXHAUSTED, DIVERGED = 0, 1, 2, 3
 
-# columns of world_sums (float64, per world), filled at each check
-SUM_KINETIC, SUM_BOND_ENERGY, SUM_CONTACT_ENERGY = 0, 1, 2
-SUM_N, SUM_X, SUM_U, SUM_XU, SUM_XX = 3, 4, 5, 6, 7
-# then, for the two lateral axes (axis + 1) % 3 and (axis + 2) % 3: sum y0, u_y, y0 u_y, y0^2
+# columns of world_sums (float64, per world), filled at each check and cleared by
+# world_check: 0 kinetic energy, 1 bond energy, 2 plate contact energy, 3 count of
+# elements that never touched a plate, 4-7 their sums of x0, u, x0 u, x0^2 along the
+# load, then for each lateral axis (axis + 1) % 3 and (axis + 2) % 3: y0, u_y, y0 u_y, y0^2
 N_SUMS = 16
 
 # columns of world_history rows and world_result

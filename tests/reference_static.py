@@ -95,8 +95,3 @@ def static_modulus(world: World, k_contact_factor: float = 1.0, touch_tol: float
         poisson[lat] = np.sum(y0 * (u[inner, lat] - u[inner, lat].mean())) / np.sum(y0**2) / eps
     return {"E": force / (area * eps), "force": force, "strain": eps, "poisson": poisson,
             "reaction_balance": (f_high - f_low) / force, "touching": int((low | high).sum())}
-
-
-def static_poisson(world: World, **kw) -> dict[int, float]:
-    """Poisson ratios {lateral axis: nu} of the static solution, read as the DEM reads them."""
-    return static_modulus(world, **kw)["poisson"]
