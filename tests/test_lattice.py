@@ -95,3 +95,16 @@ def test_plate_contact_is_unilateral(device):
     res = Batch([w], SolverOptions(max_steps=400), device=device).run()[0]
     assert res.force == 0.0
     assert np.all(res.history[:, 2] == 0.0)
+
+
+def test_budget_and_blow_up_end_as_clear_failures(device, rng):
+    from kernels.step import BUDGET_EXHAUSTED, DIVERGED
+
+    short = Batch([lattice_world(4, axis=0)], SolverOptions(max_steps=200), device=device).run()[0]
+    assert short.status == BUDGET_EXHAUSTED and not short.converged and short.steps == 200
+    w = lattice_world(4, axis=0)
+    stable = Batch([w], SolverOptions(), device=device).dt[0]
+    unstable = Batch([w], SolverOptions(max_steps=5000), device=device, dt=100 * stable)
+    unstable.set_state(angular_velocity=rng.normal(scale=1e-3, size=(64, 3)))  # seed the unstable modes
+    blown = unstable.run()[0]
+    assert blown.status == DIVERGED and not blown.converged and blown.steps < 5000
