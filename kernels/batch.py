@@ -189,8 +189,7 @@ class Batch:
 
         pos = np.concatenate([w.position for w in self.worlds])
         rad = np.concatenate([w.radius for w in self.worlds])
-        mass = np.concatenate([element_mass(w.radius, w.density)[0] for w in self.worlds])
-        inertia = np.concatenate([element_mass(w.radius, w.density)[1] for w in self.worlds])
+        mass, inertia = (np.concatenate(m) for m in zip(*(element_mass(w.radius, w.density) for w in self.worlds)))
         pairs = np.concatenate([w.bonds.pairs + o for w, o in zip(self.worlds, self.elem_offset)])
         cat = lambda name: np.concatenate([getattr(w.bonds, name) for w in self.worlds])  # noqa: E731
         elem_world = np.repeat(np.arange(self.n_world), n_elem)

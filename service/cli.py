@@ -14,15 +14,21 @@ from service.server import add_commands
 EXIT_BAD_SPEC = 2
 
 
-def _load_spec(path: str, device: str | None = None):
+def _read_object(path: str, what: str) -> dict:
+    """The JSON object in file ``path`` (SpecError naming the file otherwise)."""
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise SpecError([f"spec file {path!r} not found"]) from None
+        raise SpecError([f"{what} file {path!r} not found"]) from None
     except json.JSONDecodeError as exc:
-        raise SpecError([f"spec file {path!r} is not valid JSON: {exc}"]) from None
+        raise SpecError([f"{what} file {path!r} is not valid JSON: {exc}"]) from None
     if not isinstance(data, dict):
-        raise SpecError(["the spec must be a JSON object"])
+        raise SpecError([f"the {what} must be a JSON object"])
+    return data
+
+
+def _load_spec(path: str, device: str | None = None):
+    data = _read_object(path, "spec")
     if device is not None:
         data.setdefault("solver", {})["device"] = device
     from service.settings import Settings
@@ -114,13 +120,7 @@ def cmd_calibrate(args) -> int:
     from service.calibrate import calibrate
     from service.settings import Settings
 
-    try:
-        data = json.loads(Path(args.target).read_text())
-    except (FileNotFoundError, json.JSONDecodeError) as exc:
-        raise SpecError([f"target file {args.target!r}: {exc}"]) from None
-    if not isinstance(data, dict):
-        raise SpecError(["the target file must be a JSON object"])
-    answer = calibrate(data, device=args.device, max_elements=Settings().max_elements)
+    answer = calibrate(_read_object(args.target, "target"), device=args.device, max_elements=Settings().max_elements)
     if args.out:
         write_json(args.out, answer)
     e = answer["bond_young_modulus"]

@@ -239,19 +239,18 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
         "in_axis": {},
         "runs": records,
     }
-    ok = lambda r: r["converged"]  # noqa: E731
     for axis in spec.tests.in_axis:
-        values = [r["E"] for r in records if r["test"] == "in_axis" and r["axis"] == axis]
-        e, sd = mean_std(values)
         mine = [r for r in records if r["test"] == "in_axis" and r["axis"] == axis]
+        values = [r["E"] for r in mine]
+        e, sd = mean_std(values)
         poisson = {lat: mean_std([r["poisson"][lat] for r in mine])[0] for lat in mine[0]["poisson"]}
         out["in_axis"][axis] = {"E": e, "E_std": sd, "E_replicates": values, "poisson": poisson,
-                                "converged": all(ok(r) for r in records if r["test"] == "in_axis" and r["axis"] == axis)}
+                                "converged": all(r["converged"] for r in mine)}
     if set(spec.tests.in_axis) == set(AXES):
         ratios = [anisotropy(*(r["E"] for r in sorted(
             (r for r in records if r["test"] == "in_axis" and r["replicate"] == rep), key=lambda r: AXES.index(r["axis"]))))
             for rep in range(len(specimens))]
-        out["anisotropy"] = {k: v for k, v in anisotropy(*(out["in_axis"][a]["E"] for a in AXES)).items()}
+        out["anisotropy"] = anisotropy(*(out["in_axis"][a]["E"] for a in AXES))
         if len(ratios) > 1:
             out["anisotropy"]["std"] = {k: mean_std([r[k] for r in ratios])[1] for k in ratios[0]}
     angles = spec.tests.off_axis_deg

@@ -87,6 +87,7 @@ class Worker:
         def progress(fraction: float, message: str) -> None:
             state["progress"], state["message"] = fraction, message
 
+        status, error, message = "failed", None, ""
         try:
             if job.kind == "calibration":
                 from service.calibrate import calibrate
@@ -95,29 +96,24 @@ class Worker:
                 answer = calibrate(spec_data, device=self.settings.device, progress=progress, cancelled=stop.is_set,
                                    max_elements=self.settings.max_elements)
                 write_json(result_paths(self.settings, job.id)[0], answer)
-                note = "reachable" if answer["reachable"] else answer["message"][:200]
+                message = "reachable" if answer["reachable"] else answer["message"][:200]
             else:
                 spec = parse_spec(spec_data, max_elements=self.settings.max_elements)
                 outcome = self.executor.run(spec, progress, stop.is_set)
                 write_result(self.settings, job.id, outcome)
                 failed = [r for r in outcome.result["runs"] if not r["converged"]]
-                note = f"{len(failed)} run(s) did not converge" if failed else "done"
-            done.set()
-            beater.join()
-            self.queue.finish(job.id, self.id, job.attempts, "succeeded", message=note)
+                message = f"{len(failed)} run(s) did not converge" if failed else "done"
+            status = "succeeded"
         except InterruptedError:
-            done.set()
-            beater.join()
-            self.queue.finish(job.id, self.id, job.attempts, "cancelled", message="cancelled while running")
+            status, message = "cancelled", "cancelled while running"
         except SpecError as exc:
-            done.set()
-            beater.join()
-            self.queue.finish(job.id, self.id, job.attempts, "failed", error=str(exc))
+            error = str(exc)
         except Exception as exc:  # a failed study must not kill the worker
+            error, message = f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=3)[-500:]
+        finally:
             done.set()
             beater.join()
-            self.queue.finish(job.id, self.id, job.attempts, "failed",
-                              error=f"{type(exc).__name__}: {exc}", message=traceback.format_exc(limit=3)[-500:])
+        self.queue.finish(job.id, self.id, job.attempts, status, error=error, message=message)
         return True
 
     def serve_forever(self, stop: threading.Event | None = None) -> None:

@@ -137,12 +137,13 @@ function clearErrors() {
   $("#form-error").textContent = "";
 }
 
-function showErrors(messages) {
-  const fields = [...form.querySelectorAll("[data-field]")].filter((el) => el.dataset.field)
+// Put each 422 message next to the field it names (longest field path first); the rest in generalEl.
+function showErrors(messages, target_form = form, generalEl = $("#form-error"), byField = !$("#advanced").open) {
+  const fields = [...target_form.querySelectorAll("[data-field]")].filter((el) => el.dataset.field)
     .sort((a, b) => b.dataset.field.length - a.dataset.field.length);
   const general = [];
   for (const msg of messages) {
-    const target = $("#advanced").open ? null : fields.find((el) => msg.startsWith(el.dataset.field + " ") || msg.startsWith(el.dataset.field + "."));
+    const target = byField ? fields.find((el) => msg.startsWith(el.dataset.field + " ") || msg.startsWith(el.dataset.field + ".")) : null;
     if (!target) { general.push(msg); continue; }
     target.classList.add("invalid");
     const note = document.createElement("span");
@@ -151,7 +152,7 @@ function showErrors(messages) {
     note.textContent = msg;
     (target.closest("label") || target).appendChild(note);
   }
-  $("#form-error").textContent = general.join("\n");
+  generalEl.textContent = general.join("\n");
 }
 
 async function submitSpec(spec) {
@@ -265,24 +266,15 @@ calForm.addEventListener("submit", async (e) => {
   e.preventDefault();
   const f = calForm.elements;
   calForm.querySelectorAll(".field-error").forEach((el) => el.remove());
+  calForm.querySelectorAll(".invalid").forEach((el) => el.classList.remove("invalid"));
+  $("#calibrate-error").textContent = "";
   const body = {kind: "calibration", name: `calibration ${f.arrangement.value} ${f.law.value}`,
     specimen: {arrangement: f.arrangement.value, size: Number(f.size.value), replicates: Number(f.replicates.value)},
     bonds: {law: f.law.value, target: {E_i: Number(f.E_i.value), E_j: Number(f.E_j.value), E_k: Number(f.E_k.value)}},
     tolerance: Number(f.tolerance.value)};
   const r = await api("/v1/jobs", {method: "POST", headers: {"Content-Type": "application/json"}, body: JSON.stringify(body)});
   const out = await r.json();
-  if (!r.ok) {
-    const general = [];
-    for (const msg of [].concat(out.detail)) {
-      const target = [...calForm.querySelectorAll("[data-field]")].find((el) => msg.startsWith(el.dataset.field + " "));
-      if (!target) { general.push(msg); continue; }
-      const note = document.createElement("span");
-      note.className = "error field-error"; note.dataset.errorFor = target.dataset.field; note.textContent = msg;
-      target.closest("label").appendChild(note);
-    }
-    $("#calibrate-error").textContent = general.join("\n");
-    return;
-  }
+  if (!r.ok) { showErrors([].concat(out.detail), calForm, $("#calibrate-error"), true); return; }
   jobs.set(out.id, out); follow(out); renderJobs();
 });
 
