@@ -54,6 +54,79 @@ def torsion_reference(n0: np.ndarray) -> np.ndarray:
     return ref / np.linalg.norm(ref, axis=1, keepdims=True)
 
 
+@dataclass
+class BondGeometry:
+    """What the bond constants of a specimen share whatever the moduli: pairs
+    (B, 2) i < j, len0 [m], direction (B, 3), reference (B, 3), radius r_b [m],
+    area S [m^2], inertia I_b [m^4], reduced mass m_red [kg] and reduced
+    moment of inertia i_red [kg m^2] of each pair."""
+
+    pairs: np.ndarray
+    len0: np.ndarray
+    direction: np.ndarray
+    reference: np.ndarray
+    radius: np.ndarray
+    area: np.ndarray
+    inertia: np.ndarray
+    m_red: np.ndarray
+    i_red: np.ndarray
+
+
+def bond_geometry(position: np.ndarray, radius: np.ndarray, pairs: np.ndarray, radius_ratio: float = 1.0,
+                  density: float = 1000.0) -> BondGeometry:
+    """The geometry of bonds ``pairs`` between spheres at ``position`` (N, 3) [m]."""
+    pairs = canonical_pairs(pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = position[j] - position[i]
+    len0 = np.linalg.norm(d, axis=1)
+    if np.any(len0 <= 0.0):
+        raise ValueError("bonded elements must not coincide")
+    n0 = d / len0[:, None]
+    rb = radius_ratio * 0.5 * (radius[i] + radius[j])
+    mass, moment = element_mass(radius, density)
+    return BondGeometry(pairs, len0, n0, torsion_reference(n0), rb, np.pi * rb**2, np.pi * rb**4 / 4.0,
+                        mass[i] * mass[j] / (mass[i] + mass[j]), moment[i] * moment[j] / (moment[i] + moment[j]))
+
+
+def bonds_from_geometry(
+    g: BondGeometry,
+    young: np.ndarray,
+    poisson: float = 0.3,
+    damping: float = 0.2,
+    model: str = "euler_bernoulli",
+    shear_coefficient: float | None = None,
+) -> BondModel:
+    """Beam constants of bonds of geometry ``g`` with Young's moduli ``young`` (B,) or scalar [Pa]
+    (see ``build_bonds``)."""
+    young = np.broadcast_to(np.asarray(young, dtype=np.float64), g.len0.shape).copy()
+    shear = young / (2.0 * (1.0 + poisson))
+    k_ax = young * g.area / g.len0
+    k_b = young * g.inertia / g.len0
+    k_tor = shear * 2.0 * g.inertia / g.len0
+    if model == "timoshenko":
+        kappa = shear_coefficient if shear_coefficient is not None else 6 * (1 + poisson) / (7 + 6 * poisson)
+        if kappa <= 0:
+            raise ValueError("shear_coefficient must be > 0")
+        phi = 12.0 * young * g.inertia / (kappa * shear * g.area * g.len0**2)
+    elif model == "euler_bernoulli":
+        phi = np.zeros_like(g.len0)
+    else:
+        raise ValueError(f"model must be 'euler_bernoulli' or 'timoshenko', not {model!r}")
+    c_ax = 2.0 * damping * np.sqrt(k_ax * g.m_red)
+    beta_b = 2.0 * damping / np.sqrt(6.0 * k_b / g.i_red)
+    c_tor = 2.0 * damping * np.sqrt(k_tor * g.i_red)
+    return BondModel(
+        pairs=g.pairs,
+        len0=g.len0,
+        direction=g.direction,
+        reference=g.reference,
+        radius=g.radius,
+        young=young,
+        stiff=np.stack([k_ax, k_b, k_tor, phi], axis=1),
+        damp=np.stack([c_ax, beta_b, c_tor], axis=1),
+    )
+
+
 def build_bonds(
     position: np.ndarray,
     radius: np.ndarray,
@@ -74,47 +147,8 @@ def build_bonds(
     coefficient ``k`` (default ``6 (1 + nu) / (7 + 6 nu)``, a solid circle) and
     shear parameter ``Phi = 12 E I / (k G S L0^2)``.
     """
-    pairs = canonical_pairs(pairs)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = position[j] - position[i]
-    len0 = np.linalg.norm(d, axis=1)
-    if np.any(len0 <= 0.0):
-        raise ValueError("bonded elements must not coincide")
-    n0 = d / len0[:, None]
-    young = np.broadcast_to(np.asarray(young, dtype=np.float64), len0.shape).copy()
-    rb = radius_ratio * 0.5 * (radius[i] + radius[j])
-    area = np.pi * rb**2
-    inertia = np.pi * rb**4 / 4.0
-    shear = young / (2.0 * (1.0 + poisson))
-    k_ax = young * area / len0
-    k_b = young * inertia / len0
-    k_tor = shear * 2.0 * inertia / len0
-    if model == "timoshenko":
-        kappa = shear_coefficient if shear_coefficient is not None else 6 * (1 + poisson) / (7 + 6 * poisson)
-        if kappa <= 0:
-            raise ValueError("shear_coefficient must be > 0")
-        phi = 12.0 * young * inertia / (kappa * shear * area * len0**2)
-    elif model == "euler_bernoulli":
-        phi = np.zeros_like(len0)
-    else:
-        raise ValueError(f"model must be 'euler_bernoulli' or 'timoshenko', not {model!r}")
-
-    mass, moment = element_mass(radius, density)
-    m_red = mass[i] * mass[j] / (mass[i] + mass[j])
-    i_red = moment[i] * moment[j] / (moment[i] + moment[j])
-    c_ax = 2.0 * damping * np.sqrt(k_ax * m_red)
-    beta_b = 2.0 * damping / np.sqrt(6.0 * k_b / i_red)
-    c_tor = 2.0 * damping * np.sqrt(k_tor * i_red)
-    return BondModel(
-        pairs=pairs,
-        len0=len0,
-        direction=n0,
-        reference=torsion_reference(n0),
-        radius=rb,
-        young=young,
-        stiff=np.stack([k_ax, k_b, k_tor, phi], axis=1),
-        damp=np.stack([c_ax, beta_b, c_tor], axis=1),
-    )
+    return bonds_from_geometry(bond_geometry(position, radius, pairs, radius_ratio, density), young, poisson,
+                               damping, model, shear_coefficient)
 
 
 def stable_time_step(

@@ -26,11 +26,24 @@ slow modes and the rigid rocking of a specimen on frictionless plates that
 bond damping barely reaches, and vanishes at rest, so the static answer is
 unchanged; the plate reaction is read once the specimen is at rest.
 
+Optional local non-viscous damping (``SolverOptions.local_damping`` = alpha,
+Cundall's "local damping" of PFC, default there 0.7): every force and torque
+component gets ``-alpha |f_k| sign(v_k)``. It removes the same fraction of
+energy per cycle from every mode, the slow ones included, vanishes with the
+out-of-balance force (so the static answer is unchanged) and, being bounded
+by the force itself, never makes a mode creep overdamped; rigid motions,
+which carry no force, are left alone.
+
 Plate contact: unilateral penalty on sphere–plate overlap ``delta`` with
 stiffness ``k_c`` [N/m] per world and viscous normal damping ``2 eta
 sqrt(k_c m)``; the normal force is clamped at zero (no tension, no glue,
-frictionless). An element that ever touches a plate is flagged for good and
-excluded from the strain regression (eqs. 9–10).
+frictionless). The strain regression (eqs. 9–10) is taken, at each check,
+over the elements not in contact with a plate at that instant (method.md:
+"the elements that do not interact with either plate"). Choice: the contact
+of the moment, not "ever touched": an element that brushes a plate during
+the ramp and leaves it again depends on the dynamic path, and in a small
+specimen one such element changed the strain by 2 % between two time steps
+converging to the same state (measured on a 2 mm packing).
 
 World status codes: 0 running, 1 converged, 2 step budget exhausted,
 3 diverged (non-finite energy or force).
@@ -47,7 +60,7 @@ RUNNING, CONVERGED, BUDGET_EXHAUSTED, DIVERGED = 0, 1, 2, 3
 
 # columns of world_sums (float64, per world), filled at each check and cleared by
 # world_check: 0 kinetic energy, 1 bond energy, 2 plate contact energy, 3 count of
-# elements that never touched a plate, 4-7 their sums of x0, u, x0 u, x0^2 along the
+# elements not in contact with a plate, 4-7 their sums of x0, u, x0 u, x0^2 along the
 # load, then for each lateral axis (axis + 1) % 3 and (axis + 2) % 3: y0, u_y, y0 u_y, y0^2
 N_SUMS = 16
 
@@ -144,6 +157,7 @@ def step_kernels(p: Precision):
         world_k_contact: wp.array(dtype=S),
         world_eta: wp.array(dtype=S),
         world_drag: wp.array(dtype=S),
+        local_damping: S,
         kick: S,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -158,7 +172,6 @@ def step_kernels(p: Precision):
         elem_angvel_out: wp.array(dtype=vec3),
         elem_force_out: wp.array(dtype=vec3),
         elem_torque_out: wp.array(dtype=vec3),
-        elem_touch_out: wp.array(dtype=wp.int32),
         world_reaction_out: wp.array2d(dtype=wp.float64),
     ):
         i = wp.tid()
@@ -188,18 +201,23 @@ def step_kernels(p: Precision):
         if over_lo > S(0.0):
             fn = wp.max(kc * over_lo - cc * vn, S(0.0))
             f = f + e * fn
-            elem_touch_out[i] = 1
             wp.atomic_add(world_reaction_out, w, 0, wp.float64(fn))
         over_hi = (s + r) - world_plate_hi_in[w]
         if over_hi > S(0.0):
             fn = wp.max(kc * over_hi + cc * (vn - world_plate_vel_in[w]), S(0.0))
             f = f - e * fn
-            elem_touch_out[i] = 1
             wp.atomic_add(world_reaction_out, w, 1, wp.float64(fn))
 
         # optional mass-proportional (global) damping, rate world_drag [1/s]
-        f = f - elem_vel_out[i] * (world_drag[w] * elem_mass[i])
-        t = t - elem_angvel_out[i] * (world_drag[w] / elem_inv_inertia[i])
+        v = elem_vel_out[i]
+        om = elem_angvel_out[i]
+        f = f - v * (world_drag[w] * elem_mass[i])
+        t = t - om * (world_drag[w] / elem_inv_inertia[i])
+        # optional local non-viscous damping: -alpha |f_k| sign(v_k) per component
+        if local_damping > S(0.0):
+            for k in range(3):
+                f[k] = f[k] - local_damping * wp.abs(f[k]) * wp.sign(v[k])
+                t[k] = t[k] - local_damping * wp.abs(t[k]) * wp.sign(om[k])
 
         elem_force_out[i] = f
         elem_torque_out[i] = t
@@ -226,7 +244,6 @@ def step_kernels(p: Precision):
         elem_pos_in: wp.array(dtype=vec3),
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
-        elem_touch_in: wp.array(dtype=wp.int32),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
@@ -248,7 +265,7 @@ def step_kernels(p: Precision):
         uc = S(0.5) * kc * (over_lo * over_lo + over_hi * over_hi)
         if uc > S(0.0):
             wp.atomic_add(world_sums_out, w, 2, wp.float64(uc))
-        if elem_touch_in[i] == 0:
+        if over_lo <= S(0.0) and over_hi <= S(0.0):  # not in contact with a plate now
             x0 = wp.float64(wp.dot(elem_pos0[i] - world_center[w], e))
             u = wp.float64(wp.dot(elem_pos_in[i] - elem_pos0[i], e))
             wp.atomic_add(world_sums_out, w, 3, wp.float64(1.0))

@@ -108,6 +108,12 @@ class Solver(_Strict):
     mass_damping: Annotated[float, Field(ge=0, le=10, description=(
         "optional mass-proportional damping, as a damping ratio at the estimated first-mode frequency; "
         "0 = the paper's bond damping alone"))] = 0.0
+    time_step: Annotated[Literal["bound", "power"], Field(description=(
+        "'bound': the stable step from a Gershgorin bound (method.md section 3); 'power': the same "
+        "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = "bound"
+    local_damping: Annotated[float, Field(ge=0, lt=1, description=(
+        "alpha of the optional local non-viscous damping -alpha |f| sign(v) (Cundall); 0 = off. "
+        "With time_step 'power' and 0.5: the fast relaxation"))] = 0.0
 
 
 class StudySpec(_Strict):

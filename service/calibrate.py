@@ -21,7 +21,7 @@ import numpy as np
 from kernels.batch import Batch
 from kernels.laws import in_axis_bond_moduli
 from schemas.spec import StudySpec, parse_calibration
-from service.study import _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
+from service.study import _bonds, _geometry, _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
 
 KEYS = ("E_i", "E_j", "E_k")
 STEP = np.log(1.25)
@@ -38,13 +38,15 @@ def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec
 def _measure(spec: StudySpec, specimens, points: list[np.ndarray], device: str, cancelled) -> np.ndarray:
     """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all in one batch."""
     worlds = []
+    geometry = [_geometry(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
     for e_b in points:
         s = spec.model_copy(deep=True)
         s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k = (float(v) for v in e_b)
-        for sp in specimens:
+        for sp, g in zip(specimens, geometry):
             young = packed_bond_moduli(s, sp.position, sp.bond_pairs, 0.0) if spec.specimen.arrangement == "packed" \
                 else np.asarray(e_b)[_lattice_axis(sp)]
-            worlds += [_world(s, sp.position, sp.radius, sp.bond_pairs, young, a, np.eye(3)) for a in range(3)]
+            bonds = _bonds(s, g, young)
+            worlds += [_world(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]
     res = Batch(worlds, solver_options(spec), device=device).run(cancelled=cancelled)
     e = np.array([r.E for r in res]).reshape(len(points), len(specimens), 3)
     return e.mean(axis=1)

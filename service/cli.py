@@ -93,6 +93,67 @@ def format_summary(result: dict) -> str:
     return "\n".join(lines)
 
 
+def cmd_sweep(args) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from service.settings import Settings
+    from service.study import run_studies
+    from service.sweep import paper_sweep, parse_set
+
+    overrides = {k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v}
+    if args.paper == (args.set is not None):
+        raise SpecError(["give either a study set file or --paper"])
+    if args.paper:
+        name, specs = "paper sweep", paper_sweep(args.replicates, args.size, overrides)
+    else:
+        data = json.loads(Path(args.set).read_text()) if Path(args.set).is_file() else None
+        if data is None:
+            raise SpecError([f"set file {args.set!r} not found"])
+        studies = data.get("studies") if isinstance(data, dict) else data
+        for s in studies if isinstance(studies, list) else []:
+            if isinstance(s, dict):
+                s.setdefault("solver", {}).update(overrides)
+        name, specs = parse_set(data, Settings().max_elements)
+    bar = tqdm(total=1000, desc=name[:40], disable=args.quiet, mininterval=0.5,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
+
+    def progress(fraction: float, message: str) -> None:
+        bar.set_postfix_str(message, refresh=False)
+        bar.update(max(0, int(1000 * fraction) - bar.n))
+
+    t0 = time.perf_counter()
+    outcomes = run_studies(specs, progress=progress)
+    wall = time.perf_counter() - t0
+    bar.close()
+    results = [o.result for o in outcomes]
+    runs = sum(len(r["runs"]) for r in results)
+    device = results[0]["timing"]["device"]
+    if args.out:
+        write_json(args.out, {"name": name, "studies": results,
+                              "timing": {"wall_s": wall, "runs": runs, "device": device}})
+    print(format_set_summary(results))
+    print(f"{len(results)} studies, {runs} runs in {wall:.1f} s on {device}")
+    failed = sum(not r["converged"] for res in results for r in res["runs"])
+    if failed:
+        print(f"warning: {failed} run(s) did not converge", file=sys.stderr)
+    return 0
+
+
+def format_set_summary(results: list[dict]) -> str:
+    """One line per study: in-axis moduli, anisotropy, NRMSE."""
+    lines = [f"{'study':34s} {'E_x':>9s} {'E_y':>9s} {'E_z':>9s} [MPa]  {'Ei/Ej':>7s} {'Ei/Ek':>7s}  NRMSE"]
+    for r in results:
+        e = [r["in_axis"].get(a, {}).get("E", float("nan")) / 1e6 for a in "xyz"]
+        an = r.get("anisotropy") or {}
+        nr = (r.get("off_axis") or {}).get("nrmse")
+        lines.append(f"{r['spec']['name'][:34]:34s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}        "
+                     f"{an.get('Ei_Ej', float('nan')):7.3f} {an.get('Ei_Ek', float('nan')):7.3f}  "
+                     + (f"{nr:.4f}" if nr is not None else "-"))
+    return "\n".join(lines)
+
+
 def cmd_specimen(args) -> int:
     from service.files import write_specimen_h5
     from service.study import packed_specimen, plan_regular, resolve_device
@@ -150,6 +211,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser("sweep", help="run a set of studies as one (or the paper's full sweep)")
+    p.add_argument("set", nargs="?", help="study set JSON: {\"studies\": [spec, ...]}")
+    p.add_argument("--paper", action="store_true", help="the paper's full sweep (service/sweep.py)")
+    p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
+    p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
+    p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
+    p.add_argument("--device", help="solver.device of every study")
+    p.add_argument("--out", help="results JSON file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
     p = sub.add_parser("specimen", help="build one specimen and write it as HDF5")
     p.add_argument("spec")
     p.add_argument("--out", required=True)
@@ -169,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=21, help="lattice spheres per side")
     p.add_argument("--steps", type=int, default=200, help="steps per kernel timing")
     p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
+    p.add_argument("--precision", default="float64", choices=["float32", "float64"])
+    p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (time_step power)")
+    p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
+    p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
     p.add_argument("--json", help="write the figures as JSON")
     p.set_defaults(func=cmd_bench)
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -16,7 +16,10 @@ class Settings(BaseSettings):
     specimen accepted; api_tokens: comma-separated bearer tokens (empty: no
     auth, and the server binds to 127.0.0.1); lease_s: a running job's lease,
     renewed by its worker's heartbeat every heartbeat_s; a job whose lease
-    expires goes back to the queue, up to max_attempts runs; executor: "local".
+    expires goes back to the queue, up to max_attempts runs; executor: "local"
+    (runs in the worker process) or "ray" (runs as Ray tasks, service/ray_executor.py)
+    on the cluster at ray_address (empty: a local Ray instance), in batches of at
+    most ray_batch_elements elements; device: the runs' device instead of the spec's.
     """
 
     model_config = SettingsConfigDict(env_prefix="ORTHODEM_")
@@ -28,7 +31,9 @@ class Settings(BaseSettings):
     heartbeat_s: float = 2.0
     max_attempts: int = 3
     poll_s: float = 0.5
-    executor: str = "local"
+    executor: Literal["local", "ray"] = "local"
+    ray_address: str = ""
+    ray_batch_elements: int = 500_000
     host: str = "127.0.0.1"
     port: int = 8000
     workers: int = 1

@@ -2,7 +2,7 @@
 
 Builds the specimens of a study, turns every requested test into a world,
 runs all worlds together in as few batches as the element budget allows
-(``max_batch_elements``), and reduces the per-run moduli to the contract's
+(``LocalRunner``, or the Ray executor's runner), and reduces the per-run moduli to the contract's
 result (method.md §7). Knows nothing of HTTP or the queue.
 
 Runs of a regular study: the ``n^3`` lattice loaded along X, Y, Z (in-axis),
@@ -19,8 +19,8 @@ from typing import Callable
 
 import numpy as np
 
-from kernels.batch import Batch, SolverOptions, World, WorldResult
-from kernels.bonds import build_bonds
+from kernels.batch import Batch, SolverOptions, World, WorldResult, duration_key
+from kernels.bonds import BondGeometry, BondModel, bond_geometry, bonds_from_geometry
 from kernels.lattice import cubic_lattice, rotated_cut_lattice, rotation_z
 from schemas.spec import SpecError, StudySpec
 from service.analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
@@ -91,11 +91,17 @@ def _specimen_record(spec: StudySpec, replicate: int, position, radius, pairs, y
     return SpecimenData(replicate, position, radius, pairs, rb, young, vf, frame)
 
 
-def _world(spec: StudySpec, position, radius, pairs, young, axis: int, frame) -> World:
+def _bonds(spec: StudySpec, geometry: BondGeometry, young) -> BondModel:
     b = spec.bonds
-    bonds = build_bonds(position, radius, pairs, young, poisson=b.poisson_ratio, radius_ratio=b.radius_ratio,
-                        density=spec.specimen.density, damping=spec.solver.damping, model=b.model,
-                        shear_coefficient=b.shear_coefficient)
+    return bonds_from_geometry(geometry, young, poisson=b.poisson_ratio, damping=spec.solver.damping, model=b.model,
+                               shear_coefficient=b.shear_coefficient)
+
+
+def _geometry(spec: StudySpec, position, radius, pairs) -> BondGeometry:
+    return bond_geometry(position, radius, pairs, spec.bonds.radius_ratio, spec.specimen.density)
+
+
+def _world(spec: StudySpec, position, radius, bonds: BondModel, axis: int, frame) -> World:
     return World(position, radius, bonds, density=spec.specimen.density, axis=axis,
                  strain=spec.tests.strain, damping=spec.solver.damping, frame=frame)
 
@@ -105,23 +111,33 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     lat = cubic_lattice(sp.lattice_n(), sp.element_radius)
     young = regular_bond_moduli(spec, lat.bond_axis)
     specimens = [_specimen_record(spec, 0, lat.position, lat.radius, lat.bond_pairs, young, lat.frame)]
-    runs = [Run("in_axis", a, None, 0, _world(spec, lat.position, lat.radius, lat.bond_pairs, young, AXES.index(a), lat.frame))
+    bonds = _bonds(spec, _geometry(spec, lat.position, lat.radius, lat.bond_pairs), young)
+    runs = [Run("in_axis", a, None, 0, _world(spec, lat.position, lat.radius, bonds, AXES.index(a), lat.frame))
             for a in spec.tests.in_axis]
     for angle in spec.tests.off_axis_deg:
         cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut)
-        runs.append(Run("off_axis", "x", float(angle), 0,
-                        _world(spec, cut.position, cut.radius, cut.bond_pairs,
-                               regular_bond_moduli(spec, cut.bond_axis), 0, cut.frame)))
+        cut_bonds = _bonds(spec, _geometry(spec, cut.position, cut.radius, cut.bond_pairs),
+                           regular_bond_moduli(spec, cut.bond_axis))
+        runs.append(Run("off_axis", "x", float(angle), 0, _world(spec, cut.position, cut.radius, cut_bonds, 0, cut.frame)))
     return specimens, runs
 
 
-def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancelled=None) -> SpecimenData:
-    """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg."""
+def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancelled=None,
+                    packings: dict | None = None) -> SpecimenData:
+    """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg.
+
+    packings: optional cache of packings shared by the studies of a set (the
+    packing depends on the geometry and seed only, not on the bonds)."""
     from kernels.packing import pack_specimen
 
     sp = spec.specimen
-    pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
-                       sp.coordination, sp.seed + replicate, device=device, cancelled=cancelled)
+    key = (sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination, sp.seed + replicate)
+    pk = packings.get(key) if packings is not None else None
+    if pk is None:
+        pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
+                           sp.coordination, sp.seed + replicate, device=device, cancelled=cancelled)
+        if packings is not None:
+            packings[key] = pk
     rec = _specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
                            packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
@@ -138,21 +154,30 @@ def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np
     return law_modulus(direction_cosines(branch, rotation_z(angle_deg)), e_b, b.law)
 
 
-def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=None) -> tuple[list[SpecimenData], list[Run]]:
-    """Packings of every replicate and their runs; progress(fraction) after each packing."""
+def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=None,
+                packings: dict | None = None) -> tuple[list[SpecimenData], list[Run]]:
+    """Packings of every replicate and their runs; progress(fraction) after each packing.
+
+    packings: optional cache shared by the studies of a set (packings, and the
+    bond geometry of each, are computed once)."""
+    cache = packings if packings is not None else {}
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
-        s = packed_specimen(spec, rep, device, cancelled)
+        s = packed_specimen(spec, rep, device, cancelled, cache)
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
         specimens.append(s)
+        key = ("geometry", id(s.position), spec.bonds.radius_ratio, spec.specimen.density)
+        if key not in cache:
+            cache[key] = _geometry(spec, s.position, s.radius, s.bond_pairs)
+        geometry = cache[key]
+        bonds = _bonds(spec, geometry, s.bond_young_modulus)
         for a in spec.tests.in_axis:
-            runs.append(Run("in_axis", a, None, rep, _world(spec, s.position, s.radius, s.bond_pairs,
-                                                            s.bond_young_modulus, AXES.index(a), np.eye(3))))
+            runs.append(Run("in_axis", a, None, rep, _world(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))))
         for angle in spec.tests.off_axis_deg:
             young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
             runs.append(Run("off_axis", "x", float(angle), rep,
-                            _world(spec, s.position, s.radius, s.bond_pairs, young, 0, rotation_z(angle))))
+                            _world(spec, s.position, s.radius, _bonds(spec, geometry, young), 0, rotation_z(angle))))
     return specimens, runs
 
 
@@ -160,15 +185,17 @@ def solver_options(spec: StudySpec) -> SolverOptions:
     s = spec.solver
     return SolverOptions(safety=s.safety, tolerance=s.tolerance, check_every=s.check_every,
                          load_periods=s.load_periods, max_steps=s.max_steps, precision=s.precision,
-                         mass_damping=s.mass_damping)
+                         mass_damping=s.mass_damping, time_step=s.time_step,
+                         local_damping=s.local_damping)
 
 
-def batches(runs: list[Run], max_elements: int) -> list[list[int]]:
-    """Split run indices into consecutive batches of at most ``max_elements`` elements."""
+def batches(worlds: list[World], max_elements: int, max_worlds: int | None = None) -> list[list[int]]:
+    """Split world indices into consecutive batches of at most ``max_elements``
+    elements (and ``max_worlds`` worlds); a larger world gets a batch of its own."""
     out, current, count = [], [], 0
-    for k, run in enumerate(runs):
-        n = len(run.world.radius)
-        if current and count + n > max_elements:
+    for k, world in enumerate(worlds):
+        n = len(world.radius)
+        if current and (count + n > max_elements or (max_worlds and len(current) >= max_worlds)):
             out.append(current)
             current, count = [], 0
         current.append(k)
@@ -178,44 +205,111 @@ def batches(runs: list[Run], max_elements: int) -> list[list[int]]:
     return out
 
 
+# device memory of a batch per element, its bonds included (float64: about 220 B of
+# element arrays, 200 B per bond at up to 3 bonds per element, power-iteration
+# vectors and history rows), rounded up
+BATCH_BYTES_PER_ELEMENT = 1500
+
+
+def batch_elements_for(device: str) -> int:
+    """Elements per batch: 2,000,000 on a CPU, what fits in 60 % of the free memory of a GPU."""
+    if not device.startswith("cuda"):
+        return 2_000_000
+    import warp as wp
+
+    return max(100_000, int(0.6 * wp.get_device(device).free_memory / BATCH_BYTES_PER_ELEMENT))
+
+
+class LocalRunner:
+    """Runs worlds in this process on ``device``, batched by ``max_batch_elements``
+    (default ``batch_elements_for(device)``: on a GPU, as many as fit in memory),
+    longest first (``duration_key``) so that finished worlds drop off the launches."""
+
+    def __init__(self, device: str, max_batch_elements: int | None = None):
+        self.device = device
+        self.max_batch_elements = max_batch_elements or batch_elements_for(device)
+
+    def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
+            cancelled: Callable[[], bool] | None) -> list[WorldResult]:
+        # longest first: finished worlds then sit at the end of the arrays, off the launches
+        order = np.argsort([-duration_key(w) for w in worlds], kind="stable")
+        groups = [[int(order[k]) for k in g] for g in batches([worlds[k] for k in order], self.max_batch_elements)]
+        total = sum(len(w.radius) for w in worlds)
+        results: list[WorldResult | None] = [None] * len(worlds)
+        done = 0.0
+        for group in groups:
+            share = sum(len(worlds[k].radius) for k in group) / total
+            batch = Batch([worlds[k] for k in group], options, device=self.device)
+            for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),
+                                              cancelled=cancelled)):
+                results[k] = res
+            done += share
+        return results
+
+
 def run_study(
     spec: StudySpec,
     device: str | None = None,
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
-    max_batch_elements: int = 2_000_000,
+    runner=None,
 ) -> StudyOutcome:
-    """Run every test of ``spec``; progress(fraction, message) is called along the way."""
+    """Run every test of ``spec``; progress(fraction, message) is called along the way.
+
+    device: where specimens are packed and, without ``runner``, where the runs
+    run; runner: an object with ``device`` and ``run(worlds, options,
+    progress, cancelled)`` (default ``LocalRunner(device)``; the Ray executor
+    passes its own).
+    """
+    return run_studies([spec], device, progress, cancelled, runner)[0]
+
+
+def run_studies(
+    specs: list[StudySpec],
+    device: str | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    runner=None,
+) -> list[StudyOutcome]:
+    """Run a set of studies as one: every run of every study is a world of the
+    same batches (studies with equal solver options; others run after), packings
+    are shared between studies of equal specimen geometry. Returns one outcome
+    per spec, each the same as ``run_study`` of that spec alone."""
     t0 = time.perf_counter()
-    device = resolve_device(device or spec.solver.device)
+    device = resolve_device(device or specs[0].solver.device)
+    runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     report(0.0, "building specimens")
-    if spec.specimen.arrangement == "regular":
-        specimens, runs = plan_regular(spec)
-    else:
-        specimens, runs = plan_packed(spec, device, lambda f: report(0.05 * f, "packing"), cancelled)
-    report(0.05, f"{len(runs)} runs on {device}")
-
-    groups = batches(runs, max_batch_elements)
-    total_elems = sum(len(r.world.radius) for r in runs)
-    results: list[WorldResult | None] = [None] * len(runs)
-    done = 0
+    packings: dict = {}
+    plans = []
+    for k, spec in enumerate(specs):
+        if spec.specimen.arrangement == "regular":
+            plans.append(plan_regular(spec))
+        else:
+            plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
+                                     cancelled, packings))
+    n_runs = sum(len(runs) for _, runs in plans)
+    report(0.05, f"{n_runs} runs on {runner.device}")
     t_run = time.perf_counter()
-    for group in groups:
-        share = sum(len(runs[k].world.radius) for k in group) / total_elems
-        batch = Batch([runs[k].world for k in group], solver_options(spec), device=device)
-        base = done
-
-        def on_progress(f: float, base=base, share=share) -> None:
-            report(0.05 + 0.95 * (base + share * f), "running")
-
-        for k, res in zip(group, batch.run(progress=on_progress, cancelled=cancelled)):
-            results[k] = res
-        done += share
+    results: list[list] = [[] for _ in specs]
+    groups: dict[SolverOptions, list[int]] = {}
+    for k, spec in enumerate(specs):
+        groups.setdefault(solver_options(spec), []).append(k)
+    finished = 0
+    for options, members in groups.items():
+        worlds = [run.world for k in members for run in plans[k][1]]
+        share = len(worlds) / n_runs
+        out = runner.run(worlds, options, lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"),
+                         cancelled)
+        for k in members:
+            results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
+        finished += share
     wall_run = time.perf_counter() - t_run
-    result = summarize(spec, specimens, runs, results, device, time.perf_counter() - t0, wall_run)
+    wall = time.perf_counter() - t0
+    outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run), specimens, runs, res)
+                for spec, (specimens, runs), res in zip(specs, plans, results)]
     report(1.0, "done")
-    return StudyOutcome(result, specimens, runs, results)
+    return outcomes
 
 
 def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldResult],

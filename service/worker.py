@@ -2,7 +2,8 @@
 
 The executor is a small interface (``run(spec, progress, cancelled)`` returning
 a ``StudyOutcome``) so that another engine can run a study's runs elsewhere;
-``LocalExecutor`` runs it in the worker process. Results are written
+``LocalExecutor`` runs it in the worker process, ``RayExecutor``
+(``service/ray_executor.py``) as Ray tasks on a cluster. Results are written
 atomically (temporary file + rename) as ``results/<job id>.json`` and
 ``.h5``; a job that runs again after a lost worker overwrites the same files,
 so there is never a duplicate result.
@@ -40,9 +41,11 @@ class LocalExecutor:
 
 
 def make_executor(settings: Settings) -> Executor:
-    if settings.executor == "local":
-        return LocalExecutor(settings.device)
-    raise ValueError(f"ORTHODEM_EXECUTOR={settings.executor!r} is not available (known: local)")
+    if settings.executor == "ray":
+        from service.ray_executor import RayExecutor
+
+        return RayExecutor(settings.ray_address, settings.device, settings.ray_batch_elements)
+    return LocalExecutor(settings.device)
 
 
 def result_paths(settings: Settings, job_id: str) -> tuple[Path, Path]:

@@ -54,15 +54,22 @@ def bond_stiffness(n, len0, k_ax, k_b, k_t, phi=None) -> np.ndarray:
     return k
 
 
-def static_modulus(world: World, k_contact_factor: float = 1.0, touch_tol: float = 1e-3) -> dict:
-    """Small-strain modulus [Pa] of ``world`` under its compression test."""
+def stiffness_matrix(world: World) -> sp.csr_matrix:
+    """Global (6 N, 6 N) bond stiffness, DOF order (u, theta) per element."""
     b = world.bonds
     n_el = len(world.radius)
     k = bond_stiffness(b.direction, b.len0, b.stiff[:, 0], b.stiff[:, 1], b.stiff[:, 2], b.stiff[:, 3])
     dofs = np.concatenate([6 * b.pairs[:, :1] + np.arange(6), 6 * b.pairs[:, 1:] + np.arange(6)], 1)
     rows = np.repeat(dofs, 12, axis=1)
     cols = np.tile(dofs, (1, 12))
-    K = sp.coo_matrix((k.ravel(), (rows.ravel(), cols.ravel())), shape=(6 * n_el, 6 * n_el)).tocsr()
+    return sp.coo_matrix((k.ravel(), (rows.ravel(), cols.ravel())), shape=(6 * n_el, 6 * n_el)).tocsr()
+
+
+def static_modulus(world: World, k_contact_factor: float = 1.0, touch_tol: float = 1e-3) -> dict:
+    """Small-strain modulus [Pa] of ``world`` under its compression test."""
+    b = world.bonds
+    n_el = len(world.radius)
+    K = stiffness_matrix(world)
 
     ax = world.axis
     length, lo, hi, area = cross_section(world.position, world.radius, ax)

@@ -1,0 +1,118 @@
+"""Ray executor (``ORTHODEM_EXECUTOR=ray``): a study's runs as Ray tasks on a cluster.
+
+The worker process plans the study as the local executor does (specimens are
+built, and packed, where the worker runs), then splits the runs into batches
+and submits each batch as one Ray task that steps its worlds together
+(``Batch.run``) on the node that takes it: ``num_gpus=1`` and device
+``cuda`` when the study asks for CUDA (or says ``auto`` and the cluster has
+GPUs), ``num_cpus=1`` and device ``cpu`` otherwise. Worlds do not depend on
+their batch (``kernels/batch.py``), so the result is the local executor's.
+
+Batches: at most ``batch_elements`` elements each, and at least as many
+batches as the cluster has slots for the task kind (CPUs or GPUs), so every
+slot gets work. Progress is the share of elements in finished batches; the
+job's cancel is polled while waiting and cancels every unfinished task.
+
+Connecting: ``address`` (``ORTHODEM_RAY_ADDRESS``, e.g. ``ray://head:10001``
+or ``auto``) is passed to ``ray.init``; empty starts a local Ray instance. If
+Ray is already initialised in the process (tests: ``ray.init(num_cpus=2)``),
+that connection is used. With an address the ``kernels``, ``schemas`` and
+``service`` packages are shipped to the cluster (``runtime_env
+py_modules``); the nodes need orthodem's dependencies installed (the same
+``pip install`` as here).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from kernels.batch import SolverOptions, World, WorldResult
+from service.study import batches, resolve_device, run_study
+
+
+def _run_batch(worlds: list[World], options: SolverOptions, device: str) -> list[WorldResult]:
+    """Body of one Ray task: step ``worlds`` together on ``device`` (as the local executor does)."""
+    from service.study import LocalRunner
+
+    return LocalRunner(device).run(worlds, options, lambda f: None, None)
+
+
+class RayRunner:
+    """Runs worlds as Ray tasks (see the module docstring)."""
+
+    def __init__(self, device: str, batch_elements: int = 500_000, poll_s: float = 0.5):
+        import ray
+
+        self.ray = ray
+        self.device = device
+        self.batch_elements = batch_elements
+        self.poll_s = poll_s
+        gpu = device.startswith("cuda")
+        slots = int(ray.cluster_resources().get("GPU" if gpu else "CPU", 0))
+        if slots < 1:
+            raise RuntimeError(f"the Ray cluster has no {'GPU' if gpu else 'CPU'} for device {device!r}")
+        self.slots = slots
+        self.task = ray.remote(num_gpus=1, num_cpus=1)(_run_batch) if gpu else ray.remote(num_cpus=1)(_run_batch)
+
+    def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
+            cancelled: Callable[[], bool] | None) -> list[WorldResult]:
+        ray = self.ray
+        per_batch = max(1, math.ceil(len(worlds) / self.slots))
+        groups = batches(worlds, self.batch_elements, per_batch)
+        device = "cuda" if self.device.startswith("cuda") else "cpu"  # Ray gives the task its own GPU
+        options_ref = ray.put(options)
+        pending = {self.task.remote([worlds[k] for k in g], options_ref, device): g for g in groups}
+        total = sum(len(w.radius) for w in worlds)
+        results: list[WorldResult | None] = [None] * len(worlds)
+        done = 0
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=self.poll_s)
+                for ref in ready:
+                    group = pending.pop(ref)
+                    for k, res in zip(group, ray.get(ref)):
+                        results[k] = res
+                    done += sum(len(worlds[k].radius) for k in group)
+                    progress(done / total)
+                if cancelled is not None and cancelled():
+                    raise InterruptedError("run cancelled")
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+        return results
+
+
+class RayExecutor:
+    """Executor of the worker (``run(spec, progress, cancelled)``) on a Ray cluster."""
+
+    def __init__(self, address: str | None = None, device: str | None = None, batch_elements: int = 500_000):
+        self.address = address or None
+        self.device = device
+        self.batch_elements = batch_elements
+
+    def _connect(self):
+        import ray
+
+        if not ray.is_initialized():
+            kwargs = {"include_dashboard": False, "ignore_reinit_error": True}
+            if self.address:
+                import kernels
+                import schemas
+                import service
+
+                kwargs.update(address=self.address, runtime_env={"py_modules": [kernels, schemas, service]})
+            ray.init(**kwargs)
+        return ray
+
+    def _device(self, spec, ray) -> str:
+        name = self.device or spec.solver.device
+        if name == "auto":
+            return "cuda" if ray.cluster_resources().get("GPU", 0) > 0 else "cpu"
+        return name
+
+    def run(self, spec, progress, cancelled):
+        ray = self._connect()
+        runner = RayRunner(self._device(spec, ray), self.batch_elements)
+        # specimens are built here: on this machine's GPU if it has one, else its CPU
+        return run_study(spec, device=resolve_device("auto"), progress=progress, cancelled=cancelled, runner=runner)

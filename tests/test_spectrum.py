@@ -1,0 +1,76 @@
+"""The power-iteration time step (``time_step="power"``, kernels/spectrum.py):
+omega_max against the largest eigenvalue of the independently assembled
+stiffness (tests/reference_static.py, scipy eigsh), and the Verlet stability
+limit omega dt = 2 it implies."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from kernels.batch import Batch, SolverOptions, World
+from kernels.bonds import build_bonds, element_mass
+from kernels.packing import pack_specimen
+from tests.helpers import lattice_world
+from tests.reference_static import stiffness_matrix
+
+OMEGA_RTOL = 5e-3   # the Rayleigh quotient after 100 iterations approaches lambda_max from below
+R = 2.381e-4
+
+
+def reference_omega(world: World) -> float:
+    """sqrt(lambda_max(M^-1/2 K M^-1/2)) of the bonds, plus the plate bound k_c / m_min."""
+    mass, inertia = element_mass(world.radius, world.density)
+    scale = 1.0 / np.sqrt(np.stack([mass] * 3 + [inertia] * 3, 1).ravel())
+    a = sp.diags(scale) @ stiffness_matrix(world) @ sp.diags(scale)
+    lam = spla.eigsh(a, k=1, which="LA", return_eigenvectors=False, tol=1e-10)[0]
+    kc = world.bonds.stiff[:, 0].max() if world.plates else 0.0
+    return float(np.sqrt(lam + kc / mass.min()))
+
+
+def packed_world(size=0.002, seed=3, plates=True) -> World:
+    pk = pack_specimen(size, R, 0.05, 0.654, 4.53, seed=seed)
+    young = np.where(np.arange(len(pk.bond_pairs)) % 3 == 0, 1e8, 5e6)  # two bond stiffnesses, mixed
+    bonds = build_bonds(pk.position, pk.radius, pk.bond_pairs, young)
+    return World(pk.position, pk.radius, bonds, axis=1, plates=plates)
+
+
+def test_power_omega_matches_eigsh(device):
+    worlds = [lattice_world(5), lattice_world(4, e_b=[2e7, 3e7, 1e6], axis=2), packed_world()]
+    batch = Batch(worlds, SolverOptions(time_step="power"), device=device)
+    for w, omega in zip(worlds, batch.omega_max):
+        ref = reference_omega(w)
+        assert ref * (1 - OMEGA_RTOL) <= omega <= ref * (1 + 1e-6)
+    # damping ratio of the top mode: eta-like, far below the bound's max(beta) omega / 2
+    assert np.all((batch.zeta_max > 0.05) & (batch.zeta_max < 0.5))
+    bound = Batch(worlds, SolverOptions(), device=device)
+    assert np.all(batch.dt > 10 * bound.dt)
+
+
+def test_power_step_is_the_verlet_stability_limit(device):
+    """Undamped free specimen from random velocities: bounded energy at 0.95 of
+    2 / omega_max, blow-up at 1.05 of it."""
+    w = packed_world(plates=False)
+    w.bonds = build_bonds(w.position, w.radius, w.bonds.pairs, w.bonds.young, damping=0.0)
+    probe = Batch([w], SolverOptions(time_step="power", safety=1.0), device=device)
+    limit = 2.0 / probe.omega_max[0]
+    assert probe.dt[0] == pytest.approx(limit, rel=1e-9)  # zeta = 0 without damping
+    rng = np.random.default_rng(7)
+    n = len(w.radius)
+    v0, w0 = 1e-4 * rng.standard_normal((n, 3)), 1e-1 * rng.standard_normal((n, 3))
+    growth = {}
+    for factor in (0.95, 1.05):
+        b = Batch([w], SolverOptions(), device=device, dt=factor * limit)
+        b.set_state(velocity=v0, angular_velocity=w0)
+        e0 = sum(x[0] for x in b.energies())
+        b.steps(3000)
+        growth[factor] = sum(x[0] for x in b.energies()) / e0
+    assert growth[0.95] < 2.0
+    assert not growth[1.05] < 1e3  # NaN counts as blown up
+
+
+def test_power_step_does_not_depend_on_the_batch(device):
+    a, b = lattice_world(4), packed_world()
+    alone = Batch([b], SolverOptions(time_step="power"), device=device).dt[0]
+    together = Batch([a, b], SolverOptions(time_step="power"), device=device).dt[1]
+    assert together == pytest.approx(alone, rel=1e-9)  # CUDA sums by atomics: round-off only

@@ -1,0 +1,69 @@
+"""Study sets (``orthodem sweep``): a set equals its studies run alone, packings
+are shared, the paper's sweep has the runs the issue lists."""
+
+import json
+
+import pytest
+
+import service.study as study
+from schemas.spec import parse_spec
+from service.cli import main
+from service.study import run_studies, run_study
+from service.sweep import paper_sweep, parse_set
+
+R = 2.381e-4
+REGULAR = {"name": "reg", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
+           "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "strain": 0.01},
+           "solver": {"device": "cpu", "time_step": "power"}}
+PACKED = {"specimen": {"arrangement": "packed", "size": 0.0015, "replicates": 2},
+          "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 90], "strain": 0.01},
+          "solver": {"device": "cpu", "time_step": "power"}}
+
+
+def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
+    specs = [parse_spec(REGULAR), parse_spec(dict(PACKED, name="a", bonds={"law": "hankinson"})),
+             parse_spec(dict(PACKED, name="b", bonds={"law": "linear"}))]
+    calls = []
+    real = study.packed_specimen
+
+    def counting(spec, replicate, device="cpu", cancelled=None, packings=None):
+        calls.append(packings is not None and any(k[-1] == spec.specimen.seed + replicate for k in packings))
+        return real(spec, replicate, device, cancelled, packings)
+
+    monkeypatch.setattr(study, "packed_specimen", counting)
+    together = run_studies(specs)
+    assert calls == [False, False, True, True]  # the second packed study reuses both packings
+    for spec, outcome in zip(specs, together):
+        alone = run_study(spec).result
+        assert [r["E"] for r in outcome.result["runs"]] == pytest.approx([r["E"] for r in alone["runs"]], rel=1e-12)
+        assert [r["steps"] for r in outcome.result["runs"]] == [r["steps"] for r in alone["runs"]]
+
+
+def test_paper_sweep_has_every_run_of_the_issue():
+    specs = paper_sweep()
+    assert len(specs) == 1 + 4 + 4 * 6
+    runs = 0
+    for s in specs:
+        reps = s.specimen.replicates
+        runs += reps * (len(s.tests.in_axis) + len(s.tests.off_axis_deg))
+    # regular 3 + 10; packed 4 laws x 10 x (3 + 10); anisotropy sweep 6 x 4 laws x 10 x 3
+    assert runs == 13 + 520 + 720
+    sweep = [s for s in specs if s.name.startswith("sweep")]
+    assert sorted({s.bonds.young_modulus.i for s in sweep}) == [5e6, 25e6, 50e6, 75e6, 100e6, 125e6]
+    assert {(s.bonds.young_modulus.j, s.bonds.young_modulus.k) for s in sweep} == {(5e6, 1e6)}
+
+
+def test_sweep_cli_writes_results_and_rejects_bad_sets(tmp_path, capsys):
+    good = tmp_path / "set.json"
+    good.write_text(json.dumps({"name": "two", "studies": [REGULAR, dict(REGULAR, name="reg2")]}))
+    out = tmp_path / "out.json"
+    assert main(["sweep", str(good), "--out", str(out), "--quiet"]) == 0
+    data = json.loads(out.read_text())
+    assert [s["spec"]["name"] for s in data["studies"]] == ["reg", "reg2"]
+    assert data["timing"]["runs"] == 4
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"studies": [REGULAR, {"specimen": {"size": -1}}]}))
+    assert main(["sweep", str(bad), "--quiet"]) == 2
+    assert "studies.1.specimen.size" in capsys.readouterr().err
+    with pytest.raises(Exception):
+        parse_set({"studies": []})
