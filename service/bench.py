@@ -12,11 +12,12 @@ lattice, 26,460 bonds each, loaded along X):
   plain device-to-device copy measured here, the bandwidth a kernel can reach
   in practice);
 - ``answer``: wall time [s] of the complete in-axis X compression test of all
-  K worlds (modules already compiled) with the default time step and with
-  ``time_step="power"``, their steps and E over the closed form.
+  K worlds (modules already compiled) with the default solver, with
+  ``time_step="power"`` and with the fast relaxation (``FAST_SOLVER``), their
+  steps and E over the closed form.
 
 ``--sweep`` adds the time-to-answer of the paper's full sweep
-(``service/sweep.py``: about 1,250 runs) with ``time_step="power"``;
+(``service/sweep.py``: about 1,250 runs) with the fast relaxation;
 ``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU.
 
 Timings synchronise the device before and after; the first launch of each
@@ -34,6 +35,7 @@ import warp as wp
 from kernels.batch import Batch, SolverOptions, World
 from kernels.bonds import build_bonds
 from kernels.lattice import cubic_lattice
+from service.sweep import FAST_SOLVER
 
 PAPER_E = np.array([1.0e8, 5.0e6, 1.0e6])
 PAPER_R = 2.381e-4
@@ -127,9 +129,9 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
         "full_step_bandwidth": bytes_step * steps / t_step,
     }
     if answer:
-        for label, ts in (("", "bound"), ("power_", "power")):
+        for label, extra in (("", {}), ("power_", {"time_step": "power"}), ("fast_", FAST_SOLVER)):
             t0 = time.perf_counter()
-            fresh = Batch(paper_worlds(k, n), SolverOptions(precision=precision, time_step=ts), device=device)
+            fresh = Batch(paper_worlds(k, n), SolverOptions(precision=precision, **extra), device=device)
             res = fresh.run()
             wp.synchronize_device(device)
             out[f"answer_{label}s"] = time.perf_counter() - t0
@@ -143,7 +145,7 @@ def measure_sweep(device: str, replicates: int, size: float) -> dict:
     from service.study import run_studies
     from service.sweep import paper_sweep
 
-    specs = paper_sweep(replicates, size, {"device": device, "time_step": "power"})
+    specs = paper_sweep(replicates, size, {"device": device, **FAST_SOLVER})
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
@@ -190,5 +192,6 @@ def format_row(r: dict) -> str:
     if "answer_s" in r:
         s += (f"   answer {r['answer_s']:.2f} s ({r['answer_steps']} steps, E/exact {r['answer_E_over_exact']:.5f})"
               f", power step {r['answer_power_s']:.2f} s ({r['answer_power_steps']} steps, "
-              f"E/exact {r['answer_power_E_over_exact']:.5f})")
+              f"E/exact {r['answer_power_E_over_exact']:.5f}), fast {r['answer_fast_s']:.2f} s "
+              f"({r['answer_fast_steps']} steps, E/exact {r['answer_fast_E_over_exact']:.5f})")
     return s

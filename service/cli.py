@@ -102,7 +102,10 @@ def cmd_sweep(args) -> int:
     from service.study import run_studies
     from service.sweep import paper_sweep, parse_set
 
-    overrides = {k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v}
+    from service.sweep import FAST_SOLVER
+
+    overrides = dict(FAST_SOLVER) if args.fast else {}
+    overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v})
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
     if args.paper:
@@ -217,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
+    p.add_argument("--fast", action="store_true", help="the fast relaxation for every study (time_step power, local_damping 0.5)")
     p.add_argument("--device", help="solver.device of every study")
     p.add_argument("--out", help="results JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -23,6 +23,8 @@ from __future__ import annotations
 from schemas.spec import PAPER_ANGLES, StudySpec, parse_spec
 
 LAWS = ("on_off", "hankinson", "linear", "spherical")
+# the fast relaxation (README, "Faster relaxation"): tight step estimate and local damping
+FAST_SOLVER = {"time_step": "power", "local_damping": 0.5}
 SWEEP_E_BI = (5e6, 25e6, 50e6, 75e6, 100e6, 125e6)
 
 
