@@ -14,14 +14,19 @@ from service.server import add_commands
 EXIT_BAD_SPEC = 2
 
 
-def _read_object(path: str, what: str) -> dict:
-    """The JSON object in file ``path`` (SpecError naming the file otherwise)."""
+def _read_json(path: str, what: str):
+    """The JSON value in file ``path`` (SpecError naming the file otherwise)."""
     try:
-        data = json.loads(Path(path).read_text())
+        return json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise SpecError([f"{what} file {path!r} not found"]) from None
     except json.JSONDecodeError as exc:
         raise SpecError([f"{what} file {path!r} is not valid JSON: {exc}"]) from None
+
+
+def _read_object(path: str, what: str) -> dict:
+    """The JSON object in file ``path`` (SpecError naming the file otherwise)."""
+    data = _read_json(path, what)
     if not isinstance(data, dict):
         raise SpecError([f"the {what} must be a JSON object"])
     return data
@@ -36,19 +41,25 @@ def _load_spec(path: str, device: str | None = None):
     return parse_spec(data, max_elements=Settings().max_elements)
 
 
-def cmd_run(args) -> int:
+def _progress_bar(name: str, quiet: bool):
+    """A tqdm bar and the ``progress(fraction, message)`` callback that drives it."""
     from tqdm import tqdm
 
-    from service.study import run_study
-
-    spec = _load_spec(args.spec, args.device)
-    bar = tqdm(total=1000, desc=spec.name[:40], disable=args.quiet, mininterval=0.5,
+    bar = tqdm(total=1000, desc=name[:40], disable=quiet, mininterval=0.5,
                bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
 
     def progress(fraction: float, message: str) -> None:
         bar.set_postfix_str(message, refresh=False)
         bar.update(max(0, int(1000 * fraction) - bar.n))
 
+    return bar, progress
+
+
+def cmd_run(args) -> int:
+    from service.study import run_study
+
+    spec = _load_spec(args.spec, args.device)
+    bar, progress = _progress_bar(spec.name, args.quiet)
     outcome = run_study(spec, progress=progress)
     bar.close()
     result = outcome.result
@@ -96,13 +107,9 @@ def format_summary(result: dict) -> str:
 def cmd_sweep(args) -> int:
     import time
 
-    from tqdm import tqdm
-
     from service.settings import Settings
     from service.study import run_studies
-    from service.sweep import paper_sweep, parse_set
-
-    from service.sweep import FAST_SOLVER
+    from service.sweep import FAST_SOLVER, paper_sweep, parse_set
 
     overrides = dict(FAST_SOLVER) if args.fast else {}
     overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v})
@@ -111,21 +118,13 @@ def cmd_sweep(args) -> int:
     if args.paper:
         name, specs = "paper sweep", paper_sweep(args.replicates, args.size, overrides)
     else:
-        data = json.loads(Path(args.set).read_text()) if Path(args.set).is_file() else None
-        if data is None:
-            raise SpecError([f"set file {args.set!r} not found"])
+        data = _read_json(args.set, "set")
         studies = data.get("studies") if isinstance(data, dict) else data
         for s in studies if isinstance(studies, list) else []:
             if isinstance(s, dict):
                 s.setdefault("solver", {}).update(overrides)
         name, specs = parse_set(data, Settings().max_elements)
-    bar = tqdm(total=1000, desc=name[:40], disable=args.quiet, mininterval=0.5,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
-
-    def progress(fraction: float, message: str) -> None:
-        bar.set_postfix_str(message, refresh=False)
-        bar.update(max(0, int(1000 * fraction) - bar.n))
-
+    bar, progress = _progress_bar(name, args.quiet)
     t0 = time.perf_counter()
     outcomes = run_studies(specs, progress=progress)
     wall = time.perf_counter() - t0
