@@ -4,7 +4,8 @@ A set file is ``{"name": ..., "studies": [spec, ...]}`` (or a bare list of
 specs); every spec is a study spec of contract.md. ``run_studies`` runs all
 their runs as worlds of the same batches and shares packings between studies
 of equal specimen geometry, so a set costs far less than its studies one by
-one; each study's result is the one it gets alone.
+one; each study's result is the one it gets alone, except ``timing``, which
+is the whole set's (wall time, and bond-steps over the set's stepping time).
 
 ``paper_sweep`` is the whole paper as one set (issue 6):
 
