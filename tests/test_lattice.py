@@ -5,6 +5,7 @@ import pytest
 
 from kernels.lattice import cubic_lattice, rotated_cut_lattice
 from kernels.laws import in_axis_bond_moduli
+from kernels.batch import duration_key
 from tests.helpers import E_PAPER, R, Batch, SolverOptions, lattice_world
 
 MODULUS_RTOL = 5e-3        # issue: E_x = E_bi pi / 4 within 0.5 %
@@ -108,3 +109,21 @@ def test_budget_and_blow_up_end_as_clear_failures(device, rng):
     unstable.set_state(angular_velocity=rng.normal(scale=1e-3, size=(64, 3)))  # seed the unstable modes
     blown = unstable.run()[0]
     assert blown.status == DIVERGED and not blown.converged and blown.steps < 5000
+
+
+def test_finished_tail_drops_off_the_launches(device):
+    """Longest first (duration_key), the launches shrink to the running prefix
+    once the finished worlds at the end hold a quarter of the elements; every
+    world still gives its answer alone."""
+    worlds = [lattice_world(4, axis=2), lattice_world(4, axis=1)] + [lattice_world(4, axis=0) for _ in range(4)]
+    keys = [duration_key(w) for w in worlds]
+    assert keys[0] > keys[1] > keys[2] == keys[-1]  # Z (softest) > Y > X
+    batch = Batch(worlds, SolverOptions(), device=device)
+    sizes = []
+    together = batch.run(progress=lambda f: sizes.append(batch._live[1]))
+    assert min(sizes) == 64 < max(sizes) == 6 * 64  # only the Z world left at the end
+    assert together[0].steps > together[1].steps > together[2].steps
+    for w, t in zip(worlds[:3], together):
+        alone = Batch([w], SolverOptions(), device=device).run()[0]
+        assert alone.steps == t.steps
+        assert t.E == pytest.approx(alone.E, rel=BATCH_RTOL)
