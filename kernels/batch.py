@@ -169,6 +169,13 @@ def first_period(world: World, area: float, length: float) -> float:
     return 2.0 * length / math.sqrt(e_est / rho)
 
 
+def identity_quaternions(n: int, dtype) -> np.ndarray:
+    """(n, 4) quaternions (x, y, z, w) of the rest orientation."""
+    quat = np.zeros((n, 4), dtype=dtype)
+    quat[:, 3] = 1.0
+    return quat
+
+
 def duration_key(world: World) -> float:
     """A cheap proxy of a world's step count, to order a batch longest first:
     first-mode period times the frequency ``sqrt(k_max / m_min)`` of its stiffest
@@ -242,7 +249,7 @@ class Batch:
         for w, world in enumerate(self.worlds):
             kc = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if world.plates else 0.0
             self.k_contact[w] = kc
-            if opt.time_step == "bound":
+            if opt.time_step == "bound" and not dt_override:
                 self.dt[w] = stable_time_step(world.radius, world.density, world.bonds, kc, opt.safety)
             length, lo, hi, area = cross_section(world.position, world.radius, world.axis)
             self.area[w] = area
@@ -288,9 +295,7 @@ class Batch:
         self.world_area = arr(self.area, wp.float64)
         # Data
         self.elem_pos = arr(pos.astype(S), V)
-        quat = np.zeros((self.n_elem, 4), dtype=S)
-        quat[:, 3] = 1.0
-        self.elem_quat = arr(quat, Q)
+        self.elem_quat = arr(identity_quaternions(self.n_elem, S), Q)
         self.elem_vel = wp.zeros(self.n_elem, dtype=V, device=dev)
         self.elem_angvel = wp.zeros(self.n_elem, dtype=V, device=dev)
         self.elem_force = wp.zeros(self.n_elem, dtype=V, device=dev)
@@ -311,9 +316,9 @@ class Batch:
         # time step and step counts
         if dt_override:
             self.dt[:] = dt_override
-        elif opt.time_step == "power":
-            self.dt[:] = self._power_time_step()
-        if not dt_override:
+        else:
+            if opt.time_step == "power":
+                self.dt[:] = self._power_time_step(mass)
             # local damping scales a force by up to 1 + alpha (against the motion): the
             # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
             self.dt /= math.sqrt(1.0 + opt.local_damping)
@@ -388,8 +393,9 @@ class Batch:
             self._step()
         self._check()
 
-    def _power_time_step(self, iterations: int = 100, seed: int = 0) -> np.ndarray:
-        """Stable step [s] per world (W,) from a power-iteration estimate of ``omega_max`` (spectrum.py).
+    def _power_time_step(self, mass: np.ndarray, iterations: int = 100, seed: int = 0) -> np.ndarray:
+        """Stable step [s] per world (W,) from a power-iteration estimate of ``omega_max`` (spectrum.py);
+        mass: (N,) element masses [kg] of the batch.
 
         Bonds only (plates and mass drag off), all worlds at once, from a
         seeded random start; the state is reset to rest afterwards.
@@ -402,12 +408,12 @@ class Batch:
         eps, m_min = np.zeros(W), np.zeros(W)
         rel = 1e-3 if p.np_dtype == np.float32 else 1e-5  # perturbation / radius: linear, above round-off
         for w, world in enumerate(self.worlds):
+            sl = slice(self.elem_offset[w], self.elem_offset[w + 1])
             n = len(world.radius)
             start = np.random.default_rng([seed, n]).standard_normal((n, 6))  # the same in any batch
-            u0[self.elem_offset[w]: self.elem_offset[w + 1]] = start / np.linalg.norm(start)
-            mass, _ = element_mass(world.radius, world.density)
-            m_min[w] = mass.min()
-            eps[w] = rel * world.radius.mean() * math.sqrt(mass.mean() * 6 * n)
+            u0[sl] = start / np.linalg.norm(start)
+            m_min[w] = mass[sl].min()
+            eps[w] = rel * world.radius.mean() * math.sqrt(mass[sl].mean() * 6 * n)
         u_t = wp.array(u0[:, :3].astype(p.np_dtype), dtype=p.vec3, device=dev)
         u_r = wp.array(u0[:, 3:].astype(p.np_dtype), dtype=p.vec3, device=dev)
         au_t, au_r = wp.zeros_like(u_t), wp.zeros_like(u_r)
@@ -440,9 +446,7 @@ class Batch:
         zeta = s[:, 2] / (2.0 * omega)
         # back to rest
         self.elem_pos.assign(self.elem_pos0)
-        quat = np.zeros((self.n_elem, 4), dtype=p.np_dtype)
-        quat[:, 3] = 1.0
-        self.elem_quat.assign(quat)
+        self.elem_quat.assign(identity_quaternions(self.n_elem, p.np_dtype))
         for a in (self.elem_vel, self.elem_angvel, self.elem_force, self.elem_torque):
             a.zero_()
         self.omega_max, self.zeta_max = omega, zeta
