@@ -73,10 +73,15 @@ def cubic_lattice(n: int, radius: float) -> Lattice:
     return Lattice(pos, np.full(n**3, radius), pairs, axis, np.eye(3))
 
 
-def rotated_cut_lattice(size: float, radius: float, alpha_deg: float, cut: str = "centre") -> Lattice:
+def rotated_cut_lattice(size: float, radius: float, alpha_deg: float, cut: str = "centre",
+                        layers: int | None = None) -> Lattice:
     """Lattice rotated by ``alpha_deg`` about Z and cut to the cube of side ``size`` [m].
 
     For ``alpha_deg`` = 0 or 90 with ``size = 2 n radius`` this is the n^3 lattice.
+    ``layers``: number of Z layers (default ``n``, the cube). The cut does not
+    depend on Z and, with no diagonal bonds, the Z beams of a test loaded in the
+    X-Y plane stay undeformed, so a slab of one layer is the cube's response
+    per layer at ``n^2`` instead of ``n^3`` elements (used for size studies).
     """
     if cut not in ("centre", "inside"):
         raise ValueError("cut must be 'centre' or 'inside'")
@@ -88,14 +93,17 @@ def rotated_cut_lattice(size: float, radius: float, alpha_deg: float, cut: str =
     # the grid contains the origin-centred n x n lattice at alpha = 0
     m = n + 2 * (int(np.ceil((np.sqrt(2.0) - 1.0) * size / (2.0 * spacing))) + 1)
     gxy = (np.arange(m) - (m - 1) / 2.0) * spacing
-    gz = (np.arange(n) - (n - 1) / 2.0) * spacing
+    nz = n if layers is None else int(layers)
+    if nz < 1:
+        raise ValueError("layers must be at least 1")
+    gz = (np.arange(nz) - (nz - 1) / 2.0) * spacing
     x, y, z = np.meshgrid(gxy, gxy, gz, indexing="ij")
     local = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
     pos = local @ rot.T
     margin = 0.0 if cut == "centre" else radius
     eps = 1e-9 * size
-    keep = np.all(np.abs(pos) <= half - margin + eps, axis=1)
+    keep = np.all(np.abs(pos[:, :2]) <= half - margin + eps, axis=1)
     index = np.full(keep.size, -1, dtype=np.int64)
     index[keep] = np.arange(keep.sum())
-    pairs, axis = _lattice_bonds(index.reshape(m, m, n))
+    pairs, axis = _lattice_bonds(index.reshape(m, m, nz))
     return Lattice(pos[keep], np.full(int(keep.sum()), radius), pairs, axis, rot)
