@@ -407,11 +407,14 @@ class Batch:
         u0 = np.zeros((self.n_elem, 6))
         eps, m_min = np.zeros(W), np.zeros(W)
         rel = 1e-3 if p.np_dtype == np.float32 else 1e-5  # perturbation / radius: linear, above round-off
+        starts: dict[int, np.ndarray] = {}  # by element count: the same start in any batch
         for w, world in enumerate(self.worlds):
             sl = slice(self.elem_offset[w], self.elem_offset[w + 1])
             n = len(world.radius)
-            start = np.random.default_rng([seed, n]).standard_normal((n, 6))  # the same in any batch
-            u0[sl] = start / np.linalg.norm(start)
+            if n not in starts:
+                start = np.random.default_rng([seed, n]).standard_normal((n, 6))
+                starts[n] = start / np.linalg.norm(start)
+            u0[sl] = starts[n]
             m_min[w] = mass[sl].min()
             eps[w] = rel * world.radius.mean() * math.sqrt(mass[sl].mean() * 6 * n)
         u_t = wp.array(u0[:, :3].astype(p.np_dtype), dtype=p.vec3, device=dev)

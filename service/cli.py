@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=200, help="steps per kernel timing")
     p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
     p.add_argument("--precision", default="float64", choices=["float32", "float64"])
-    p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (time_step power)")
+    p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the fast relaxation)")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
     p.add_argument("--json", help="write the figures as JSON")
