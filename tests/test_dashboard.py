@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 
 from tests.test_service_http import Server
@@ -71,7 +72,10 @@ def test_submit_watch_and_read_a_result(page, server):
     assert page.locator("#plot-inaxis .gtitle").text_content() == "In-axis moduli"
     assert page.locator("#plot-inaxis .ytitle").text_content() == "E [MPa]"
     assert page.locator("#plot-offaxis .xtitle").text_content() == "angle α [°]"
-    assert page.locator("#plot-offaxis .legendtext").all_text_contents() == ["measured", "Hankinson (eq. 11)"]
+    assert float(page.locator("td.value[data-key=G]").get_attribute("data-value")) == result["off_axis"]["orthotropic_fit"]["G"]
+    assert page.locator("#plot-offaxis .legendtext").all_text_contents() == ["measured", "Hankinson (eq. 11)", "orthotropic fit"]
+    drawn = page.evaluate("document.getElementById('plot-offaxis').data[2].y")
+    np.testing.assert_allclose(drawn, np.array(result["off_axis"]["orthotropic_fit"]["E_fit"]) / 1e6, rtol=1e-12)
     assert page.locator("#plot-relerr .ytitle").text_content() == "relative error [%]"
     assert page.locator("#dl-h5").get_attribute("href") == f"/v1/jobs/{job_id}/result.h5"
     assert httpx.get(server.url + page.locator("#dl-vtk").get_attribute("href")).status_code == 200

@@ -220,6 +220,12 @@ async function showResult(id) {
   if (res.off_axis && res.off_axis.nrmse !== null && res.off_axis.nrmse !== undefined) {
     rows.push(`<tr><th>NRMSE (eq. 12)</th><td class="value" data-key="nrmse" data-value="${res.off_axis.nrmse}">${res.off_axis.nrmse.toPrecision(4)}</td><td></td></tr>`);
   }
+  const fit = res.off_axis && res.off_axis.orthotropic_fit;
+  const hasFit = fit && Number.isFinite(fit.G);
+  if (hasFit) {
+    rows.push(`<tr><th>G_ij (orthotropic fit)</th><td class="value" data-key="G" data-value="${fit.G}">${(fit.G / MPA).toPrecision(4)} MPa</td>` +
+      `<td>rmse ${(fit.rmse / MPA).toPrecision(3)} MPa (Hankinson ${(res.off_axis.hankinson_rmse / MPA).toPrecision(3)})</td></tr>`);
+  }
   rows.push(`<tr><th>timing</th><td>${res.timing.wall_s.toFixed(1)} s on ${res.timing.device}</td><td>${res.timing.bond_steps_per_s.toPrecision(3)} bond-steps/s</td></tr>`);
   $("#summary tbody").innerHTML = rows.join("");
 
@@ -235,6 +241,7 @@ async function showResult(id) {
     const traces = [{x: a, y: off.E.map((e) => e / MPA), error_y: {type: "data", array: off.E_std.map((e) => e / MPA), visible: true},
                      mode: "lines+markers", name: "measured"}];
     if (off.E_hankinson) traces.push({x: a, y: off.E_hankinson.map((e) => e / MPA), mode: "lines", name: "Hankinson (eq. 11)", line: {dash: "dash"}});
+    if (hasFit) traces.push({x: a, y: fit.E_fit.map((e) => e / MPA), mode: "lines", name: "orthotropic fit", line: {dash: "dot"}});
     Plotly.newPlot("plot-offaxis", traces, layout("Off-axis modulus", "angle α [°]", "E [MPa]"), PLOT_CONFIG);
     if (off.relative_error) {
       Plotly.newPlot("plot-relerr", [{x: a, y: off.relative_error.map((v) => 100 * v), type: "bar", name: "relative error"}],
@@ -243,6 +250,7 @@ async function showResult(id) {
     const m = mirrored(a, off.E.map((e) => e / MPA));
     const polar = [{type: "scatterpolar", theta: m.theta, r: m.r, mode: "lines+markers", name: "measured"}];
     if (off.E_hankinson) { const h = mirrored(a, off.E_hankinson.map((e) => e / MPA)); polar.push({type: "scatterpolar", theta: h.theta, r: h.r, mode: "lines", name: "Hankinson", line: {dash: "dash"}}); }
+    if (hasFit) { const g = mirrored(a, fit.E_fit.map((e) => e / MPA)); polar.push({type: "scatterpolar", theta: g.theta, r: g.r, mode: "lines", name: "orthotropic fit", line: {dash: "dot"}}); }
     Plotly.newPlot("plot-polar", polar, {title: {text: "E(α) [MPa], polar"}, margin: {t: 40, r: 30, b: 30, l: 30}}, PLOT_CONFIG);
   } else { ["plot-offaxis", "plot-relerr", "plot-polar"].forEach((p) => Plotly.purge(p)); }
 }
