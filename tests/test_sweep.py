@@ -2,6 +2,7 @@
 are shared, the paper's sweep has the runs the issue lists."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -67,3 +68,16 @@ def test_sweep_cli_writes_results_and_rejects_bad_sets(tmp_path, capsys):
     assert "studies.1.specimen.size" in capsys.readouterr().err
     with pytest.raises(Exception):
         parse_set({"studies": []})
+
+
+EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_every_example_is_a_valid_study_or_set(path):
+    data = json.loads(path.read_text())
+    if "studies" in data:
+        name, specs = parse_set(data)
+        assert name and len(specs) == len(data["studies"])
+    else:
+        assert parse_spec(data).name
