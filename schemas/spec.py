@@ -113,7 +113,7 @@ class Solver(_Strict):
         "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = "bound"
     local_damping: Annotated[float, Field(ge=0, lt=1, description=(
         "alpha of the optional local non-viscous damping -alpha |f| sign(v) (Cundall); 0 = off. "
-        "With time_step 'power' and 0.5: the fast relaxation"))] = 0.0
+        "With time_step 'power', 0.5 and tolerance 1e-6: the fast relaxation"))] = 0.0
 
 
 class StudySpec(_Strict):

@@ -141,7 +141,7 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 
 
 def measure_sweep(device: str, replicates: int, size: float) -> dict:
-    """Wall time of the paper's full sweep as one set (time_step="power")."""
+    """Wall time of the paper's full sweep as one set, with the fast relaxation (``FAST_SOLVER``)."""
     from service.study import run_studies
     from service.sweep import paper_sweep
 

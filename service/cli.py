@@ -219,7 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
-    p.add_argument("--fast", action="store_true", help="the fast relaxation for every study (time_step power, local_damping 0.5)")
+    p.add_argument("--fast", action="store_true", help="the fast relaxation for every study (FAST_SOLVER: "
+                   "time_step power, local_damping 0.5, tolerance 1e-6)")
     p.add_argument("--device", help="solver.device of every study")
     p.add_argument("--out", help="results JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

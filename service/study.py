@@ -122,6 +122,12 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     return specimens, runs
 
 
+def _packing_key(spec: StudySpec, replicate: int) -> tuple:
+    """What a packing depends on: the specimen geometry and the seed."""
+    sp = spec.specimen
+    return (sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination, sp.seed + replicate)
+
+
 def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancelled=None,
                     packings: dict | None = None) -> SpecimenData:
     """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg.
@@ -131,7 +137,7 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     from kernels.packing import pack_specimen
 
     sp = spec.specimen
-    key = (sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination, sp.seed + replicate)
+    key = _packing_key(spec, replicate)
     pk = packings.get(key) if packings is not None else None
     if pk is None:
         pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
@@ -167,7 +173,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
         specimens.append(s)
-        key = ("geometry", id(s.position), spec.bonds.radius_ratio, spec.specimen.density)
+        key = ("geometry", *_packing_key(spec, rep), spec.bonds.radius_ratio, spec.specimen.density)
         if key not in cache:
             cache[key] = _geometry(spec, s.position, s.radius, s.bond_pairs)
         geometry = cache[key]

@@ -21,7 +21,7 @@ The packed studies share one set of ``replicates`` packings (seeds 1...).
 
 from __future__ import annotations
 
-from schemas.spec import PAPER_ANGLES, StudySpec, parse_spec
+from schemas.spec import PAPER_ANGLES, SpecError, StudySpec, parse_spec
 
 LAWS = ("on_off", "hankinson", "linear", "spherical")
 # the fast relaxation (README, "Faster relaxation"): tight step estimate, local damping,
@@ -51,8 +51,6 @@ def paper_sweep(replicates: int = 10, size: float = 0.01, solver: dict | None = 
 
 def parse_set(data, max_elements: int | None = None) -> tuple[str, list[StudySpec]]:
     """Name and specs of a set file's content (a dict with ``studies`` or a list)."""
-    from schemas.spec import SpecError
-
     if isinstance(data, dict):
         unknown = set(data) - {"name", "studies"}
         if unknown:

@@ -1,4 +1,4 @@
-"""The faster relaxation option (``time_step="power"``) gives the default's moduli
+"""The fast relaxation (``time_step="power"`` with local damping 0.5) gives the default's moduli
 (method.md §2: within 0.5 %) on every case of the regular and packed suites,
 with far fewer steps.
 
