@@ -48,10 +48,30 @@ Bond constants per bond (``Model``):
 
 
 import functools
+from typing import Callable, NamedTuple
 
 import warp as wp
 
 from .precision import Precision
+from .types import SUM_BOND_ENERGY
+
+
+class BeamFuncs(NamedTuple):
+    """Warp functions of the beam model (see the module docstring)."""
+
+    end_rotation: Callable
+    twist: Callable
+    perp: Callable
+    beam_deformation: Callable
+    beam_load: Callable
+    beam_energy: Callable
+
+
+class BeamKernels(NamedTuple):
+    """``bond_forces``: forces and torques of every bond; ``bond_energy``: their elastic energy per world."""
+
+    bond_forces: wp.Kernel
+    bond_energy: wp.Kernel
 
 
 @functools.cache
@@ -121,14 +141,20 @@ def beam_funcs(p: Precision):
             + S(0.5) * k_tor * tw * tw
         )
 
-    return end_rotation, twist, perp, beam_deformation, beam_load, beam_energy
+    return BeamFuncs(end_rotation, twist, perp, beam_deformation, beam_load, beam_energy)
 
 
 @functools.cache
-def beam_kernels(p: Precision):
+def beam_kernels(p: Precision) -> BeamKernels:
     """Bond force and bond energy kernels for precision ``p``."""
+    return BeamKernels(_bond_forces(p), _bond_energy(p))
+
+
+@functools.cache
+def _bond_forces(p: Precision):
     S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
-    end_rotation, twist, perp, beam_deformation, beam_load, beam_energy = beam_funcs(p)
+    funcs = beam_funcs(p)
+    perp, beam_deformation, beam_load = funcs.perp, funcs.beam_deformation, funcs.beam_load
 
     @wp.kernel(module="unique")
     def bond_forces(
@@ -183,6 +209,15 @@ def beam_kernels(p: Precision):
         bond_torque_i_out[b] = t_i
         bond_torque_j_out[b] = t_j
 
+    return bond_forces
+
+
+@functools.cache
+def _bond_energy(p: Precision):
+    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
+    funcs = beam_funcs(p)
+    beam_deformation, beam_energy = funcs.beam_deformation, funcs.beam_energy
+
     @wp.kernel(module="unique")
     def bond_energy(
         # Model:
@@ -210,6 +245,6 @@ def beam_kernels(p: Precision):
         )
         k = bond_stiff[b]
         u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2], k[3])
-        wp.atomic_add(world_sums_out, w, 1, wp.float64(u))
+        wp.atomic_add(world_sums_out, w, SUM_BOND_ENERGY, wp.float64(u))
 
-    return bond_forces, bond_energy
+    return bond_energy

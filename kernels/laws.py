@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-LAWS = ("on_off", "hankinson", "linear", "spherical")
+from orthodem.paper import LAWS
 
 
 def direction_cosines(branch: np.ndarray, frame: np.ndarray) -> np.ndarray:

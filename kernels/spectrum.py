@@ -26,18 +26,38 @@ covers.
 """
 
 import functools
+import math
+from typing import NamedTuple
 
+import numpy as np
 import warp as wp
 
+from . import stages
 from .precision import Precision
+from .types import BatchData, BatchModel, World
 
-# world_power columns: 0 u.Au, 1 |Au|^2, 2 u.Cu
+# world_power columns: u.Au, |Au|^2, u.Cu
+POWER_UAU, POWER_AU2, POWER_UCU = wp.constant(0), wp.constant(1), wp.constant(2)
 N_POWER = 3
 
 
+class SpectrumKernels(NamedTuple):
+    """``power_state`` sets the perturbed state, ``power_apply`` forms ``A u`` and its
+    sums, ``power_normalize`` the next iterate."""
+
+    power_state: wp.Kernel
+    power_apply: wp.Kernel
+    power_normalize: wp.Kernel
+
+
 @functools.cache
-def spectrum_kernels(p: Precision):
+def spectrum_kernels(p: Precision) -> SpectrumKernels:
     """Kernels of the power iteration for precision ``p``."""
+    return SpectrumKernels(_power_state(p), _power_apply(p), _power_normalize(p))
+
+
+@functools.cache
+def _power_state(p: Precision):
     S, vec3, quat = p.scalar, p.vec3, p.quat
 
     @wp.kernel(module="unique")
@@ -76,6 +96,13 @@ def spectrum_kernels(p: Precision):
             elem_vel_out[i] = d_t
             elem_angvel_out[i] = d_r
 
+    return power_state
+
+
+@functools.cache
+def _power_apply(p: Precision):
+    S, vec3 = p.scalar, p.vec3
+
     @wp.kernel(module="unique")
     def power_apply(
         # Model:
@@ -103,8 +130,15 @@ def spectrum_kernels(p: Precision):
         au_t_out[i] = a_t
         au_r_out[i] = a_r
         wp.atomic_add(world_power_out, w, column, wp.float64(wp.dot(u_t_in[i], a_t) + wp.dot(u_r_in[i], a_r)))
-        if column == 0:
-            wp.atomic_add(world_power_out, w, 1, wp.float64(wp.dot(a_t, a_t) + wp.dot(a_r, a_r)))
+        if column == POWER_UAU:
+            wp.atomic_add(world_power_out, w, POWER_AU2, wp.float64(wp.dot(a_t, a_t) + wp.dot(a_r, a_r)))
+
+    return power_apply
+
+
+@functools.cache
+def _power_normalize(p: Precision):
+    S, vec3 = p.scalar, p.vec3
 
     @wp.kernel(module="unique")
     def power_normalize(
@@ -120,10 +154,79 @@ def spectrum_kernels(p: Precision):
     ):
         """``u = A u / |A u|`` per world (left unchanged where ``A u = 0``)."""
         i = wp.tid()
-        norm2 = world_power_in[elem_world[i], 1]
+        norm2 = world_power_in[elem_world[i], POWER_AU2]
         if norm2 > wp.float64(0.0):
             inv = S(wp.float64(1.0) / wp.sqrt(norm2))
             u_t_out[i] = au_t_in[i] * inv
             u_r_out[i] = au_r_in[i] * inv
 
-    return power_state, power_apply, power_normalize
+    return power_normalize
+
+
+def _start_vectors(m: BatchModel, worlds: list[World], mass: np.ndarray, rel: float, seed: int):
+    """Unit start vectors (N, 6), the perturbation sizes eps (W,) and the lightest element mass (W,) of every world.
+
+    One seeded start per element count, so a world gets the same start in any batch."""
+    u0 = np.zeros((m.n_elem, 6))
+    eps, m_min = np.zeros(m.n_world), np.zeros(m.n_world)
+    starts: dict[int, np.ndarray] = {}
+    for w, world in enumerate(worlds):
+        sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
+        n = len(world.radius)
+        if n not in starts:
+            start = np.random.default_rng([seed, n]).standard_normal((n, 6))
+            starts[n] = start / np.linalg.norm(start)
+        u0[sl] = starts[n]
+        m_min[w] = mass[sl].min()
+        eps[w] = rel * world.radius.mean() * math.sqrt(mass[sl].mean() * 6 * n)
+    return u0, eps, m_min
+
+
+def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.ndarray, iterations: int = 100,
+                    seed: int = 0) -> np.ndarray:
+    """Stable step [s] per world (W,) from a power-iteration estimate of ``omega_max``;
+    mass: (N,) element masses [kg] of the batch. Sets ``m.omega_max`` and ``m.zeta_max``.
+
+    Bonds only (plates and mass drag off), all worlds at once, from a seeded
+    random start; the state ``d`` is reset to rest afterwards.
+    """
+    p, dev = m.p, m.device
+    if any(len(w.bonds.len0) == 0 for w in worlds):
+        raise ValueError("time_step='power' needs bonds in every world")
+    kern = spectrum_kernels(p)
+    rel = 1e-3 if p.np_dtype == np.float32 else 1e-5  # perturbation / radius: linear, above round-off
+    u0, eps, m_min = _start_vectors(m, worlds, mass, rel, seed)
+    u_t = wp.array(u0[:, :3].astype(p.np_dtype), dtype=p.vec3, device=dev)
+    u_r = wp.array(u0[:, 3:].astype(p.np_dtype), dtype=p.vec3, device=dev)
+    au_t, au_r = wp.zeros_like(u_t), wp.zeros_like(u_r)
+    world_eps = wp.array(eps.astype(p.np_dtype), dtype=p.scalar, device=dev)
+    sums = wp.zeros((m.n_world, N_POWER), dtype=wp.float64, device=dev)
+    state = [m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, world_eps]
+    data_out = [d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel]
+    applied = [m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, world_eps]
+
+    def apply(velocity_mode: int) -> None:
+        wp.launch(kern.power_state, m.n_elem, device=dev, inputs=state + [velocity_mode, u_t, u_r], outputs=data_out)
+        stages.bond_forces(m, d)
+        stages.elem_correct(m, d, 0.0, plates=False)
+        wp.launch(kern.power_apply, m.n_elem, device=dev, inputs=applied + [2 * velocity_mode, u_t, u_r,
+                  d.elem_force, d.elem_torque], outputs=[au_t, au_r, sums])
+
+    for _ in range(iterations):
+        sums.zero_()
+        apply(0)
+        wp.launch(kern.power_normalize, m.n_elem, device=dev, inputs=[m.elem_world, sums, au_t, au_r],
+                  outputs=[u_t, u_r])
+    sums.zero_()
+    apply(0)  # Rayleigh quotient of the last iterate
+    lam_bonds = np.maximum(sums.numpy()[:, POWER_UAU], 0.0)
+    # its damping, at velocities eps omega M^-1/2 u: damping forces of the size of the elastic ones
+    world_eps.assign((eps * np.sqrt(lam_bonds)).astype(p.np_dtype))
+    apply(1)
+    s = sums.numpy()
+    omega = np.sqrt(lam_bonds + m.k_contact / m_min)
+    zeta = s[:, POWER_UCU] / (2.0 * omega)
+    stages.reset_to_rest(m, d)
+    m.omega_max, m.zeta_max = omega, zeta
+    return m.options.safety * 2.0 / omega * (np.sqrt(1.0 + zeta**2) - zeta)
+

@@ -68,3 +68,18 @@ class StudyResult(_Open):
     off_axis: OffAxis | None = None
     runs: list[RunRecord]
     timing: Timing
+
+
+class CalibrationEntry(_Open):
+    bond_young_modulus: dict[str, float]
+    achieved: dict[str, float]
+
+
+class CalibrationResult(_Open):
+    """The calibration answer of contract.md (``GET /v1/jobs/{id}/result`` of a calibration job)."""
+
+    reachable: bool
+    bond_young_modulus: dict[str, float]
+    achieved: dict[str, float]
+    iterations: list[CalibrationEntry]
+    message: str

@@ -11,9 +11,10 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
+from orthodem.paper import LAWS, PAPER_ANGLES, PAPER_BOND_MODULI, PAPER_RADIUS, PAPER_SIZE
+
 Axis = Literal["x", "y", "z"]
-Law = Literal["on_off", "hankinson", "linear", "spherical"]
-PAPER_ANGLES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+Law = Literal[LAWS]
 
 
 class _Strict(BaseModel):
@@ -24,8 +25,8 @@ class Specimen(_Strict):
     """Specimen geometry. Regular: ``n = round(size / (2 element_radius))`` spheres per side."""
 
     arrangement: Literal["regular", "packed"] = "packed"
-    size: Annotated[float, Field(gt=0, description="side of the cubic specimen [m]")] = 0.01
-    element_radius: Annotated[float, Field(gt=0, description="(mean) element radius [m]")] = 2.381e-4
+    size: Annotated[float, Field(gt=0, description="side of the cubic specimen [m]")] = PAPER_SIZE
+    element_radius: Annotated[float, Field(gt=0, description="(mean) element radius [m]")] = PAPER_RADIUS
     radius_spread: Annotated[float, Field(ge=0, lt=1, description="radii uniform in r (1 +- spread)")] = 0.05
     volume_fraction: Annotated[float, Field(gt=0, le=0.74)] = 0.654
     coordination: Annotated[float, Field(gt=0, le=12, description="mean bonds per element")] = 4.53
@@ -56,9 +57,9 @@ class Specimen(_Strict):
 
 
 class YoungModulus(_Strict):
-    i: Annotated[float, Field(gt=0, description="E_bi [Pa]")] = 1.0e8
-    j: Annotated[float, Field(gt=0, description="E_bj [Pa]")] = 5.0e6
-    k: Annotated[float, Field(gt=0, description="E_bk [Pa]")] = 1.0e6
+    i: Annotated[float, Field(gt=0, description="E_bi [Pa]")] = PAPER_BOND_MODULI[0]
+    j: Annotated[float, Field(gt=0, description="E_bj [Pa]")] = PAPER_BOND_MODULI[1]
+    k: Annotated[float, Field(gt=0, description="E_bk [Pa]")] = PAPER_BOND_MODULI[2]
 
 
 class _BondModel(_Strict):
@@ -76,7 +77,7 @@ class Bonds(_BondModel):
 
 class Tests(_Strict):
     in_axis: list[Axis] = ["x", "y", "z"]
-    off_axis_deg: list[Annotated[float, Field(ge=0, le=90)]] = PAPER_ANGLES
+    off_axis_deg: list[Annotated[float, Field(ge=0, le=90)]] = list(PAPER_ANGLES)
     strain: Annotated[float, Field(gt=0, le=0.2)] = 0.05
 
     @field_validator("in_axis")

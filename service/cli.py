@@ -3,77 +3,31 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
-from schemas.spec import SpecError, parse_spec
-from service.files import write_json
-from service.server import add_commands
+from orthodem.schemas.spec import SpecError
+from orthodem.service.server import add_commands
+from orthodem.service.study.files import write_json
 
 EXIT_BAD_SPEC = 2
 
 
-def _read_json(path: str, what: str):
-    """The JSON value in file ``path`` (SpecError naming the file otherwise)."""
-    try:
-        return json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise SpecError([f"{what} file {path!r} not found"]) from None
-    except json.JSONDecodeError as exc:
-        raise SpecError([f"{what} file {path!r} is not valid JSON: {exc}"]) from None
-
-
-def _read_object(path: str, what: str) -> dict:
-    """The JSON object in file ``path`` (SpecError naming the file otherwise)."""
-    data = _read_json(path, what)
-    if not isinstance(data, dict):
-        raise SpecError([f"the {what} must be a JSON object"])
-    return data
-
-
-def _load_spec(path: str, device: str | None = None):
-    data = _read_object(path, "spec")
-    if device is not None:
-        data.setdefault("solver", {})["device"] = device
-    from service.settings import Settings
-
-    return parse_spec(data, max_elements=Settings().max_elements)
-
-
-def _progress_bar(name: str, quiet: bool):
-    """A tqdm bar and the ``progress(fraction, message)`` callback that drives it."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=1000, desc=name[:40], disable=quiet, mininterval=0.5,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
-
-    def progress(fraction: float, message: str) -> None:
-        bar.set_postfix_str(message, refresh=False)
-        bar.update(max(0, int(1000 * fraction) - bar.n))
-
-    return bar, progress
+def _progress(args) -> bool:
+    return not getattr(args, "quiet", False)
 
 
 def cmd_run(args) -> int:
-    from service.study import run_study
+    from orthodem.service.python_api import run
 
-    spec = _load_spec(args.spec, args.device)
-    bar, progress = _progress_bar(spec.name, args.quiet)
-    outcome = run_study(spec, progress=progress)
-    bar.close()
-    result = outcome.result
-    if args.out:
-        write_json(args.out, result)
-    if args.h5:
-        from service.files import write_study_h5
-
-        write_study_h5(args.h5, outcome)
+    study = run(args.spec, device=args.device, progress=_progress(args))
+    if args.out or args.h5:
+        study.save(json_path=args.out, h5=args.h5)
     if args.vtk:
-        from service.files import write_study_vtk
+        from orthodem.service.study.files import write_study_vtk
 
-        write_study_vtk(args.vtk, outcome)
-    print(format_summary(result))
+        write_study_vtk(args.vtk, study.outcome)
+    print(format_summary(study.result))
+    result = study.result
     failed = [r for r in result["runs"] if not r["converged"]]
     if failed:
         print(f"warning: {len(failed)} run(s) did not converge: "
@@ -105,38 +59,21 @@ def format_summary(result: dict) -> str:
 
 
 def cmd_sweep(args) -> int:
-    import time
-
-    from service.settings import Settings
-    from service.study import run_studies
-    from service.sweep import FAST_SOLVER, paper_sweep, parse_set
+    from orthodem.service.python_api import sweep
+    from orthodem.service.study.sweep import FAST_SOLVER, paper_sweep
 
     overrides = dict(FAST_SOLVER) if args.fast else {}
     overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v})
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
-    if args.paper:
-        name, specs = "paper sweep", paper_sweep(args.replicates, args.size, overrides)
-    else:
-        data = _read_json(args.set, "set")
-        studies = data.get("studies") if isinstance(data, dict) else data
-        for s in studies if isinstance(studies, list) else []:
-            if isinstance(s, dict):
-                s.setdefault("solver", {}).update(overrides)
-        name, specs = parse_set(data, Settings().max_elements)
-    bar, progress = _progress_bar(name, args.quiet)
-    t0 = time.perf_counter()
-    outcomes = run_studies(specs, progress=progress)
-    wall = time.perf_counter() - t0
-    bar.close()
-    results = [o.result for o in outcomes]
-    runs = sum(len(r["runs"]) for r in results)
-    device = results[0]["timing"]["device"]
+    studies = {"name": "paper sweep", "studies": paper_sweep(args.replicates, args.size)} if args.paper else args.set
+    answer = sweep(studies, solver=overrides, progress=_progress(args))
+    results = [s.result for s in answer.studies]
     if args.out:
-        write_json(args.out, {"name": name, "studies": results,
-                              "timing": {"wall_s": wall, "runs": runs, "device": device}})
+        write_json(args.out, answer.result)
+    timing = answer.result["timing"]
     print(format_set_summary(results))
-    print(f"{len(results)} studies, {runs} runs in {wall:.1f} s on {device}")
+    print(f"{len(results)} studies, {timing['runs']} runs in {answer.wall_s:.1f} s on {timing['device']}")
     failed = sum(not r["converged"] for res in results for r in res["runs"])
     if failed:
         print(f"warning: {failed} run(s) did not converge", file=sys.stderr)
@@ -157,33 +94,20 @@ def format_set_summary(results: list[dict]) -> str:
 
 
 def cmd_specimen(args) -> int:
-    from service.files import write_specimen_h5
-    from service.study import packed_specimen, plan_regular, resolve_device
+    from orthodem.service.python_api import specimen
 
-    spec = _load_spec(args.spec)
-    if spec.specimen.arrangement == "packed":
-        if not 0 <= args.replicate < spec.specimen.replicates:
-            raise SpecError([f"--replicate must be in 0..{spec.specimen.replicates - 1}"])
-        specimen = packed_specimen(spec, args.replicate, resolve_device(spec.solver.device))
-    else:
-        if args.replicate != 0:
-            raise SpecError(["--replicate: a regular specimen has only replicate 0"])
-        specimen = plan_regular(spec)[0][0]
-    write_specimen_h5(args.out, specimen, spec)
-    if args.vtk:
-        from service.files import write_specimen_vtk
-
-        write_specimen_vtk(args.vtk, specimen)
-    print(f"{len(specimen.radius)} elements, {len(specimen.bond_pairs)} bonds, "
-          f"volume fraction {specimen.volume_fraction:.4f}, coordination {specimen.coordination:.3f} -> {args.out}")
+    built = specimen(args.spec, args.replicate)
+    built.save(args.out, vtk=args.vtk)
+    s = built.result
+    print(f"{s['elements']} elements, {s['bonds']} bonds, volume fraction {s['volume_fraction']:.4f}, "
+          f"coordination {s['coordination']:.3f} -> {args.out}")
     return 0
 
 
 def cmd_calibrate(args) -> int:
-    from service.calibrate import calibrate
-    from service.settings import Settings
+    from orthodem.service.python_api import calibrate
 
-    answer = calibrate(_read_object(args.target, "target"), device=args.device, max_elements=Settings().max_elements)
+    answer = calibrate(args.target, device=args.device, progress=False).result
     if args.out:
         write_json(args.out, answer)
     e = answer["bond_young_modulus"]
@@ -195,7 +119,7 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from service.bench import main as bench_main
+    from orthodem.service.study.bench import main as bench_main
 
     return bench_main(args)
 

@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 
-from service.settings import Settings
+from orthodem.service.settings import Settings
 
 
 def _settings(args) -> Settings:
@@ -27,7 +27,7 @@ def _settings(args) -> Settings:
 
 
 def cmd_worker(args) -> int:
-    from service.worker import Worker
+    from orthodem.service.jobs.worker import Worker
 
     settings = _settings(args)
     stop = threading.Event()
@@ -43,13 +43,13 @@ def cmd_worker(args) -> int:
 
 def _spawn_worker(settings: Settings) -> subprocess.Popen:
     env = dict(os.environ, ORTHODEM_DATA_DIR=str(settings.data_dir))
-    return subprocess.Popen([sys.executable, "-m", "service.cli", "worker"], env=env)
+    return subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker"], env=env)
 
 
 def cmd_serve(args) -> int:
     import uvicorn
 
-    from service.app import create_app
+    from orthodem.service.api.app import create_app
 
     settings = _settings(args)
     host = args.host or settings.host

@@ -2,12 +2,14 @@
 
 import numpy as np
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds
-from kernels.lattice import cubic_lattice
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import cubic_lattice
+from orthodem.kernels.types import SolverOptions, World
+from orthodem.paper import PAPER_BOND_MODULI, PAPER_RADIUS
 
-R = 2.381e-4          # the paper's element radius [m]
-E_PAPER = np.array([1.0e8, 5.0e6, 1.0e6])  # the paper's bond moduli [Pa]
+R = PAPER_RADIUS                    # the paper's element radius [m]
+E_PAPER = np.array(PAPER_BOND_MODULI)  # the paper's bond moduli [Pa]
 
 
 def rotation(axis, angle) -> np.ndarray:

@@ -20,7 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from kernels.batch import World, cross_section
+from orthodem.kernels.build import cross_section
+from orthodem.kernels.types import World
 
 
 def _skew(v):

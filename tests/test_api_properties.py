@@ -6,8 +6,8 @@ from pathlib import Path
 import schemathesis
 from hypothesis import HealthCheck, settings
 
-from service.app import create_app
-from service.settings import Settings
+from orthodem.service.api.app import create_app
+from orthodem.service.settings import Settings
 
 app = create_app(Settings(data_dir=Path(tempfile.mkdtemp(prefix="orthodem-schemathesis-")), max_elements=50_000))
 schema = schemathesis.openapi.from_asgi("/openapi.json", app)

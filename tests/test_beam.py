@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from kernels.bonds import build_bonds
+from orthodem.kernels.bonds import build_bonds
 from tests.helpers import Batch, R, f64, free_world, quat_mul, quat_of, rotation
 
 CLOSED_FORM_RTOL = 1e-6
@@ -108,7 +108,7 @@ def test_swapping_i_and_j_gives_the_same_loads(device, rng):
     w = rng.normal(scale=100.0, size=(2, 3))
     loads = []
     for b in (bonds, swapped):
-        from kernels.batch import World
+        from orthodem.kernels.batch import World
         batch = Batch([World(pos, np.array([R, R]), b, plates=False)], **f64(device))
         batch.set_state(position=p, quaternion=q, velocity=v, angular_velocity=w)
         loads.append(batch.evaluate_forces())
@@ -129,7 +129,7 @@ def test_public_builder_orders_pairs():
 def test_rigid_motion_gives_no_force_and_rotates_loads(device, rng, deformed):
     """A rigid rotation + translation of a specimen: no force if unstrained,
     otherwise the same loads rotated (objectivity); rigid velocities are not damped."""
-    from kernels.lattice import cubic_lattice
+    from orthodem.kernels.lattice import cubic_lattice
     lat = cubic_lattice(3, R)
     world = free_world(lat.position, lat.radius, lat.bond_pairs, E, damping=0.2)
     batch = Batch([world], **f64(device))
@@ -158,7 +158,7 @@ def test_rigid_motion_gives_no_force_and_rotates_loads(device, rng, deformed):
 
 
 def timoshenko_bond(device, kappa):
-    from kernels.batch import World
+    from orthodem.kernels.batch import World
     pos = np.array([[0.0, 0.0, 0.0], L0 * N0]) + 1e-3
     bonds = build_bonds(pos, np.array([R, R]), np.array([[0, 1]]), E, poisson=NU, model="timoshenko",
                         shear_coefficient=kappa)

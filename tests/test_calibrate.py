@@ -5,10 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from service.calibrate import calibrate
-from service.cli import main
+from orthodem.paper import PAPER_RADIUS
+from orthodem.service.cli import main
+from orthodem.service.study.calibrate import calibrate
 
-R = 2.381e-4
+R = PAPER_RADIUS
 
 
 def test_regular_calibration_is_eq2_checked_by_a_run(tmp_path):

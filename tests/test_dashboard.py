@@ -9,12 +9,13 @@ import httpx
 import numpy as np
 import pytest
 
+from orthodem.paper import PAPER_RADIUS
 from tests.test_service_http import Server
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make test installs it)")
 ARTIFACTS = Path(os.environ.get("ORTHODEM_TEST_ARTIFACTS", "test-artifacts"))
-R = 2.381e-4
+R = PAPER_RADIUS
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from kernels.bonds import stable_time_step
-from kernels.lattice import cubic_lattice
+from orthodem.kernels.bonds import stable_time_step
+from orthodem.kernels.lattice import cubic_lattice
 from tests.helpers import Batch, R, f64, free_world
 
 ENERGY_RTOL = 1e-6

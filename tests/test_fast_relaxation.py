@@ -8,14 +8,14 @@ which leaves up to about 1 % in the regression strain of *either* time step
 (measured: the plate forces agree to 0.03 %, the touched sets are the same, the
 strain differs); converged, the two agree to 0.07 % (3 mm packings)."""
 
-import numpy as np
 import pytest
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds
-from kernels.lattice import rotated_cut_lattice, rotation_z
-from kernels.laws import direction_cosines, law_modulus
-from kernels.packing import pack_specimen
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import rotated_cut_lattice, rotation_z
+from orthodem.kernels.laws import direction_cosines, law_modulus
+from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.types import SolverOptions, World
 from tests.helpers import E_PAPER, R, lattice_world
 
 OPTION_RTOL = 5e-3   # method.md §2

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from kernels.lattice import cubic_lattice, rotated_cut_lattice
-from kernels.laws import in_axis_bond_moduli
-from kernels.batch import duration_key
-from tests.helpers import E_PAPER, R, Batch, SolverOptions, lattice_world
+from orthodem.kernels.build import duration_key
+from orthodem.kernels.lattice import cubic_lattice, rotated_cut_lattice
+from orthodem.kernels.laws import in_axis_bond_moduli
+from orthodem.kernels.types import Status
+from tests.helpers import E_PAPER, Batch, R, SolverOptions, lattice_world
 
 MODULUS_RTOL = 5e-3        # issue: E_x = E_bi pi / 4 within 0.5 %
 BATCH_RTOL = 1e-6
@@ -99,16 +100,14 @@ def test_plate_contact_is_unilateral(device):
 
 
 def test_budget_and_blow_up_end_as_clear_failures(device, rng):
-    from kernels.step import BUDGET_EXHAUSTED, DIVERGED
-
     short = Batch([lattice_world(4, axis=0)], SolverOptions(max_steps=200), device=device).run()[0]
-    assert short.status == BUDGET_EXHAUSTED and not short.converged and short.steps == 200
+    assert short.status == Status.STEP_BUDGET and not short.converged and short.steps == 200
     w = lattice_world(4, axis=0)
     stable = Batch([w], SolverOptions(), device=device).dt[0]
     unstable = Batch([w], SolverOptions(max_steps=5000), device=device, dt=100 * stable)
     unstable.set_state(angular_velocity=rng.normal(scale=1e-3, size=(64, 3)))  # seed the unstable modes
     blown = unstable.run()[0]
-    assert blown.status == DIVERGED and not blown.converged and blown.steps < 5000
+    assert blown.status == Status.DIVERGED and not blown.converged and blown.steps < 5000
 
 
 def test_finished_tail_drops_off_the_launches(device):
@@ -120,7 +119,7 @@ def test_finished_tail_drops_off_the_launches(device):
     assert keys[0] > keys[1] > keys[2] == keys[-1]  # Z (softest) > Y > X
     batch = Batch(worlds, SolverOptions(), device=device)
     sizes = []
-    together = batch.run(progress=lambda f: sizes.append(batch._live[1]))
+    together = batch.run(progress=lambda f: sizes.append(batch.data.live.elems))
     assert min(sizes) == 64 < max(sizes) == 6 * 64  # only the Z world left at the end
     assert together[0].steps > together[1].steps > together[2].steps
     for w, t in zip(worlds[:3], together):

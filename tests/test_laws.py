@@ -6,8 +6,8 @@ Expected values are computed by hand from eqs. (3)-(7) with E_b = (100, 5, 1) MP
 import numpy as np
 import pytest
 
-from kernels.laws import direction_cosines, law_modulus
-from kernels.lattice import rotation_z
+from orthodem.kernels.lattice import rotation_z
+from orthodem.kernels.laws import direction_cosines, law_modulus
 
 EB = (100e6, 5e6, 1e6)
 LAWS = ["on_off", "hankinson", "linear", "spherical"]

@@ -8,8 +8,8 @@ paper-size study (10 mm, 10 replicates) is marked slow.
 
 import pytest
 
-from schemas.spec import parse_spec
-from service.study import run_study
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.study.driver import run_study
 
 PAPER = {"on_off": (3.56, 7.03), "hankinson": (1.55, 3.27), "linear": (2.18, 2.39), "spherical": (2.02, 2.17)}
 LAWS = list(PAPER)

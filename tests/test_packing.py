@@ -6,9 +6,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from kernels.packing import candidate_pairs, draw_radii, pack_specimen
+from orthodem.kernels.packing import candidate_pairs, draw_radii, pack_specimen
+from orthodem.paper import PAPER_RADIUS
 
-R = 2.381e-4
+R = PAPER_RADIUS
 SIZE = 0.003          # a small cube, ~300 spheres
 VF_TOL = 0.005        # issue: within +-0.005
 

@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from service.queue import Queue
+from orthodem.service.jobs.queue import Queue
 
 
 class Clock:

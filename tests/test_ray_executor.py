@@ -9,14 +9,17 @@ import numpy as np
 import pytest
 import ray
 
-from schemas.spec import parse_spec
-from service.queue import Queue
-from service.ray_executor import RayExecutor
-from service.settings import Settings
-from service.study import run_study
-from service.worker import Worker, make_executor, result_paths
+from orthodem.paper import PAPER_RADIUS
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.jobs.executors import make_executor
+from orthodem.service.jobs.queue import Queue
+from orthodem.service.jobs.ray_executor import RayExecutor
+from orthodem.service.jobs.results import result_paths
+from orthodem.service.jobs.worker import Worker
+from orthodem.service.settings import Settings
+from orthodem.service.study.driver import run_study
 
-R = 2.381e-4
+R = PAPER_RADIUS
 SPEC = {
     "name": "ray regular",
     "specimen": {"arrangement": "regular", "size": 5 * 2 * R, "element_radius": R},
@@ -35,7 +38,7 @@ def local_ray():
 def test_ray_result_equals_local(local_ray):
     spec = parse_spec(SPEC)
     fractions = []
-    remote = RayExecutor().run(spec, lambda f, m: fractions.append(f), lambda: False).result
+    remote = RayExecutor().study(spec, lambda f, m: fractions.append(f), lambda: False).result
     local = run_study(spec, device="cpu").result
     assert len(remote["runs"]) == 6
     for a, b in zip(remote["runs"], local["runs"]):
@@ -57,7 +60,7 @@ def test_ray_cancel_stops_the_tasks(local_ray):
     t0 = time.time()
     cancel_at = t0 + 3.0
     with pytest.raises(InterruptedError):
-        RayExecutor().run(spec, lambda f, m: None, lambda: time.time() > cancel_at)
+        RayExecutor().study(spec, lambda f, m: None, lambda: time.time() > cancel_at)
     assert time.time() - cancel_at < 5.0
 
 

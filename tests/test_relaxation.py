@@ -6,17 +6,18 @@ reading still carries the creep of the soft modes (tests/test_fast_relaxation.py
 import numpy as np
 import pytest
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds
-from kernels.laws import direction_cosines, law_modulus
-from kernels.packing import pack_specimen
-from tests.helpers import E_PAPER, lattice_world
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.laws import direction_cosines, law_modulus
+from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.types import SolverOptions, World
+from tests.helpers import E_PAPER, R, lattice_world
 
 OPTION_RTOL = 5e-3
 
 
 def test_mass_damping_matches_bond_damping(device):
-    pk = pack_specimen(0.003, 2.381e-4, 0.05, 0.654, 4.53, seed=5)
+    pk = pack_specimen(0.003, R, 0.05, 0.654, 4.53, seed=5)
     branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
     young = law_modulus(direction_cosines(branch, np.eye(3)), E_PAPER, "linear")
     packed = World(pk.position, pk.radius, build_bonds(pk.position, pk.radius, pk.bond_pairs, young), axis=0, strain=0.01)

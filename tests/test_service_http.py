@@ -15,7 +15,9 @@ import httpx
 import numpy as np
 import pytest
 
-R = 2.381e-4
+from orthodem.paper import PAPER_RADIUS
+
+R = PAPER_RADIUS
 RTOL = 5e-3
 
 
@@ -47,7 +49,7 @@ class Server:
 
     def start(self):
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port), "--workers", str(self.workers)],
+            [sys.executable, "-m", "orthodem.service.cli", "serve", "--port", str(self.port), "--workers", str(self.workers)],
             env=self.env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.time() + 60
         while time.time() < deadline:

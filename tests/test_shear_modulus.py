@@ -38,11 +38,11 @@ off-axis: the shear strain turns the material axes by degrees during the test
 import numpy as np
 import pytest
 
-from kernels.bonds import build_bonds
-from kernels.lattice import rotated_cut_lattice
-from schemas.spec import PAPER_ANGLES
-from service.analysis import orthotropic_fit
-from tests.helpers import R, Batch, SolverOptions, World
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import rotated_cut_lattice
+from orthodem.paper import PAPER_ANGLES
+from orthodem.service.study.analysis import orthotropic_fit
+from tests.helpers import Batch, R, SolverOptions, World
 
 E_B = np.array([1.0e7, 5.0e6, 1.0e6])   # [Pa]; E_bi / E_bj = 2
 G_RTOL = 0.02                            # issue 7: within 2 % of the closed form

@@ -8,14 +8,16 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds, element_mass
-from kernels.packing import pack_specimen
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds, element_mass
+from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.types import SolverOptions, World
+from orthodem.paper import PAPER_RADIUS
 from tests.helpers import lattice_world
 from tests.reference_static import stiffness_matrix
 
 OMEGA_RTOL = 5e-3   # the Rayleigh quotient after 100 iterations approaches lambda_max from below
-R = 2.381e-4
+R = PAPER_RADIUS
 
 
 def reference_omega(world: World) -> float:
@@ -38,11 +40,11 @@ def packed_world(size=0.002, seed=3, plates=True) -> World:
 def test_power_omega_matches_eigsh(device):
     worlds = [lattice_world(5), lattice_world(4, e_b=[2e7, 3e7, 1e6], axis=2), packed_world()]
     batch = Batch(worlds, SolverOptions(time_step="power"), device=device)
-    for w, omega in zip(worlds, batch.omega_max):
+    for w, omega in zip(worlds, batch.model.omega_max):
         ref = reference_omega(w)
         assert ref * (1 - OMEGA_RTOL) <= omega <= ref * (1 + 1e-6)
     # damping ratio of the top mode: eta-like, far below the bound's max(beta) omega / 2
-    assert np.all((batch.zeta_max > 0.05) & (batch.zeta_max < 0.5))
+    assert np.all((batch.model.zeta_max > 0.05) & (batch.model.zeta_max < 0.5))
     bound = Batch(worlds, SolverOptions(), device=device)
     assert np.all(batch.dt > 10 * bound.dt)
 
@@ -53,7 +55,7 @@ def test_power_step_is_the_verlet_stability_limit(device):
     w = packed_world(plates=False)
     w.bonds = build_bonds(w.position, w.radius, w.bonds.pairs, w.bonds.young, damping=0.0)
     probe = Batch([w], SolverOptions(time_step="power", safety=1.0), device=device)
-    limit = 2.0 / probe.omega_max[0]
+    limit = 2.0 / probe.model.omega_max[0]
     assert probe.dt[0] == pytest.approx(limit, rel=1e-9)  # zeta = 0 without damping
     rng = np.random.default_rng(7)
     n = len(w.radius)

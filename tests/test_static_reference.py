@@ -3,17 +3,19 @@
 import numpy as np
 import pytest
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds
-from kernels.lattice import rotation_z
-from kernels.laws import direction_cosines, law_modulus
-from kernels.packing import pack_specimen
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import rotation_z
+from orthodem.kernels.laws import direction_cosines, law_modulus
+from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.types import SolverOptions, World
+from orthodem.paper import PAPER_RADIUS
 from tests.helpers import E_PAPER, lattice_world
 from tests.reference_static import static_modulus
 
 REFERENCE_RTOL = 1e-2      # issue: within 1 %
 POISSON_ATOL = 0.02
-R = 2.381e-4
+R = PAPER_RADIUS
 
 
 def test_static_reference_reproduces_the_lattice_closed_form():

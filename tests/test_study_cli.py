@@ -6,14 +6,16 @@ import h5py
 import numpy as np
 import pytest
 
-from schemas.spec import SpecError, StudySpec, parse_spec
-from service.analysis import hankinson, nrmse, relative_error
-from service.cli import main
+from orthodem.paper import PAPER_RADIUS
+from orthodem.schemas.spec import SpecError, StudySpec, parse_spec
+from orthodem.service.cli import main
+from orthodem.service.study.analysis import hankinson, nrmse, relative_error
 
+R = PAPER_RADIUS
 RTOL = 5e-3
 SMALL_REGULAR = {
     "name": "small regular",
-    "specimen": {"arrangement": "regular", "size": 6 * 2 * 2.381e-4, "element_radius": 2.381e-4},
+    "specimen": {"arrangement": "regular", "size": 6 * 2 * R, "element_radius": R},
     "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [], "strain": 0.05},
     "solver": {"device": "cpu"},
 }
@@ -70,7 +72,7 @@ def test_specimen_command_writes_the_contract_layout(tmp_path):
     with h5py.File(out) as f:
         assert f["position"].shape == (216, 3)
         np.testing.assert_allclose(np.unique(f["bond_young_modulus"][:]), [1e6, 5e6, 1e8])
-        np.testing.assert_allclose(f["bond_radius"][:], 2.381e-4)
+        np.testing.assert_allclose(f["bond_radius"][:], R)
         for key in ("arrangement", "seed", "volume_fraction", "coordination", "spec"):
             assert key in f.attrs
         assert StudySpec.model_validate_json(f.attrs["spec"]).specimen.arrangement == "regular"
@@ -139,8 +141,8 @@ def test_packed_specimen_command(tmp_path):
     spec = {"specimen": {"size": 0.002, "seed": 4, "replicates": 3}, "bonds": {"law": "spherical"}}
     out = tmp_path / "p.h5"
     assert main(["specimen", _write(tmp_path, spec), "--out", str(out), "--replicate", "2"]) == 0
-    from kernels.packing import pack_specimen
-    ref = pack_specimen(0.002, 2.381e-4, 0.05, 0.654, 4.53, seed=6)
+    from orthodem.kernels.packing import pack_specimen
+    ref = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=6)
     with h5py.File(out) as f:
         np.testing.assert_array_equal(f["position"][:], ref.position)
         assert f.attrs["seed"] == 6
@@ -150,7 +152,7 @@ def test_packed_specimen_command(tmp_path):
 
 
 def test_orthotropic_fit_recovers_the_shear_modulus():
-    from service.analysis import orthotropic_fit
+    from orthodem.service.study.analysis import orthotropic_fit
 
     e_i, e_j, g, nu = 80e6, 4e6, 2.5e6, 0.1
     a = np.deg2rad(np.arange(0, 91, 10))

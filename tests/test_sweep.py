@@ -6,13 +6,14 @@ from pathlib import Path
 
 import pytest
 
-import service.study as study
-from schemas.spec import parse_spec
-from service.cli import main
-from service.study import run_studies, run_study
-from service.sweep import paper_sweep, parse_set
+import orthodem.service.study.specimens as specimens
+from orthodem.paper import PAPER_RADIUS
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.cli import main
+from orthodem.service.study.driver import run_studies, run_study
+from orthodem.service.study.sweep import paper_sweep, parse_set
 
-R = 2.381e-4
+R = PAPER_RADIUS
 REGULAR = {"name": "reg", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
            "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "strain": 0.01},
            "solver": {"device": "cpu", "time_step": "power"}}
@@ -25,13 +26,13 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
     specs = [parse_spec(REGULAR), parse_spec(dict(PACKED, name="a", bonds={"law": "hankinson"})),
              parse_spec(dict(PACKED, name="b", bonds={"law": "linear"}))]
     calls = []
-    real = study.packed_specimen
+    real = specimens.packed_specimen
 
     def counting(spec, replicate, device="cpu", cancelled=None, packings=None):
         calls.append(packings is not None and any(k[-1] == spec.specimen.seed + replicate for k in packings))
         return real(spec, replicate, device, cancelled, packings)
 
-    monkeypatch.setattr(study, "packed_specimen", counting)
+    monkeypatch.setattr(specimens, "packed_specimen", counting)
     together = run_studies(specs)
     assert calls == [False, False, True, True]  # the second packed study reuses both packings
     for spec, outcome in zip(specs, together):

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-from schemas.job import TERMINAL, Job
+from orthodem.schemas.job import TERMINAL, Job
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (

@@ -7,10 +7,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from schemas.spec import error_messages
-from service.queue import Queue
-from service.routes import dashboard, health, jobs
-from service.settings import Settings
+from orthodem.schemas.spec import error_messages
+from orthodem.service.api.routes import dashboard, health, jobs
+from orthodem.service.jobs.queue import Queue
+from orthodem.service.settings import Settings
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

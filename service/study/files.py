@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from kernels.step import HISTORY_FIELDS
+from orthodem.kernels.types import HISTORY_FIELDS
 
 
 def _atomic(path: str | os.PathLike):
@@ -54,9 +54,9 @@ def write_specimen_h5(path, specimen, spec) -> None:
 def write_study_h5(path, outcome) -> None:
     """The whole study: attribute ``result`` (JSON), ``specimens/<replicate>/``
     as in the specimen file, ``runs/<index>/`` the per-run history (one dataset
-    per field of kernels.step.HISTORY_FIELDS, sampled at every check) and the
+    per field of kernels.types.HISTORY_FIELDS, sampled at every check) and the
     final element positions."""
-    from schemas.spec import StudySpec
+    from orthodem.schemas.spec import StudySpec
 
     spec = StudySpec.model_validate(outcome.result["spec"])
     final, tmp = _atomic(path)
@@ -115,7 +115,7 @@ def write_study_vtk(prefix, outcome) -> list[str]:
         w = run.world
         specimen = by_rep[run.replicate]
         if len(w.radius) != len(specimen.radius) or not np.array_equal(w.position, specimen.position):
-            from service.study import SpecimenData
+            from orthodem.service.study.specimens import SpecimenData
             specimen = SpecimenData(run.replicate, w.position, w.radius, w.bonds.pairs, w.bonds.radius,
                                     w.bonds.young, 0.0)
         path = f"{prefix}_{k}.vtu"
@@ -128,7 +128,7 @@ def specimen_vtk_bytes(study_h5, replicate: int) -> bytes:
     """The .vtu of specimen ``replicate`` of a study HDF5 file."""
     import tempfile
 
-    from service.study import SpecimenData
+    from orthodem.service.study.specimens import SpecimenData
 
     with h5py.File(study_h5) as f:
         g = f[f"specimens/{replicate}"]

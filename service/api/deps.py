@@ -7,8 +7,8 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
 
-from service.queue import Queue
-from service.settings import Settings
+from orthodem.service.jobs.queue import Queue
+from orthodem.service.settings import Settings
 
 
 def get_settings(request: Request) -> Settings:

@@ -6,16 +6,18 @@ import asyncio
 import json
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Body, Header, HTTPException, Query, Request, status
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi import APIRouter, Body, Header, HTTPException, Query, Request, Response, status
+from fastapi.responses import FileResponse
 from sse_starlette.sse import EventSourceResponse
 
-from schemas.job import TERMINAL, Job, JobList
-from schemas.spec import CalibrationSpec, JobSpec, SpecError, check_element_limit
-from service.deps import OwnerDep, QueueDep, SettingsDep
-from service.worker import result_paths
+from orthodem.schemas.http import ERRORS, RunElements
+from orthodem.schemas.job import TERMINAL, Job, JobList
+from orthodem.schemas.result import CalibrationResult, StudyResult
+from orthodem.schemas.spec import CalibrationSpec, JobSpec, SpecError, StudySpec, check_element_limit
+from orthodem.service.api.deps import OwnerDep, QueueDep, SettingsDep
+from orthodem.service.jobs.results import result_paths
 
-router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses={422: ERRORS[422]})
 
 EXAMPLE_SPEC = {
     "name": "regular lattice, in-axis, 7^3",
@@ -38,14 +40,15 @@ def _found(job: Job | None) -> Job:
     return job
 
 
-@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=Job)
+@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=Job,
+             responses={200: {"model": Job, "description": "the job of a known Idempotency-Key"}})
 def submit(
     spec: Annotated[JobSpec, Body(openapi_examples={
         "regular": {"summary": "small regular lattice", "value": EXAMPLE_SPEC},
         "calibration": {"summary": "calibrate a regular lattice", "value": EXAMPLE_CALIBRATION}})],
-    queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
+    queue: QueueDep, owner: OwnerDep, settings: SettingsDep, response: Response,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
-):
+) -> Job:
     """Queue a study, or a calibration (``"kind": "calibration"``) (202).
     The same ``Idempotency-Key`` returns the same job."""
     try:
@@ -53,7 +56,9 @@ def submit(
     except SpecError as exc:
         raise HTTPException(422, exc.messages) from None
     job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)
-    return JSONResponse(job.model_dump(), status_code=status.HTTP_202_ACCEPTED if created else status.HTTP_200_OK)
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return job
 
 
 @router.get("", response_model=JobList)
@@ -67,7 +72,7 @@ def list_jobs(queue: QueueDep, owner: OwnerDep,
     return JobList(data=jobs, count=count)
 
 
-@router.get("/{job_id}", response_model=Job)
+@router.get("/{job_id}", response_model=Job, responses={404: ERRORS[404]})
 def get_job(job_id: str, queue: QueueDep, owner: OwnerDep) -> Job:
     return _found(queue.get(job_id, owner))
 
@@ -82,31 +87,38 @@ def _finished(job_id: str, queue, owner, settings, which: int):
     return path
 
 
-@router.get("/{job_id}/result")
-def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
-    """The study result JSON (409 while the job has not succeeded)."""
-    return JSONResponse(json.loads(_finished(job_id, queue, owner, settings, 0).read_text()))
+@router.get("/{job_id}/result", response_model=StudyResult | CalibrationResult,
+            responses={404: ERRORS[404], 409: ERRORS[409]})
+def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> StudyResult | CalibrationResult:
+    """The study result (or the calibration answer) of a job; 409 while the job has not succeeded."""
+    job = _found(queue.get(job_id, owner))
+    data = json.loads(_finished(job_id, queue, owner, settings, 0).read_text())
+    return (CalibrationResult if job.kind == "calibration" else StudyResult).model_validate(data)
 
 
-@router.get("/{job_id}/result.h5")
+@router.get("/{job_id}/result.h5", response_class=FileResponse, responses={
+    200: {"content": {"application/x-hdf5": {}}, "description": "the whole study (contract.md, Files)"},
+    404: ERRORS[404], 409: ERRORS[409]})
 def get_result_h5(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
     """The whole study as HDF5."""
     path = _finished(job_id, queue, owner, settings, 1)
     return FileResponse(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
 
 
-@router.get("/{job_id}/spec")
-def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep) -> dict:
+@router.get("/{job_id}/spec", response_model=StudySpec | CalibrationSpec, responses={404: ERRORS[404]})
+def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep) -> StudySpec | CalibrationSpec:
     """The normalised spec the job was submitted with (to re-run it)."""
-    _found(queue.get(job_id, owner))
-    return queue.spec(job_id)
+    job = _found(queue.get(job_id, owner))
+    return (CalibrationSpec if job.kind == "calibration" else StudySpec).model_validate(queue.spec(job_id))
 
 
-@router.get("/{job_id}/specimen.vtu")
+@router.get("/{job_id}/specimen.vtu", response_class=Response, responses={
+    200: {"content": {"application/xml": {}}, "description": "a VTK unstructured grid"},
+    404: ERRORS[404], 409: ERRORS[409]})
 def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
                      replicate: Annotated[int, Query(ge=0)] = 0):
     """One specimen of the study as a VTK unstructured grid (ParaView)."""
-    from service.files import specimen_vtk_bytes
+    from orthodem.service.study.files import specimen_vtk_bytes
 
     path = _finished(job_id, queue, owner, settings, 1)
     try:
@@ -120,8 +132,9 @@ def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: Se
 MAX_VIEW_ELEMENTS = 20_000
 
 
-@router.get("/{job_id}/runs/{index}/elements")
-def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> dict:
+@router.get("/{job_id}/runs/{index}/elements", response_model=RunElements,
+            responses={404: ERRORS[404], 409: ERRORS[409]})
+def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> RunElements:
     """Initial positions [m] and final displacements [m] of a run's elements (for the 3D view)."""
     import h5py
 
@@ -133,10 +146,12 @@ def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, 
         initial = f[f"runs/{index}/initial_position"][:]
     if len(final) > MAX_VIEW_ELEMENTS:
         raise HTTPException(status.HTTP_409_CONFLICT, f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}")
-    return {"position": initial.tolist(), "displacement": (final - initial).tolist()}
+    return RunElements(position=initial.tolist(), displacement=(final - initial).tolist())
 
 
-@router.get("/{job_id}/events")
+@router.get("/{job_id}/events", response_class=EventSourceResponse, responses={
+    200: {"content": {"text/event-stream": {}}, "description": "events `job` with the job's JSON"},
+    404: ERRORS[404]})
 async def events(job_id: str, request: Request, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
     """Server-sent events: the job (status, progress) on every change, until it ends."""
     _found(queue.get(job_id, owner))
@@ -158,7 +173,7 @@ async def events(job_id: str, request: Request, queue: QueueDep, owner: OwnerDep
     return EventSourceResponse(stream())
 
 
-@router.delete("/{job_id}", response_model=Job)
+@router.delete("/{job_id}", response_model=Job, responses={404: ERRORS[404]})
 def cancel(job_id: str, queue: QueueDep, owner: OwnerDep) -> Job:
     """Cancel: a queued job never starts; a running one stops within seconds."""
     return _found(queue.cancel(job_id, owner))

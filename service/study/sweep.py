@@ -21,9 +21,9 @@ The packed studies share one set of ``replicates`` packings (seeds 1...).
 
 from __future__ import annotations
 
-from schemas.spec import PAPER_ANGLES, SpecError, StudySpec, parse_spec
+from orthodem.paper import LAWS, PAPER_ANGLES
+from orthodem.schemas.spec import SpecError, StudySpec, parse_spec
 
-LAWS = ("on_off", "hankinson", "linear", "spherical")
 # the fast relaxation (README, "Faster relaxation"): tight step estimate, local damping,
 # read converged. Local damping lets a specimen creep with little kinetic energy: at the
 # method's KE/E < 1e-4 paper-size packings were up to 1.2 % off a tightly converged

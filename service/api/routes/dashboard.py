@@ -10,29 +10,29 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.templating import Jinja2Templates
 
+from orthodem.paper import LAWS, PAPER_ANGLES, PAPER_BOND_MODULI, PAPER_RADIUS, PAPER_SIZE
+
 HERE = Path(__file__).resolve().parent.parent
 templates = Jinja2Templates(directory=str(HERE / "templates"))
 PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 router = APIRouter(include_in_schema=False)
 
-R = 2.381e-4
-PAPER_ANGLES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
 
 
-def _preset(label, arrangement, law="on_off", size=0.01, replicates=10, angles=PAPER_ANGLES, solver=None):
+def _preset(label, arrangement, law="on_off", size=PAPER_SIZE, replicates=10, angles=list(PAPER_ANGLES), solver=None):
     return {"label": label, "spec": {
-        "name": label, "specimen": {"arrangement": arrangement, "size": size, "element_radius": R,
+        "name": label, "specimen": {"arrangement": arrangement, "size": size, "element_radius": PAPER_RADIUS,
                                     "replicates": replicates, "seed": 1},
-        "bonds": {"young_modulus": {"i": 1e8, "j": 5e6, "k": 1e6}, "law": law},
+        "bonds": {"young_modulus": dict(zip("ijk", PAPER_BOND_MODULI)), "law": law},
         "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": angles},
         "solver": {"device": "auto", **(solver or {})}}}
 
 
 PRESETS = {
-    "quick": _preset("quick regular 6³ (seconds)", "regular", size=6 * 2 * R, replicates=1, angles=[]),
+    "quick": _preset("quick regular 6³ (seconds)", "regular", size=6 * 2 * PAPER_RADIUS, replicates=1, angles=[]),
     "regular": _preset("paper: regular", "regular", replicates=1, solver={"mass_damping": 0.5}),
     **{law: _preset(f"paper: packed, {law}", "packed", law, solver={"mass_damping": 0.5})
-       for law in ("on_off", "hankinson", "linear", "spherical")},
+       for law in LAWS},
 }
 
 

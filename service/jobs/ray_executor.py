@@ -16,10 +16,10 @@ job's cancel is polled while waiting and cancels every unfinished task.
 Connecting: ``address`` (``ORTHODEM_RAY_ADDRESS``, e.g. ``ray://head:10001``
 or ``auto``) is passed to ``ray.init``; empty starts a local Ray instance. If
 Ray is already initialised in the process (tests: ``ray.init(num_cpus=2)``),
-that connection is used. With an address the ``kernels``, ``schemas`` and
-``service`` packages are shipped to the cluster (``runtime_env
-py_modules``); the nodes need orthodem's dependencies installed (the same
-``pip install`` as here).
+that connection is used. With an address the
+package ``orthodem`` is shipped to the cluster (``runtime_env py_modules``: the
+installed package, or a wheel built from a source checkout); the nodes need
+orthodem's dependencies installed (the same ``pip install`` as here).
 """
 
 from __future__ import annotations
@@ -27,13 +27,16 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-from kernels.batch import SolverOptions, World, WorldResult
-from service.study import batches, resolve_device, run_study
+from orthodem.kernels.types import SolverOptions, World, WorldResult
+from orthodem.service.study.driver import resolve_device
+from orthodem.service.study.runner import batches
+
+from .executors import RunnerExecutor
 
 
 def _run_batch(worlds: list[World], options: SolverOptions, device: str) -> list[WorldResult]:
     """Body of one Ray task: step ``worlds`` together on ``device`` (as the local executor does)."""
-    from service.study import LocalRunner
+    from orthodem.service.study.runner import LocalRunner
 
     return LocalRunner(device).run(worlds, options, lambda f: None, None)
 
@@ -83,12 +86,34 @@ class RayRunner:
         return results
 
 
-class RayExecutor:
-    """Executor of the worker (``run(spec, progress, cancelled)``) on a Ray cluster."""
+def _package_module():
+    """What ``runtime_env py_modules`` ships so that the cluster imports ``orthodem``: the installed
+    package folder, or, from a source checkout (editable install, where the subpackages live in
+    separate folders), a wheel built from it."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
 
-    def __init__(self, address: str | None = None, device: str | None = None, batch_elements: int = 500_000):
+    import orthodem
+    import orthodem.kernels
+
+    root = os.path.dirname(orthodem.__file__)
+    if os.path.dirname(os.path.dirname(orthodem.kernels.__file__)) == root:
+        return root
+    source = os.path.dirname(os.path.dirname(orthodem.kernels.__file__))
+    out = tempfile.mkdtemp(prefix="orthodem-wheel-")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", out, source], check=True)
+    return os.path.join(out, next(f for f in os.listdir(out) if f.endswith(".whl")))
+
+
+class RayExecutor(RunnerExecutor):
+    """The worker's executor on a Ray cluster: specimens built here, batches as Ray tasks."""
+
+    def __init__(self, address: str | None = None, device: str | None = None, batch_elements: int = 500_000,
+                 max_elements: int | None = None):
+        super().__init__(device, max_elements)
         self.address = address or None
-        self.device = device
         self.batch_elements = batch_elements
 
     def _connect(self):
@@ -97,22 +122,22 @@ class RayExecutor:
         if not ray.is_initialized():
             kwargs = {"include_dashboard": False, "ignore_reinit_error": True}
             if self.address:
-                import kernels
-                import schemas
-                import service
-
-                kwargs.update(address=self.address, runtime_env={"py_modules": [kernels, schemas, service]})
+                kwargs.update(address=self.address, runtime_env={"py_modules": [_package_module()]})
             ray.init(**kwargs)
         return ray
 
-    def _device(self, spec, ray) -> str:
-        name = self.device or spec.solver.device
+    def resolve(self, spec_device: str) -> str:
+        """The runs' device: the executor's or the spec's; ``auto`` is CUDA when the cluster has GPUs."""
+        ray = self._connect()
+        name = self.device or spec_device
         if name == "auto":
             return "cuda" if ray.cluster_resources().get("GPU", 0) > 0 else "cpu"
         return name
 
-    def run(self, spec, progress, cancelled):
-        ray = self._connect()
-        runner = RayRunner(self._device(spec, ray), self.batch_elements)
-        # specimens are built here: on this machine's GPU if it has one, else its CPU
-        return run_study(spec, device=resolve_device("auto"), progress=progress, cancelled=cancelled, runner=runner)
+    def specimen_device(self, run_device: str) -> str:
+        """Specimens are built here: on this machine's GPU if it has one, else its CPU."""
+        return resolve_device("auto")
+
+    def runner(self, device: str) -> RayRunner:
+        self._connect()
+        return RayRunner(device, self.batch_elements)

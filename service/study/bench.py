@@ -32,17 +32,19 @@ import time
 import numpy as np
 import warp as wp
 
-from kernels.batch import Batch, SolverOptions, World
-from kernels.bonds import build_bonds
-from kernels.lattice import cubic_lattice
-from service.sweep import FAST_SOLVER
+from orthodem.kernels import stages
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import cubic_lattice
+from orthodem.kernels.types import SolverOptions, World
+from orthodem.paper import PAPER_BOND_MODULI, PAPER_RADIUS
+from orthodem.service.study.sweep import FAST_SOLVER
 
-PAPER_E = np.array([1.0e8, 5.0e6, 1.0e6])
-PAPER_R = 2.381e-4
+PAPER_E = np.array(PAPER_BOND_MODULI)
 
 
 def paper_worlds(k: int, n: int) -> list[World]:
-    lat = cubic_lattice(n, PAPER_R)
+    lat = cubic_lattice(n, PAPER_RADIUS)
     bonds = build_bonds(lat.position, lat.radius, lat.bond_pairs, PAPER_E[lat.bond_axis])
     return [World(lat.position, lat.radius, bonds, axis=0) for _ in range(k)]
 
@@ -104,26 +106,27 @@ def _timed(fn, device) -> float:
 def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: str = "float64") -> dict:
     options = SolverOptions(precision=precision)
     batch = Batch(paper_worlds(k, n), options, device=device)
+    m, d = batch.model, batch.data
     batch.steps(2)  # compile and load every module
 
     def kernel_only():
         for _ in range(steps):
-            batch._bond_forces()
+            stages.bond_forces(m, d)
 
     def full_steps():
-        if batch.device.is_cuda:
-            with wp.ScopedCapture(device=batch.device) as cap:
+        if m.device.is_cuda:
+            with wp.ScopedCapture(device=m.device) as cap:
                 batch.steps(steps)
             return _timed(lambda: wp.capture_launch(cap.graph), device)
         return _timed(lambda: batch.steps(steps), device)
 
     t_kernel = _timed(kernel_only, device)
     t_step = full_steps()
-    bytes_kernel, bytes_step = traffic_bytes(batch.p.np_dtype().itemsize, batch.n_bond, batch.n_elem)
+    bytes_kernel, bytes_step = traffic_bytes(m.p.np_dtype().itemsize, m.n_bond, m.n_elem)
     out = {
-        "device": device, "worlds": k, "bonds": batch.n_bond, "elements": batch.n_elem, "precision": precision,
-        "bond_kernel_bond_steps_per_s": batch.n_bond * steps / t_kernel,
-        "full_step_bond_steps_per_s": batch.n_bond * steps / t_step,
+        "device": device, "worlds": k, "bonds": m.n_bond, "elements": m.n_elem, "precision": precision,
+        "bond_kernel_bond_steps_per_s": m.n_bond * steps / t_kernel,
+        "full_step_bond_steps_per_s": m.n_bond * steps / t_step,
         "step_ms": 1e3 * t_step / steps,
         "bond_kernel_bandwidth": bytes_kernel * steps / t_kernel,
         "full_step_bandwidth": bytes_step * steps / t_step,
@@ -142,8 +145,8 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 
 def measure_sweep(device: str, replicates: int, size: float) -> dict:
     """Wall time of the paper's full sweep as one set, with the fast relaxation (``FAST_SOLVER``)."""
-    from service.study import run_studies
-    from service.sweep import paper_sweep
+    from orthodem.service.study.driver import run_studies
+    from orthodem.service.study.sweep import paper_sweep
 
     specs = paper_sweep(replicates, size, {"device": device, **FAST_SOLVER})
     t0 = time.perf_counter()

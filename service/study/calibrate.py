@@ -18,10 +18,18 @@ from typing import Callable
 
 import numpy as np
 
-from kernels.batch import Batch
-from kernels.laws import in_axis_bond_moduli
-from schemas.spec import StudySpec, parse_calibration
-from service.study import _bonds, _geometry, _world, packed_bond_moduli, packed_specimen, resolve_device, solver_options
+from orthodem.kernels.laws import in_axis_bond_moduli
+from orthodem.schemas.spec import StudySpec, parse_calibration
+from orthodem.service.study.driver import resolve_device, solver_options
+from orthodem.service.study.runner import LocalRunner
+from orthodem.service.study.specimens import (
+    bond_model,
+    geometry_of,
+    packed_bond_moduli,
+    packed_specimen,
+    plan_regular,
+    world_of,
+)
 
 KEYS = ("E_i", "E_j", "E_k")
 STEP = np.log(1.25)
@@ -35,19 +43,19 @@ def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec
     return cal.study(), np.array([t.E_i, t.E_j, t.E_k]), cal.tolerance
 
 
-def _measure(spec: StudySpec, specimens, points: list[np.ndarray], device: str, cancelled) -> np.ndarray:
-    """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all in one batch."""
+def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cancelled) -> np.ndarray:
+    """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all run together by ``runner``."""
     worlds = []
-    geometry = [_geometry(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
+    geometry = [geometry_of(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
     for e_b in points:
         s = spec.model_copy(deep=True)
         s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k = (float(v) for v in e_b)
         for sp, g in zip(specimens, geometry):
             young = packed_bond_moduli(s, sp.position, sp.bond_pairs, 0.0) if spec.specimen.arrangement == "packed" \
                 else np.asarray(e_b)[_lattice_axis(sp)]
-            bonds = _bonds(s, g, young)
-            worlds += [_world(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]
-    res = Batch(worlds, solver_options(spec), device=device).run(cancelled=cancelled)
+            bonds = bond_model(s, g, young)
+            worlds += [world_of(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]
+    res = runner.run(worlds, solver_options(spec), lambda f: None, cancelled)
     e = np.array([r.E for r in res]).reshape(len(points), len(specimens), 3)
     return e.mean(axis=1)
 
@@ -63,17 +71,19 @@ def _entry(e_b, achieved) -> dict:
 
 def calibrate(data: dict, device: str | None = None, progress: Callable[[float, str], None] | None = None,
               cancelled: Callable[[], bool] | None = None, max_iterations: int = 8,
-              max_elements: int | None = None) -> dict:
-    """The contract's calibration answer for the target file ``data``."""
+              max_elements: int | None = None, runner=None) -> dict:
+    """The contract's calibration answer for the target file ``data``.
+
+    device: where specimens are packed and, without ``runner``, where the runs run;
+    runner: what steps the batches (default ``LocalRunner(device)``; executors pass theirs)."""
     spec, target, tol = parse_target(data, max_elements)
     device = resolve_device(device or spec.solver.device)
+    runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     if spec.specimen.arrangement == "regular":
-        from service.study import plan_regular
-
         e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.radius_ratio))
         specimens = plan_regular(spec)[0]
-        achieved = _measure(spec, specimens, [e_b], device, cancelled)[0]
+        achieved = _measure(spec, specimens, [e_b], runner, cancelled)[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
         report(1.0, "done")
         return {"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
@@ -86,7 +96,7 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
     for it in range(max_iterations):
         report(it / max_iterations, f"iteration {it + 1}")
         points = [np.exp(x)] + [np.exp(x + STEP * np.eye(3)[m]) for m in range(3)]
-        e = _measure(spec, specimens, points, device, cancelled)
+        e = _measure(spec, specimens, points, runner, cancelled)
         iterations.append(_entry(points[0], e[0]))
         err = np.abs(e[0] / target - 1)
         if best is None or err.max() < best[2].max():

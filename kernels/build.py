@@ -1,0 +1,252 @@
+"""Build a batch: the worlds' host arrays concatenated into one ``BatchModel`` and ``BatchData``.
+
+Modulus (eq. 8): ``E = F / (S eps)``, ``F`` the mean of the two plate
+reactions, ``S`` the specimen's cross-section normal to the load (extent of the
+sphere bounds in the two other axes, before the test), ``eps`` the regression
+strain of eqs. (9)–(10) over the elements not in contact with a plate when it
+is read.
+
+Loading duration: ``load_periods`` times the period ``2 L / c`` of the first
+axial mode of the specimen between plates, with ``c = sqrt(E_v / rho)``,
+``E_v`` an affine estimate of the modulus along the load from the bond
+stiffnesses (``modulus_estimate``), ``rho`` the specimen's mass over its box
+volume.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .bonds import element_mass, stable_time_step
+from .precision import precision
+from .spectrum import power_time_step
+from .stages import identity_quaternions
+from .types import HISTORY_FIELDS, N_SUMS, RESULT_FIELDS, BatchData, BatchModel, LaunchSize, SolverOptions, World
+
+NO_PLATE = 1.0e30
+"""Plate coordinate [m] of a world without plates (never reached)."""
+
+
+def cross_section(position: np.ndarray, radius: np.ndarray, axis: int) -> tuple[float, float, float, float]:
+    """Extent along ``axis`` of the sphere bounds, its low and high ends [m],
+    and the section [m^2] normal to ``axis``."""
+    lo = (position - radius[:, None]).min(axis=0)
+    hi = (position + radius[:, None]).max(axis=0)
+    ext = hi - lo
+    others = [a for a in range(3) if a != axis]
+    return float(ext[axis]), float(lo[axis]), float(hi[axis]), float(ext[others[0]] * ext[others[1]])
+
+
+def modulus_estimate(world: World, volume: float) -> float:
+    """A priori estimate [Pa] of the modulus along the load, for the ramp length only.
+
+    Affine (Voigt) moduli along the three material axes ``m_a``,
+    ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V``, mixed harmonically along the load
+    direction ``e``: ``1 / E = sum_a (e . m_a)^2 / E_a``. Exact for the in-axis
+    regular lattice, Hankinson-like off-axis.
+    """
+    b = world.bonds
+    e = np.zeros(3)
+    e[world.axis] = 1.0
+    weights = b.stiff[:, 0] * b.len0**2 / volume
+    c2 = (b.direction @ world.frame) ** 2          # (B, 3) squared direction cosines
+    moduli = weights @ (c2 * c2)                   # E_a along each material axis
+    along = (e @ world.frame) ** 2
+    used = along > 1e-12
+    if np.any(moduli[used] <= 0.0):
+        return 0.0
+    return 1.0 / float(np.sum(along[used] / moduli[used]))
+
+
+def first_period(world: World, area: float, length: float) -> float:
+    """Period [s] of the first axial mode between plates, ``2 L / sqrt(E_est / rho)``."""
+    volume = area * length
+    e_est = modulus_estimate(world, volume)
+    mass, _ = element_mass(world.radius, world.density)
+    rho = mass.sum() / volume
+    if e_est <= 0.0:
+        raise ValueError("a world needs bonds with a component along its load axis")
+    return 2.0 * length / math.sqrt(e_est / rho)
+
+
+def duration_key(world: World) -> float:
+    """A cheap proxy of a world's step count, to order a batch longest first:
+    first-mode period times the frequency ``sqrt(k_max / m_min)`` of its stiffest
+    bond on its lightest element (the step scales as its inverse)."""
+    if not world.plates:
+        return 0.0
+    length, _, _, area = cross_section(world.position, world.radius, world.axis)
+    mass, _ = element_mass(world.radius, world.density)
+    return first_period(world, area, length) * math.sqrt(float(world.bonds.stiff[:, 0].max()) / float(mass.min()))
+
+
+def bond_csr(worlds: list[World], elem_offset: np.ndarray, bond_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR list of each element's bonds: row starts (N + 1,) and entries (2 B,), entry
+    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end;
+    built world by world (a world's elements and bonds are contiguous), its j ends first."""
+    lists, counts = [], np.zeros(int(elem_offset[-1]), dtype=np.int64)
+    for w, world in enumerate(worlds):
+        local, n_w = world.bonds.pairs, len(world.radius)
+        b = np.arange(bond_offset[w], bond_offset[w + 1])
+        ends = np.concatenate([local[:, 1], local[:, 0]]).astype(np.int16 if n_w < 2**15 else np.int32)
+        lists.append(np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")])
+        counts[elem_offset[w]: elem_offset[w + 1]] = np.bincount(ends, minlength=n_w)
+    return np.concatenate([[0], np.cumsum(counts)]), np.concatenate(lists)
+
+
+@dataclass
+class WorldSetup:
+    """Host (W,) arrays of the tests' set-up: Gershgorin step [s] (``time_step="bound"``),
+    section [m^2], plate coordinates and travel [m], penalty [N/m], first period [s],
+    mass drag [1/s], load direction and centre (W, 3)."""
+
+    dt: np.ndarray
+    area: np.ndarray
+    lo0: np.ndarray
+    hi0: np.ndarray
+    travel: np.ndarray
+    k_contact: np.ndarray
+    period: np.ndarray
+    drag: np.ndarray
+    direction: np.ndarray
+    center: np.ndarray
+
+
+def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> WorldSetup:
+    """The set-up of every world's compression test (plates, section, ramp period, step bound)."""
+    W = len(worlds)
+    s = WorldSetup(*(np.zeros(W) for _ in range(8)), np.zeros((W, 3)), np.zeros((W, 3)))
+    for w, world in enumerate(worlds):
+        kc = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if world.plates else 0.0
+        s.k_contact[w] = kc
+        if bound_step:
+            s.dt[w] = stable_time_step(world.radius, world.density, world.bonds, kc, opt.safety)
+        length, lo, hi, area = cross_section(world.position, world.radius, world.axis)
+        s.area[w] = area
+        s.direction[w, world.axis] = 1.0
+        s.center[w] = 0.5 * ((world.position - world.radius[:, None]).min(0)
+                             + (world.position + world.radius[:, None]).max(0))
+        if world.plates:
+            s.lo0[w], s.hi0[w], s.travel[w] = lo, hi, world.strain * length
+            s.period[w] = first_period(world, area, length)
+            s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
+        else:
+            s.lo0[w], s.hi0[w] = -NO_PLATE, NO_PLATE
+    return s
+
+
+class _Upload:
+    """Host arrays to device arrays of one precision (no host copy for arrays already in it)."""
+
+    def __init__(self, p, device):
+        self.p, self.device = p, device
+
+    def arr(self, a, dtype) -> wp.array:
+        return wp.array(np.ascontiguousarray(a), dtype=dtype, device=self.device)
+
+    def i32(self, a) -> wp.array:
+        return self.arr(np.asarray(a, dtype=np.int32), wp.int32)
+
+    def real(self, a, dtype=None) -> wp.array:
+        return self.arr(np.asarray(a, dtype=self.p.np_dtype), dtype or self.p.scalar)
+
+
+def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup) -> tuple[BatchModel, np.ndarray]:
+    """The model arrays of a batch (time step and step counts still to be set) and the element masses [kg]."""
+    p = precision(opt.precision)
+    up = _Upload(p, device)
+    n_elem = np.array([len(w.radius) for w in worlds])
+    n_bond = np.array([len(w.bonds.len0) for w in worlds])
+    elem_offset = np.concatenate([[0], np.cumsum(n_elem)])
+    bond_offset = np.concatenate([[0], np.cumsum(n_bond)])
+    W = len(worlds)
+    mass, inertia = (np.concatenate(m) for m in zip(*(element_mass(w.radius, w.density) for w in worlds)))
+    pairs = np.concatenate([w.bonds.pairs + o for w, o in zip(worlds, elem_offset)])
+    cat = lambda name: np.concatenate([getattr(w.bonds, name) for w in worlds])  # noqa: E731
+    start, entries = bond_csr(worlds, elem_offset, bond_offset)
+    m = BatchModel(
+        p=p, device=device, options=opt, n_world=W, n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()),
+        elem_offset=elem_offset, bond_offset=bond_offset,
+        bond_elem=up.arr(pairs.astype(np.int32), wp.vec2i),
+        bond_world=up.i32(np.repeat(np.arange(W), n_bond)),
+        bond_len0=up.real(cat("len0")), bond_dir=up.real(cat("direction"), p.vec3),
+        bond_ref=up.real(cat("reference"), p.vec3), bond_stiff=up.real(cat("stiff"), p.vec4),
+        bond_damp=up.real(cat("damp"), p.vec3),
+        elem_world=up.i32(np.repeat(np.arange(W), n_elem)),
+        elem_radius=up.real(np.concatenate([w.radius for w in worlds])),
+        elem_mass=up.real(mass), elem_inv_mass=up.real(1.0 / mass), elem_inv_inertia=up.real(1.0 / inertia),
+        elem_bond_start=up.i32(start), elem_bond_list=up.i32(entries),
+        elem_pos0=up.real(np.concatenate([w.position for w in worlds]), p.vec3),
+        world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
+        world_plate_lo=up.real(s.lo0), world_plate_hi0=up.real(s.hi0), world_travel=up.real(s.travel),
+        world_dir=up.real(s.direction, p.vec3), world_axis=up.i32([w.axis for w in worlds]),
+        world_center=up.real(s.center, p.vec3), world_k_contact=up.real(s.k_contact),
+        world_eta=up.real(np.array([w.damping for w in worlds])), world_drag=up.real(s.drag),
+        world_zero=wp.zeros(W, dtype=p.scalar, device=device), world_area=up.arr(s.area, wp.float64),
+        dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
+        n_load=np.ones(W, dtype=np.int64), n_max=np.ones(W, dtype=np.int64),
+    )
+    return m, mass
+
+
+def _data(m: BatchModel, s: WorldSetup, records: int) -> BatchData:
+    """The state of a batch at rest before its tests."""
+    p, dev, W = m.p, m.device, m.n_world
+    up = _Upload(p, dev)
+    zeros = lambda n, dtype: wp.zeros(n, dtype=dtype, device=dev)  # noqa: E731
+    return BatchData(
+        elem_pos=wp.clone(m.elem_pos0), elem_quat=up.arr(identity_quaternions(m.n_elem, p.np_dtype), p.quat),
+        elem_vel=zeros(m.n_elem, p.vec3), elem_angvel=zeros(m.n_elem, p.vec3),
+        elem_force=zeros(m.n_elem, p.vec3), elem_torque=zeros(m.n_elem, p.vec3),
+        bond_force_j=zeros(m.n_bond, p.vec3), bond_torque_i=zeros(m.n_bond, p.vec3),
+        bond_torque_j=zeros(m.n_bond, p.vec3),
+        world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
+        world_nrec=up.i32(np.zeros(W)), world_plate_hi=up.real(s.hi0), world_plate_vel=zeros(W, p.scalar),
+        world_reaction=zeros((W, 2), wp.float64), world_sums=zeros((W, N_SUMS), wp.float64),
+        world_result=zeros((W, len(RESULT_FIELDS)), wp.float64),
+        world_history=zeros((W, records, len(HISTORY_FIELDS)), wp.float64),
+        live=LaunchSize(W, m.n_elem, m.n_bond),
+    )
+
+
+def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
+    """Ramp steps and step budgets of every world from its step and first period."""
+    m.n_load = np.ones(m.n_world, dtype=np.int64)
+    plated = m.period > 0.0
+    m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
+    m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
+    m.world_load_steps.assign(m.n_load.astype(np.int32))
+    m.world_max_steps.assign(m.n_max.astype(np.int32))
+
+
+def build_batch(worlds: list[World], options: SolverOptions, device, dt: float | None = None) -> tuple[BatchModel, BatchData]:
+    """Model and data of ``worlds`` on ``device``; ``dt`` [s] overrides every world's time step.
+
+    Time step (method.md §3): the Gershgorin bound of ``bonds.stable_time_step``
+    (``time_step="bound"``) or the power-iteration estimate of ``spectrum.py``
+    (``"power"``), divided by ``sqrt(1 + local_damping)``.
+    """
+    if not worlds:
+        raise ValueError("a batch needs at least one world")
+    if options.time_step not in ("bound", "power"):
+        raise ValueError(f"time_step must be 'bound' or 'power', not {options.time_step!r}")
+    s = world_setup(worlds, options, options.time_step == "bound" and not dt)
+    m, mass = _model(worlds, options, device, s)
+    d = _data(m, s, records=1)
+    if dt:
+        m.dt[:] = dt
+    else:
+        if options.time_step == "power":
+            m.dt[:] = power_time_step(m, d, worlds, mass)
+        # local damping scales a force by up to 1 + alpha (against the motion): the
+        # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
+        m.dt /= math.sqrt(1.0 + options.local_damping)
+    m.world_dt.assign(m.dt.astype(m.p.np_dtype))
+    _step_counts(m, options)
+    records = int(m.n_max.max() // options.check_every + 2)
+    d.world_history = wp.zeros((m.n_world, records, len(HISTORY_FIELDS)), dtype=wp.float64, device=m.device)
+    return m, d

@@ -1,0 +1,106 @@
+"""Host launchers: one function per stage of a step, each over a batch's model ``m`` and data ``d``.
+
+A step is ``world_begin``, ``elem_predict``, ``bond_forces`` and
+``elem_correct`` (``step.py``, ``beam.py``); a check is ``measure`` and
+``world_check``. Every launch covers the batch's live worlds, elements and
+bonds (``d.live``). Nothing here synchronises with the host, so a chunk of
+steps and its check can be captured in a CUDA graph.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .beam import beam_kernels
+from .measure import measure_kernels
+from .step import step_kernels
+from .types import BatchData, BatchModel
+
+
+def bond_forces(m: BatchModel, d: BatchData) -> None:
+    """Forces and torques of every live bond into ``d.bond_force_j``, ``d.bond_torque_i/j``."""
+    wp.launch(beam_kernels(m.p).bond_forces, d.live.bonds, device=m.device, inputs=[
+        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp,
+        d.world_active, d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel,
+    ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
+
+
+def world_begin(m: BatchModel, d: BatchData) -> None:
+    """Advance each world's step counter and move its plate along the ramp."""
+    wp.launch(step_kernels(m.p).world_begin, d.live.worlds, device=m.device, inputs=[
+        m.world_dt, m.world_load_steps, m.world_plate_hi0, m.world_travel, d.world_active,
+    ], outputs=[d.world_step, d.world_plate_hi, d.world_plate_vel, d.world_reaction])
+
+
+def elem_predict(m: BatchModel, d: BatchData) -> None:
+    """Half kick and drift of every live element."""
+    wp.launch(step_kernels(m.p).elem_predict, d.live.elems, device=m.device, inputs=[
+        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.world_dt, d.world_active, d.elem_force, d.elem_torque,
+    ], outputs=[d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel])
+
+
+def elem_correct(m: BatchModel, d: BatchData, kick: float, plates: bool = True) -> None:
+    """Gather bond forces, add plate contact and damping, kick by ``kick`` x dt.
+
+    plates: False turns plates, mass drag and local damping off (the power iteration)."""
+    k_contact, drag = (m.world_k_contact, m.world_drag) if plates else (m.world_zero, m.world_zero)
+    wp.launch(step_kernels(m.p).elem_correct, d.live.elems, device=m.device, inputs=[
+        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia,
+        m.elem_bond_start, m.elem_bond_list, m.world_dt, m.world_dir, m.world_plate_lo,
+        k_contact, m.world_eta, drag, m.p.scalar(m.options.local_damping if plates else 0.0), m.p.scalar(kick),
+        d.world_active, d.world_plate_hi, d.world_plate_vel, d.elem_pos,
+        d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+    ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.world_reaction])
+
+
+def step(m: BatchModel, d: BatchData) -> None:
+    """One velocity-Verlet step of every live world."""
+    world_begin(m, d)
+    elem_predict(m, d)
+    bond_forces(m, d)
+    elem_correct(m, d, 0.5)
+
+
+def measure(m: BatchModel, d: BatchData) -> None:
+    """Add energies and the strain regression's sums of every live world to ``d.world_sums``."""
+    wp.launch(beam_kernels(m.p).bond_energy, d.live.bonds, device=m.device, inputs=[
+        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff,
+        d.world_active, d.elem_pos, d.elem_quat,
+    ], outputs=[d.world_sums])
+    wp.launch(measure_kernels(m.p).elem_sums, d.live.elems, device=m.device, inputs=[
+        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_pos0,
+        m.world_center, m.world_dir, m.world_axis, m.world_plate_lo, m.world_k_contact,
+        d.world_active, d.world_plate_hi, d.elem_pos, d.elem_vel, d.elem_angvel,
+    ], outputs=[d.world_sums])
+
+
+def chunk(m: BatchModel, d: BatchData) -> None:
+    """``check_every`` steps and a check: the unit a CUDA graph captures."""
+    for _ in range(m.options.check_every):
+        step(m, d)
+    check(m, d)
+
+
+def check(m: BatchModel, d: BatchData) -> None:
+    """Measure, record a history row, and stop the worlds that converged, ran out of steps or diverged."""
+    measure(m, d)
+    wp.launch(measure_kernels(m.p).world_check, d.live.worlds, device=m.device, inputs=[
+        m.world_load_steps, m.world_max_steps, m.world_area, m.world_plate_hi0,
+        wp.float64(m.options.tolerance), d.world_plate_hi, d.world_reaction, d.world_step,
+    ], outputs=[d.world_sums, d.world_active, d.world_status, d.world_nrec, d.world_history, d.world_result])
+
+
+def identity_quaternions(n: int, dtype) -> np.ndarray:
+    """(n, 4) quaternions (x, y, z, w) of the rest orientation."""
+    quat = np.zeros((n, 4), dtype=dtype)
+    quat[:, 3] = 1.0
+    return quat
+
+
+def reset_to_rest(m: BatchModel, d: BatchData) -> None:
+    """Positions back to ``elem_pos0``, rest orientations, no velocities or forces."""
+    d.elem_pos.assign(m.elem_pos0)
+    d.elem_quat.assign(identity_quaternions(m.n_elem, m.p.np_dtype))
+    for a in (d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque):
+        a.zero_()

@@ -1,0 +1,274 @@
+"""The Python API: ``import orthodem`` then ``orthodem.run(spec)`` in a script or a notebook.
+
+Every function takes a spec as a dict, as the pydantic model of
+``orthodem.schemas`` or as the path of a JSON file, validates it (a bad spec
+raises ``orthodem.schemas.SpecError`` naming the field and the rule, as the
+CLI's exit code 2 and the API's 422 do) and returns a typed answer whose
+``.result`` is the contract's result JSON as a dict:
+
+- ``run(spec)`` -> ``Study``: one study (``.result``, ``.warnings``,
+  ``.table()`` of the runs and ``.curve()`` of the off-axis curve as pandas
+  DataFrames, ``.save(json=..., h5=...)``);
+- ``sweep(studies)`` -> ``StudySet``: studies run as one (shared batches and
+  packings), ``.studies`` one ``Study`` each;
+- ``calibrate(target)`` -> ``Calibration``: bond moduli for target moduli;
+- ``specimen(spec, replicate)`` -> ``Specimen``: one built specimen (arrays,
+  ``.save(h5)``).
+
+Progress: ``progress=True`` (default) draws a tqdm bar (``tqdm.auto``: a
+widget in notebooks), ``False`` nothing, a callable gets ``(fraction,
+message)``. ``device`` overrides ``solver.device`` (``"cpu"``, ``"cuda"``,
+``"cuda:N"``). Specimens larger than ``ORTHODEM_MAX_ELEMENTS`` are refused as
+by the CLI.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Union
+
+from orthodem.schemas.result import StudyResult
+from orthodem.schemas.spec import CalibrationSpec, SpecError, StudySpec, parse_spec
+
+Progress = Union[bool, Callable[[float, str], None]]
+SpecLike = Union[dict, StudySpec, str, Path]
+
+
+def _data(spec, what: str) -> dict:
+    """A spec as a plain dict: from a dict, a pydantic model or a JSON file."""
+    if isinstance(spec, (StudySpec, CalibrationSpec)):
+        return spec.model_dump(mode="json")
+    if isinstance(spec, (str, Path)):
+        try:
+            spec = json.loads(Path(spec).read_text())
+        except FileNotFoundError:
+            raise SpecError([f"{what} file {str(spec)!r} not found"]) from None
+        except json.JSONDecodeError as exc:
+            raise SpecError([f"{what} file {str(spec)!r} is not valid JSON: {exc}"]) from None
+    if not isinstance(spec, dict):
+        raise SpecError([f"the {what} must be a JSON object (dict), not {type(spec).__name__}"])
+    return spec
+
+
+def _max_elements(max_elements: int | None) -> int:
+    if max_elements is not None:
+        return max_elements
+    from orthodem.service.settings import Settings
+
+    return Settings().max_elements
+
+
+def load_spec(spec: SpecLike, device: str | None = None, max_elements: int | None = None) -> StudySpec:
+    """The validated study spec of ``spec`` (SpecError naming the fields otherwise)."""
+    data = dict(_data(spec, "spec"))
+    if device is not None:
+        data["solver"] = {**data.get("solver", {}), "device": device}
+    return parse_spec(data, max_elements=_max_elements(max_elements))
+
+
+class _Reporter:
+    """The ``progress(fraction, message)`` callback of a ``progress`` argument, and its bar."""
+
+    def __init__(self, progress: Progress, name: str):
+        self.bar = None
+        if callable(progress):
+            self.callback = progress
+        elif progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=1000, desc=name[:40], mininterval=0.5,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
+            self.callback = self._update
+        else:
+            self.callback = lambda fraction, message: None
+
+    def _update(self, fraction: float, message: str) -> None:
+        self.bar.set_postfix_str(message, refresh=False)
+        self.bar.update(max(0, int(1000 * fraction) - self.bar.n))
+
+    def __enter__(self):
+        return self.callback
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _frame(rows: list[dict]):
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover - pandas is in the test extra
+        raise ImportError("tables need pandas: pip install pandas (or orthodem[pandas])") from None
+    return pd.DataFrame(rows)
+
+
+@dataclass
+class Study:
+    """The answer of one study: ``result`` (the contract's result JSON) and the arrays behind it
+    (``outcome``: specimens, runs and per-run results, for files)."""
+
+    result: dict
+    outcome: object = field(repr=False, default=None)
+
+    @property
+    def spec(self) -> StudySpec:
+        """The normalised spec, defaults filled in."""
+        return StudySpec.model_validate(self.result["spec"])
+
+    @property
+    def model(self) -> StudyResult:
+        """The result as its pydantic model."""
+        return StudyResult.model_validate(self.result)
+
+    @property
+    def warnings(self) -> list[str]:
+        """What the user must know about these numbers (unconverged runs, ...); empty when clean."""
+        return list(self.result.get("warnings", []))
+
+    def table(self):
+        """One row per run (pandas DataFrame): test, axis, angle, replicate, E [Pa], force, strain, steps, ..."""
+        return _frame([{k: v for k, v in r.items() if not isinstance(v, (dict, list))} for r in self.result["runs"]])
+
+    def curve(self):
+        """The off-axis curve (pandas DataFrame): angle [deg], E, E_std, E_hankinson, relative_error."""
+        off = self.result.get("off_axis") or {}
+        keys = [k for k in ("E", "E_std", "E_hankinson", "relative_error") if off.get(k) is not None]
+        return _frame([{"angle_deg": a, **{k: off[k][n] for k in keys}} for n, a in enumerate(off.get("angles_deg", []))])
+
+    def save(self, json_path: str | Path | None = None, h5: str | Path | None = None) -> None:
+        """Write the result JSON and/or the study's HDF5 file (contract.md, Files)."""
+        from orthodem.service.study.files import write_json, write_study_h5
+
+        if json_path is not None:
+            write_json(json_path, self.result)
+        if h5 is not None:
+            write_study_h5(h5, self.outcome)
+
+
+@dataclass
+class StudySet:
+    """The answer of a study set: ``studies`` (one ``Study`` each), ``result`` the set's JSON."""
+
+    name: str
+    studies: list[Study]
+    wall_s: float
+
+    @property
+    def result(self) -> dict:
+        runs = sum(len(s.result["runs"]) for s in self.studies)
+        device = self.studies[0].result["timing"]["device"] if self.studies else ""
+        return {"name": self.name, "studies": [s.result for s in self.studies],
+                "timing": {"wall_s": self.wall_s, "runs": runs, "device": device}}
+
+    @property
+    def warnings(self) -> list[str]:
+        return [f"{s.result['spec']['name']}: {w}" for s in self.studies for w in s.warnings]
+
+    def table(self):
+        """The runs of every study, one row each, with the study's name (pandas DataFrame)."""
+        return _frame([{"study": s.result["spec"]["name"], **row} for s in self.studies
+                       for row in s.table().to_dict("records")])
+
+
+@dataclass
+class Calibration:
+    """The answer of a calibration: ``result`` (contract.md, Calibration)."""
+
+    result: dict
+
+    @property
+    def reachable(self) -> bool:
+        return bool(self.result["reachable"])
+
+    @property
+    def bond_young_modulus(self) -> dict[str, float]:
+        return dict(self.result["bond_young_modulus"])
+
+
+@dataclass
+class Specimen:
+    """One built specimen (``data``: position (N, 3) [m], radius (N,) [m], bond_pairs (B, 2),
+    bond_radius (B,) [m], bond_young_modulus (B,) [Pa]) and the spec it was built from."""
+
+    data: object = field(repr=False)
+    spec: StudySpec = field(repr=False)
+
+    @property
+    def result(self) -> dict:
+        d = self.data
+        return {"replicate": d.replicate, "elements": int(len(d.radius)), "bonds": int(len(d.bond_pairs)),
+                "volume_fraction": d.volume_fraction, "coordination": d.coordination}
+
+    def save(self, h5: str | Path, vtk: str | Path | None = None) -> None:
+        """Write the specimen file of contract.md (and a ParaView .vtu)."""
+        from orthodem.service.study.files import write_specimen_h5, write_specimen_vtk
+
+        write_specimen_h5(h5, self.data, self.spec)
+        if vtk is not None:
+            write_specimen_vtk(vtk, self.data)
+
+
+def run(spec: SpecLike, *, device: str | None = None, progress: Progress = True,
+        cancelled: Callable[[], bool] | None = None, max_elements: int | None = None) -> Study:
+    """Run one study in this process (all its runs batched as worlds)."""
+    from orthodem.service.study.driver import run_study
+
+    study = load_spec(spec, device, max_elements)
+    with _Reporter(progress, study.name) as report:
+        outcome = run_study(study, progress=report, cancelled=cancelled)
+    return Study(outcome.result, outcome)
+
+
+def sweep(studies, *, device: str | None = None, progress: Progress = True, solver: dict | None = None,
+          max_elements: int | None = None) -> StudySet:
+    """Run a set of studies as one: ``studies`` a list of specs, a set ``{"name", "studies"}``
+    or the path of a set file; ``solver`` overrides solver fields of every study."""
+    import time
+
+    from orthodem.service.study.driver import run_studies
+    from orthodem.service.study.sweep import parse_set
+
+    data = studies if isinstance(studies, (list, dict)) else _data(studies, "set")
+    if isinstance(data, list):
+        data = {"studies": data}
+    overrides = {**(solver or {}), **({"device": device} if device else {})}
+    listed = [_data(s, "spec") if isinstance(s, (StudySpec, str, Path)) else s for s in data.get("studies") or []]
+    if overrides:
+        listed = [{**s, "solver": {**s.get("solver", {}), **overrides}} if isinstance(s, dict) else s for s in listed]
+    name, specs = parse_set({**data, "studies": listed}, _max_elements(max_elements))
+    t0 = time.perf_counter()
+    with _Reporter(progress, name) as report:
+        outcomes = run_studies(specs, progress=report)
+    return StudySet(name, [Study(o.result, o) for o in outcomes], time.perf_counter() - t0)
+
+
+def calibrate(target: SpecLike, *, device: str | None = None, progress: Progress = True,
+              max_iterations: int = 8, max_elements: int | None = None) -> Calibration:
+    """Bond moduli that give target in-axis moduli (contract.md, Calibration)."""
+    from orthodem.service.study.calibrate import calibrate as calibrate_target
+
+    data = _data(target, "target")
+    with _Reporter(progress, str(data.get("name", "calibration"))) as report:
+        answer = calibrate_target(data, device=device, progress=report, max_iterations=max_iterations,
+                                  max_elements=_max_elements(max_elements))
+    return Calibration(answer)
+
+
+def specimen(spec: SpecLike, replicate: int = 0, *, device: str | None = None,
+             max_elements: int | None = None) -> Specimen:
+    """Build one specimen of a spec (replicate ``replicate`` of a packed one), no test run."""
+    from orthodem.service.study.driver import resolve_device
+    from orthodem.service.study.specimens import packed_specimen, plan_regular
+
+    study = load_spec(spec, device, max_elements)
+    if study.specimen.arrangement == "packed":
+        if not 0 <= replicate < study.specimen.replicates:
+            raise SpecError([f"replicate must be in 0..{study.specimen.replicates - 1}"])
+        data = packed_specimen(study, replicate, resolve_device(study.solver.device))
+    else:
+        if replicate != 0:
+            raise SpecError(["replicate: a regular specimen has only replicate 0"])
+        data = plan_regular(study)[0][0]
+    return Specimen(data, study)

@@ -1,0 +1,1 @@
+"""The study driver: specimens, runs, batches, results, study sets, calibration, files, bench."""

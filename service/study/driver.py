@@ -1,0 +1,117 @@
+"""The study driver: a validated spec in, the contract's result out.
+
+Builds the specimens of a study (``specimens.py``), turns every requested
+test into a world, runs all worlds together in as few batches as the element
+budget allows (``LocalRunner``, or the Ray executor's runner), and reduces the
+per-run moduli to the contract's result (``summary.py``, method.md §7).
+Knows nothing of HTTP or the queue.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from orthodem.kernels.types import SolverOptions, WorldResult
+from orthodem.schemas.spec import SpecError, StudySpec
+
+from .runner import LocalRunner
+from .specimens import Run, SpecimenData, plan_packed, plan_regular
+from .summary import summarize
+
+
+@dataclass
+class StudyOutcome:
+    """The result JSON (dict) and the arrays behind it (for HDF5 and VTK)."""
+
+    result: dict
+    specimens: list[SpecimenData]
+    runs: list[Run]
+    run_results: list[WorldResult]
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` → ``cuda`` when Warp sees a GPU, else ``cpu``."""
+    import warp as wp
+
+    wp.init()
+    if name == "auto":
+        return "cuda" if wp.is_cuda_available() else "cpu"
+    if name.startswith("cuda") and not wp.is_cuda_available():
+        raise SpecError([f"solver.device {name!r} asked for, but no CUDA device is available"])
+    return name
+
+
+def solver_options(spec: StudySpec) -> SolverOptions:
+    """The kernels' solver options of a spec."""
+    s = spec.solver
+    return SolverOptions(safety=s.safety, tolerance=s.tolerance, check_every=s.check_every,
+                         load_periods=s.load_periods, max_steps=s.max_steps, precision=s.precision,
+                         mass_damping=s.mass_damping, time_step=s.time_step,
+                         local_damping=s.local_damping)
+
+
+def run_study(
+    spec: StudySpec,
+    device: str | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    runner=None,
+) -> StudyOutcome:
+    """Run every test of ``spec``; progress(fraction, message) is called along the way.
+
+    device: where specimens are packed and, without ``runner``, where the runs
+    run; runner: an object with ``device`` and ``run(worlds, options,
+    progress, cancelled)`` (default ``LocalRunner(device)``; the Ray executor
+    passes its own).
+    """
+    return run_studies([spec], device, progress, cancelled, runner)[0]
+
+
+def run_studies(
+    specs: list[StudySpec],
+    device: str | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    runner=None,
+) -> list[StudyOutcome]:
+    """Run a set of studies as one: every run of every study is a world of the
+    same batches (studies with equal solver options; others run after), packings
+    are shared between studies of equal specimen geometry. Returns one outcome
+    per spec, each the same as ``run_study`` of that spec alone."""
+    t0 = time.perf_counter()
+    device = resolve_device(device or specs[0].solver.device)
+    runner = runner or LocalRunner(device)
+    report = progress or (lambda f, m: None)
+    report(0.0, "building specimens")
+    packings: dict = {}
+    plans = []
+    for k, spec in enumerate(specs):
+        if spec.specimen.arrangement == "regular":
+            plans.append(plan_regular(spec))
+        else:
+            plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
+                                     cancelled, packings))
+    n_runs = sum(len(runs) for _, runs in plans)
+    report(0.05, f"{n_runs} runs on {runner.device}")
+    t_run = time.perf_counter()
+    results: list[list] = [[] for _ in specs]
+    groups: dict[SolverOptions, list[int]] = {}
+    for k, spec in enumerate(specs):
+        groups.setdefault(solver_options(spec), []).append(k)
+    finished = 0
+    for options, members in groups.items():
+        worlds = [run.world for k in members for run in plans[k][1]]
+        share = len(worlds) / n_runs
+        out = runner.run(worlds, options, lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"),
+                         cancelled)
+        for k in members:
+            results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
+        finished += share
+    wall_run = time.perf_counter() - t_run
+    wall = time.perf_counter() - t0
+    outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run), specimens, runs, res)
+                for spec, (specimens, runs), res in zip(specs, plans, results)]
+    report(1.0, "done")
+    return outcomes

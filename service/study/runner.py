@@ -1,0 +1,69 @@
+"""Run worlds in batches: the local runner, and the split of a set of worlds into batches."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.build import duration_key
+from orthodem.kernels.types import SolverOptions, World, WorldResult
+
+
+def batches(worlds: list[World], max_elements: int, max_worlds: int | None = None) -> list[list[int]]:
+    """Split world indices into consecutive batches of at most ``max_elements``
+    elements (and ``max_worlds`` worlds); a larger world gets a batch of its own."""
+    out, current, count = [], [], 0
+    for k, world in enumerate(worlds):
+        n = len(world.radius)
+        if current and (count + n > max_elements or (max_worlds and len(current) >= max_worlds)):
+            out.append(current)
+            current, count = [], 0
+        current.append(k)
+        count += n
+    if current:
+        out.append(current)
+    return out
+
+
+# device memory of a batch per element, its bonds included (float64: about 220 B of
+# element arrays, 200 B per bond at up to 3 bonds per element, power-iteration
+# vectors and history rows), rounded up
+BATCH_BYTES_PER_ELEMENT = 1500
+
+
+def batch_elements_for(device: str) -> int:
+    """Elements per batch: 2,000,000 on a CPU, what fits in 60 % of the free memory of a GPU."""
+    if not device.startswith("cuda"):
+        return 2_000_000
+    import warp as wp
+
+    return max(100_000, int(0.6 * wp.get_device(device).free_memory / BATCH_BYTES_PER_ELEMENT))
+
+
+class LocalRunner:
+    """Runs worlds in this process on ``device``, batched by ``max_batch_elements``
+    (default ``batch_elements_for(device)``: on a GPU, as many as fit in memory),
+    longest first (``duration_key``) so that finished worlds drop off the launches."""
+
+    def __init__(self, device: str, max_batch_elements: int | None = None):
+        self.device = device
+        self.max_batch_elements = max_batch_elements or batch_elements_for(device)
+
+    def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
+            cancelled: Callable[[], bool] | None) -> list[WorldResult]:
+        # longest first: finished worlds then sit at the end of the arrays, off the launches
+        order = np.argsort([-duration_key(w) for w in worlds], kind="stable")
+        groups = [[int(order[k]) for k in g] for g in batches([worlds[k] for k in order], self.max_batch_elements)]
+        total = sum(len(w.radius) for w in worlds)
+        results: list[WorldResult | None] = [None] * len(worlds)
+        done = 0.0
+        for group in groups:
+            share = sum(len(worlds[k].radius) for k in group) / total
+            batch = Batch([worlds[k] for k in group], options, device=self.device)
+            for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),
+                                              cancelled=cancelled)):
+                results[k] = res
+            done += share
+        return results
