@@ -17,7 +17,6 @@ batch's cost follows its running worlds.
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 import numpy as np
@@ -26,11 +25,17 @@ import warp as wp
 from . import stages
 from .build import build_batch
 from .types import (
+    RESULT_COUPLE,
     RESULT_E,
+    RESULT_E_CHANGE,
     RESULT_FORCE,
     RESULT_KE_RATIO,
+    RESULT_PLATE_WORK,
     RESULT_POISSON_1,
     RESULT_POISSON_2,
+    RESULT_RESIDUAL,
+    RESULT_RIGID_WORK,
+    RESULT_ROTATION,
     RESULT_STEP,
     RESULT_STRAIN,
     LaunchSize,
@@ -80,9 +85,12 @@ class Batch:
         return s[:, 0].copy(), s[:, 1] + s[:, 2]
 
     def set_state(self, position=None, quaternion=None, velocity=None, angular_velocity=None) -> None:
-        """Overwrite element state arrays (N, 3) / (N, 4) (quaternions x, y, z, w)."""
+        """Overwrite element state arrays (N, 3) / (N, 4): positions [m], quaternions (x, y, z, w),
+        velocities [m/s], angular velocities [rad/s]."""
         d = self.data
-        for array, value in ((d.elem_pos, position), (d.elem_quat, quaternion),
+        if position is not None:
+            position = np.asarray(position, dtype=np.float64) - self.model.elem_pos0.numpy().astype(np.float64)
+        for array, value in ((d.elem_disp, position), (d.elem_quat, quaternion),
                              (d.elem_vel, velocity), (d.elem_angvel, angular_velocity)):
             if value is not None:
                 array.assign(np.asarray(value, dtype=self.model.p.np_dtype))
@@ -119,21 +127,22 @@ class Batch:
     def results(self) -> list[WorldResult]:
         """The outcome of every world, as it stands."""
         m, d = self.model, self.data
-        res, status = d.world_result.numpy(), d.world_status.numpy()
+        res, status = d.world_result.numpy().copy(), d.world_status.numpy()
         nrec, hist = d.world_nrec.numpy(), d.world_history.numpy()
-        pos = d.elem_pos.numpy().astype(np.float64)
-        quat = d.elem_quat.numpy().astype(np.float64)
+        pos = m.elem_pos0.numpy().astype(np.float64) + d.elem_disp.numpy().astype(np.float64)
         out = []
         for w in range(m.n_world):
             sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
-            q = quat[sl].mean(0)
-            angle = 2.0 * math.degrees(math.atan2(np.linalg.norm(q[:3]), abs(q[3])))
+            r = res[w]
             out.append(WorldResult(
-                E=float(res[w, RESULT_E]), force=float(res[w, RESULT_FORCE]), strain=float(res[w, RESULT_STRAIN]),
-                steps=int(res[w, RESULT_STEP]), kinetic_to_elastic=float(res[w, RESULT_KE_RATIO]),
+                E=float(r[RESULT_E]), force=float(r[RESULT_FORCE]), strain=float(r[RESULT_STRAIN]),
+                steps=int(r[RESULT_STEP]), kinetic_to_elastic=float(r[RESULT_KE_RATIO]),
                 status=int(status[w]), dt=float(m.dt[w]), area=float(m.area[w]), history=hist[w, : nrec[w]].copy(),
-                position=pos[sl], rotation_deg=angle,
-                poisson=(float(res[w, RESULT_POISSON_1]), float(res[w, RESULT_POISSON_2])),
+                position=pos[sl], poisson=(float(r[RESULT_POISSON_1]), float(r[RESULT_POISSON_2])),
+                residual=float(r[RESULT_RESIDUAL]), e_change=float(r[RESULT_E_CHANGE]),
+                rotation=tuple(float(x) for x in r[RESULT_ROTATION: RESULT_ROTATION + 3]),
+                couple=tuple(float(x) for x in r[RESULT_COUPLE: RESULT_COUPLE + 3]),
+                plate_work=float(r[RESULT_PLATE_WORK]), rigid_work=float(r[RESULT_RIGID_WORK]),
             ))
         return out
 

@@ -34,6 +34,16 @@ pair; bending/shear get stiffness-proportional damping ``C = beta K`` with
 ``beta = 2 eta / omega_b``, ``omega_b^2 = 6 E I / (L0 I_red)`` the pair's
 bending-rotation frequency, i.e. ``eta`` of critical damping of that mode.
 
+Displacement form (issue on performance, float32): the state holds each
+element's displacement ``u`` from its rest position, so the chord is
+``d = L0 n0 + (u_j - u_i)`` and every deformation is computed from small
+differences, never as the difference of two nearly equal numbers:
+``L - L0 = (2 L0 n0.du + du.du) / (L + L0)``, ``n - n0 = (du - (L - L0) n0) / L``,
+``R(q) a - a = 2 w (v x a) + 2 v x (v x a)`` (``q = (v, w)``), and the end
+rotation ``n x R(q) a = a x (R a - a) + (n - a) x a + (n - a) x (R a - a)``
+with ``a = n0``. Float32 then keeps the relative precision of the
+deformations themselves.
+
 Every bond is stored with ``i < j``; the formulas are also symmetric under the
 swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 
@@ -80,42 +90,53 @@ def beam_funcs(p: Precision):
     S, vec3, quat = p.scalar, p.vec3, p.quat
 
     @wp.func
-    def end_rotation(n: vec3, b: vec3) -> vec3:
-        """Rotation vector taking unit ``n`` to unit ``b`` (angle asin|n x b|)."""
-        c = wp.cross(n, b)
+    def rotated_change(q: quat, a: vec3) -> vec3:
+        """``R(q) a - a`` [same unit as a], accurate for small rotations."""
+        v = vec3(q[0], q[1], q[2])
+        c = wp.cross(v, a)
+        return S(2.0) * (q[3] * c + wp.cross(v, c))
+
+    @wp.func
+    def end_rotation(dn: vec3, a: vec3, da: vec3) -> vec3:
+        """Rotation vector taking unit ``n = a + dn`` to unit ``b = a + da`` (angle asin|n x b|)."""
+        c = wp.cross(a, da) + wp.cross(dn, a) + wp.cross(dn, da)
         s = wp.length(c)
         if s < S(1.0e-12):
             return c
         return c * (wp.asin(wp.min(s, S(1.0))) / s)
 
     @wp.func
-    def twist(n: vec3, t_i: vec3, t_j: vec3) -> S:
-        """Signed angle from ``t_i`` to ``t_j`` about ``n``, both projected normal to ``n``."""
-        pi = t_i - n * wp.dot(n, t_i)
-        pj = t_j - n * wp.dot(n, t_j)
-        return wp.atan2(wp.dot(n, wp.cross(pi, pj)), wp.dot(pi, pj))
-
-    @wp.func
     def perp(n: vec3, a: vec3) -> vec3:
         return a - n * wp.dot(n, a)
 
     @wp.func
+    def twist(n: vec3, ref: vec3, dt_i: vec3, dt_j: vec3) -> S:
+        """Signed angle [rad] about ``n`` from ``ref + dt_i`` to ``ref + dt_j``, both projected normal to ``n``."""
+        pi = perp(n, ref + dt_i)
+        dp = perp(n, dt_j - dt_i)
+        return wp.atan2(wp.dot(n, wp.cross(pi, dp)), wp.dot(pi, pi + dp))
+
+    @wp.func
     def beam_deformation(
-        x_i: vec3, x_j: vec3, q_i: quat, q_j: quat,
-        dir0: vec3, ref0: vec3,
+        u_i: vec3, u_j: vec3, q_i: quat, q_j: quat,
+        len0: S, dir0: vec3, ref0: vec3,
     ):
-        """Chord unit vector, length, end rotations and twist of one bond."""
-        d = x_j - x_i
+        """Chord unit vector, length [m], extension L - L0 [m], end rotations and twist [rad] of one bond
+        from the displacements ``u`` [m] and orientations ``q`` of its ends (module docstring)."""
+        du = u_j - u_i
+        d = dir0 * len0 + du
         length = wp.length(d)
+        ext = (S(2.0) * len0 * wp.dot(dir0, du) + wp.dot(du, du)) / (length + len0)
         n = d / length
-        theta_i = end_rotation(n, wp.quat_rotate(q_i, dir0))
-        theta_j = end_rotation(n, wp.quat_rotate(q_j, dir0))
-        phi = twist(n, wp.quat_rotate(q_i, ref0), wp.quat_rotate(q_j, ref0))
-        return n, length, theta_i, theta_j, phi
+        dn = (du - dir0 * ext) / length
+        theta_i = end_rotation(dn, dir0, rotated_change(q_i, dir0))
+        theta_j = end_rotation(dn, dir0, rotated_change(q_j, dir0))
+        phi = twist(n, ref0, rotated_change(q_i, ref0), rotated_change(q_j, ref0))
+        return n, length, ext, theta_i, theta_j, phi
 
     @wp.func
     def beam_load(
-        n: vec3, length: S, len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S,
+        n: vec3, length: S, ext: S, th_i: vec3, th_j: vec3, tw: S,
         k_ax: S, k_b: S, k_tor: S, phi: S,
     ):
         """Force on ``j`` and torques on ``i`` and ``j`` of the beam matrix applied to
@@ -130,7 +151,7 @@ def beam_funcs(p: Precision):
         return f_j, t_i, t_j
 
     @wp.func
-    def beam_energy(len0: S, ext: S, th_i: vec3, th_j: vec3, tw: S, k_ax: S, k_b: S, k_tor: S, phi: S) -> S:
+    def beam_energy(ext: S, th_i: vec3, th_j: vec3, tw: S, k_ax: S, k_b: S, k_tor: S, phi: S) -> S:
         """Elastic energy [J] of one bond."""
         g = S(1.0) / (S(1.0) + phi)
         near = (S(2.0) + S(0.5) * phi) * g
@@ -168,7 +189,7 @@ def _bond_forces(p: Precision):
         bond_damp: wp.array(dtype=vec3),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
-        elem_pos_in: wp.array(dtype=vec3),
+        elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
@@ -183,13 +204,12 @@ def _bond_forces(p: Precision):
         e = bond_elem[b]
         i = e[0]
         j = e[1]
-        n, length, th_i, th_j, tw = beam_deformation(
-            elem_pos_in[i], elem_pos_in[j], elem_quat_in[i], elem_quat_in[j],
-            bond_dir[b], bond_ref[b],
+        n, length, ext, th_i, th_j, tw = beam_deformation(
+            elem_disp_in[i], elem_disp_in[j], elem_quat_in[i], elem_quat_in[j],
+            bond_len0[b], bond_dir[b], bond_ref[b],
         )
-        len0 = bond_len0[b]
         k = bond_stiff[b]
-        f_j, t_i, t_j = beam_load(n, length, len0, length - len0, th_i, th_j, tw, k[0], k[1], k[2], k[3])
+        f_j, t_i, t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
 
         # viscous damping on the rates of the same measures (zero for rigid motion)
         c = bond_damp[b]
@@ -200,7 +220,7 @@ def _bond_forces(p: Precision):
         dth_i = perp(n, w_i - chord_rate)
         dth_j = perp(n, w_j - chord_rate)
         dtw = wp.dot(w_j - w_i, n)
-        df_j, dt_i, dt_j = beam_load(n, length, len0, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0), k[3])
+        df_j, dt_i, dt_j = beam_load(n, length, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0), k[3])
         f_j = f_j + df_j - (c[0] * wp.dot(dv, n)) * n
         t_i = t_i + dt_i + (c[2] * dtw) * n
         t_j = t_j + dt_j - (c[2] * dtw) * n
@@ -229,7 +249,7 @@ def _bond_energy(p: Precision):
         bond_stiff: wp.array(dtype=vec4),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
-        elem_pos_in: wp.array(dtype=vec3),
+        elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
@@ -239,12 +259,12 @@ def _bond_energy(p: Precision):
         if world_active_in[w] == 0:
             return
         e = bond_elem[b]
-        n, length, th_i, th_j, tw = beam_deformation(
-            elem_pos_in[e[0]], elem_pos_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
-            bond_dir[b], bond_ref[b],
+        n, length, ext, th_i, th_j, tw = beam_deformation(
+            elem_disp_in[e[0]], elem_disp_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
+            bond_len0[b], bond_dir[b], bond_ref[b],
         )
         k = bond_stiff[b]
-        u = beam_energy(bond_len0[b], length - bond_len0[b], th_i, th_j, tw, k[0], k[1], k[2], k[3])
+        u = beam_energy(ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
         wp.atomic_add(world_sums_out, w, SUM_BOND_ENERGY, wp.float64(u))
 
     return bond_energy

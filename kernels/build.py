@@ -25,7 +25,21 @@ from .bonds import element_mass, stable_time_step
 from .precision import precision
 from .spectrum import power_time_step
 from .stages import identity_quaternions
-from .types import HISTORY_FIELDS, N_SUMS, RESULT_FIELDS, BatchData, BatchModel, LaunchSize, SolverOptions, World
+from .types import (
+    CONTACTS,
+    FLAG_CONSTRAIN,
+    FLAG_PLATES,
+    HISTORY_FIELDS,
+    N_PATH,
+    N_SUMS,
+    RESULT_FIELDS,
+    ROTATIONS,
+    BatchData,
+    BatchModel,
+    LaunchSize,
+    SolverOptions,
+    World,
+)
 
 NO_PLATE = 1.0e30
 """Plate coordinate [m] of a world without plates (never reached)."""
@@ -100,42 +114,67 @@ def bond_csr(worlds: list[World], elem_offset: np.ndarray, bond_offset: np.ndarr
 
 @dataclass
 class WorldSetup:
-    """Host (W,) arrays of the tests' set-up: Gershgorin step [s] (``time_step="bound"``),
-    section [m^2], plate coordinates and travel [m], penalty [N/m], first period [s],
-    mass drag [1/s], load direction and centre (W, 3)."""
+    """Host arrays of the tests' set-up, (W,) unless noted: Gershgorin step [s] (``time_step="bound"``),
+    section [m^2], plate travel [m], penalty [N/m], first period [s], mass drag [1/s], load direction and
+    regression origin (W, 3), centre of mass (W, 3) [m], inverse rotational inertia (W, 3, 3)
+    [1/(kg m^2)], flags (``FLAG_*``), and per element the gaps to the two plates (N, 2) [m]."""
 
     dt: np.ndarray
     area: np.ndarray
-    lo0: np.ndarray
-    hi0: np.ndarray
     travel: np.ndarray
     k_contact: np.ndarray
     period: np.ndarray
     drag: np.ndarray
     direction: np.ndarray
     center: np.ndarray
+    com: np.ndarray
+    inv_j: np.ndarray
+    flags: np.ndarray
+    gap0: list
+
+
+def rotational_inertia(position: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of mass (3,) [m] and rotational inertia (3, 3) [kg m^2] about it of spheres at ``position``
+    (N, 3) [m] with masses (N,) [kg] and own moments of inertia (N,) [kg m^2]:
+    ``J = sum m (|r|^2 1 - r r^T) + sum I 1``."""
+    com = mass @ position / mass.sum()
+    r = position - com
+    j = np.eye(3) * (mass @ np.sum(r * r, axis=1) + inertia.sum()) - (r * mass[:, None]).T @ r
+    return com, j
+
+
+def _plates(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
+    """The plate set-up of world ``w``: gaps, travel, first period, drag and flags."""
+    length, lo, hi, _ = cross_section(world.position, world.radius, world.axis)
+    x = world.position[:, world.axis]
+    s.gap0.append(np.stack([x - world.radius - lo, hi - x - world.radius], axis=1))
+    s.travel[w] = world.strain * length
+    s.period[w] = first_period(world, s.area[w], length)
+    s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
+    s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
 
 
 def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> WorldSetup:
     """The set-up of every world's compression test (plates, section, ramp period, step bound)."""
     W = len(worlds)
-    s = WorldSetup(*(np.zeros(W) for _ in range(8)), np.zeros((W, 3)), np.zeros((W, 3)))
+    s = WorldSetup(*(np.zeros(W) for _ in range(6)), np.zeros((W, 3)), np.zeros((W, 3)), np.zeros((W, 3)),
+                   np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), [])
     for w, world in enumerate(worlds):
-        kc = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if world.plates else 0.0
-        s.k_contact[w] = kc
+        penalty = world.plates and opt.contact == "penalty"
+        s.k_contact[w] = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if penalty else 0.0
         if bound_step:
-            s.dt[w] = stable_time_step(world.radius, world.density, world.bonds, kc, opt.safety)
-        length, lo, hi, area = cross_section(world.position, world.radius, world.axis)
-        s.area[w] = area
+            s.dt[w] = stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w], opt.safety)
+        s.area[w] = cross_section(world.position, world.radius, world.axis)[3]
         s.direction[w, world.axis] = 1.0
         s.center[w] = 0.5 * ((world.position - world.radius[:, None]).min(0)
                              + (world.position + world.radius[:, None]).max(0))
+        mass, inertia = element_mass(world.radius, world.density)
+        s.com[w], j = rotational_inertia(world.position, mass, inertia)
+        s.inv_j[w] = np.linalg.inv(j)
         if world.plates:
-            s.lo0[w], s.hi0[w], s.travel[w] = lo, hi, world.strain * length
-            s.period[w] = first_period(world, area, length)
-            s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
+            _plates(world, opt, s, w)
         else:
-            s.lo0[w], s.hi0[w] = -NO_PLATE, NO_PLATE
+            s.gap0.append(np.full((len(world.radius), 2), NO_PLATE))
     return s
 
 
@@ -181,10 +220,13 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup) -> tu
         elem_mass=up.real(mass), elem_inv_mass=up.real(1.0 / mass), elem_inv_inertia=up.real(1.0 / inertia),
         elem_bond_start=up.i32(start), elem_bond_list=up.i32(entries),
         elem_pos0=up.real(np.concatenate([w.position for w in worlds]), p.vec3),
+        elem_gap0=up.real(np.concatenate(s.gap0), p.vec2),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
-        world_plate_lo=up.real(s.lo0), world_plate_hi0=up.real(s.hi0), world_travel=up.real(s.travel),
+        world_travel=up.real(s.travel),
         world_dir=up.real(s.direction, p.vec3), world_axis=up.i32([w.axis for w in worlds]),
-        world_center=up.real(s.center, p.vec3), world_k_contact=up.real(s.k_contact),
+        world_center=up.real(s.center, p.vec3), world_com=up.real(s.com, p.vec3),
+        world_inv_j=up.arr(s.inv_j, wp.mat33d), world_flags=up.i32(s.flags), world_window=up.i32(np.full(W, 2)),
+        world_k_contact=up.real(s.k_contact),
         world_eta=up.real(np.array([w.damping for w in worlds])), world_drag=up.real(s.drag),
         world_zero=wp.zeros(W, dtype=p.scalar, device=device), world_area=up.arr(s.area, wp.float64),
         dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
@@ -193,34 +235,44 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup) -> tu
     return m, mass
 
 
-def _data(m: BatchModel, s: WorldSetup, records: int) -> BatchData:
+def _data(m: BatchModel, records: int) -> BatchData:
     """The state of a batch at rest before its tests."""
     p, dev, W = m.p, m.device, m.n_world
     up = _Upload(p, dev)
     zeros = lambda n, dtype: wp.zeros(n, dtype=dtype, device=dev)  # noqa: E731
     return BatchData(
-        elem_pos=wp.clone(m.elem_pos0), elem_quat=up.arr(identity_quaternions(m.n_elem, p.np_dtype), p.quat),
+        elem_disp=zeros(m.n_elem, p.vec3), elem_quat=up.arr(identity_quaternions(m.n_elem, p.np_dtype), p.quat),
         elem_vel=zeros(m.n_elem, p.vec3), elem_angvel=zeros(m.n_elem, p.vec3),
         elem_force=zeros(m.n_elem, p.vec3), elem_torque=zeros(m.n_elem, p.vec3),
+        elem_contact=zeros(m.n_elem, wp.int32),
         bond_force_j=zeros(m.n_bond, p.vec3), bond_torque_i=zeros(m.n_bond, p.vec3),
         bond_torque_j=zeros(m.n_bond, p.vec3),
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
-        world_nrec=up.i32(np.zeros(W)), world_plate_hi=up.real(s.hi0), world_plate_vel=zeros(W, p.scalar),
-        world_reaction=zeros((W, 2), wp.float64), world_sums=zeros((W, N_SUMS), wp.float64),
+        world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
+        world_reaction=zeros((W, 2), wp.float64), world_momentum=zeros((W, 15), wp.float64),
+        world_omega=zeros(W, p.vec3), world_alpha=zeros(W, p.vec3), world_alpha_step=zeros(W, p.vec3), world_theta=zeros(W, p.vec3), world_path=zeros((W, N_PATH), wp.float64),
+        world_sums=zeros((W, N_SUMS), wp.float64),
         world_result=zeros((W, len(RESULT_FIELDS)), wp.float64),
         world_history=zeros((W, records, len(HISTORY_FIELDS)), wp.float64),
         live=LaunchSize(W, m.n_elem, m.n_bond),
     )
 
 
+MAX_WINDOW = 64
+"""Most checks in the window of ``e_change`` (one first-mode period)."""
+
+
 def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
-    """Ramp steps and step budgets of every world from its step and first period."""
+    """Ramp steps, step budgets and the ``e_change`` window of every world from its step and first period."""
     m.n_load = np.ones(m.n_world, dtype=np.int64)
     plated = m.period > 0.0
     m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
     m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
+    window = np.full(m.n_world, 2, dtype=np.int64)
+    window[plated] = np.ceil(m.period[plated] / m.dt[plated] / opt.check_every)
     m.world_load_steps.assign(m.n_load.astype(np.int32))
     m.world_max_steps.assign(m.n_max.astype(np.int32))
+    m.world_window.assign(np.clip(window, 2, MAX_WINDOW).astype(np.int32))
 
 
 def build_batch(worlds: list[World], options: SolverOptions, device, dt: float | None = None) -> tuple[BatchModel, BatchData]:
@@ -232,11 +284,15 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     """
     if not worlds:
         raise ValueError("a batch needs at least one world")
-    if options.time_step not in ("bound", "power"):
-        raise ValueError(f"time_step must be 'bound' or 'power', not {options.time_step!r}")
+    for name, allowed in (("time_step", ("bound", "power")), ("contact", CONTACTS), ("rotation", ROTATIONS)):
+        if getattr(options, name) not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, not {getattr(options, name)!r}")
+    if options.mass_damping > 0 and options.local_damping > 0:
+        # measured: with the rotation constraint the two together grow a rigid mode without bound
+        raise ValueError("mass_damping and local_damping are two relaxations: choose one")
     s = world_setup(worlds, options, options.time_step == "bound" and not dt)
     m, mass = _model(worlds, options, device, s)
-    d = _data(m, s, records=1)
+    d = _data(m, records=1)
     if dt:
         m.dt[:] = dt
     else:

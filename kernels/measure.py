@@ -1,12 +1,40 @@
 """Measurement kernels of a check (method.md §6, eqs. 8-10), every ``check_every`` steps.
 
-``elem_sums`` adds, per world, the kinetic energy, the plate contacts' energy
-and the sums of the strain regression over the elements not in contact with
-a plate (``SUM_*`` columns); the bond energy comes from ``beam.py``.
+``elem_sums`` adds, per world (``SUM_*`` columns): the kinetic energy, the
+penalty contacts' energy, the sums of the strain regression over the
+elements not in contact with a plate, the out-of-balance force, the
+specimen's rigid rotation, the moment of the plates' forces and the
+rotation constraint's reaction couple. The bond energy
+comes from ``beam.py``.
+
 ``world_check`` turns the sums into strain, Poisson ratios and modulus
-``E = F / (S eps)``, records a history row and stops a world that converged
-(kinetic energy below ``tolerance`` times the elastic energy after the ramp),
-ran out of steps or diverged, storing what was read in ``world_result``.
+``E = F / (S eps)``, records a history row, and stops a world once its
+reading is certified, or when it ran out of steps or diverged, storing what
+was read in ``world_result``. The certificate (contract.md, "Converged
+answers") holds three figures, all checked after the loading ramp:
+
+- ``kinetic_to_elastic``: kinetic over elastic energy, below ``tolerance``;
+- ``residual``: the out-of-balance force of the elements, ``sum_i |f_i| +
+  |t_i| / r_i`` (bond forces and torques, the plates' forces and the
+  rotation constraint's; the normal force of an element held by a rigid
+  plate is its reaction, not an imbalance) over the plate force ``F``,
+  below ``residual_tol``: the whole specimen's imbalance as a share of the
+  load it carries;
+- ``e_change``: the largest relative change of E over the last first-mode
+  period (``world_window`` checks), below ``e_change_tol``: a specimen that
+  still creeps shows it here even when its kinetic energy is small.
+
+A reading also needs a strain: interior elements at two or more positions
+along the load, a positive strain and a positive plate force; a world that
+meets the certificate without one stops as ``NO_STRAIN`` (never E = 0 as an
+answer).
+
+Rigid rotation (detection, both settings of ``rotation``): ``theta = J^-1
+sum_i (m_i r_i x u_i + I_i theta_i)``, the M-weighted least-squares rigid
+rotation of the displacement field about the centre of mass (``theta_i`` the
+element's rotation vector). The work of the moving plate and the part of the
+work of the external forces done on that rotation, ``int M . d theta``, are
+integrated check by check (trapezoid rule).
 """
 
 import functools
@@ -14,30 +42,62 @@ from typing import NamedTuple
 
 import warp as wp
 
+from .contacts import FREE, contact_funcs
 from .precision import Precision
+from .step import element_funcs
 from .types import (
+    CONTACT_PENALTY,
+    FLAG_CONSTRAIN,
+    FLAG_PLATES,
+    HIST_E,
+    HIST_ELASTIC,
+    HIST_FORCE,
+    HIST_FORCE_HI,
+    HIST_FORCE_LO,
+    HIST_KINETIC,
+    HIST_PLATE,
+    HIST_RESIDUAL,
+    HIST_STEP,
+    HIST_STRAIN,
     N_SUMS,
+    PATH_FORCE,
+    PATH_MOMENT,
+    PATH_PLATE,
+    PATH_PLATE_WORK,
+    PATH_RIGID_WORK,
+    PATH_ROTATION,
+    RESULT_COUPLE,
     RESULT_E,
+    RESULT_E_CHANGE,
     RESULT_FORCE,
     RESULT_KE_RATIO,
+    RESULT_PLATE_WORK,
     RESULT_POISSON_1,
     RESULT_POISSON_2,
+    RESULT_RESIDUAL,
+    RESULT_RIGID_WORK,
+    RESULT_ROTATION,
     RESULT_STEP,
     RESULT_STRAIN,
     STATUS_CONVERGED,
     STATUS_DIVERGED,
+    STATUS_NO_STRAIN,
     STATUS_RUNNING,
     STATUS_STEP_BUDGET,
     SUM_BOND_ENERGY,
     SUM_CONTACT_ENERGY,
     SUM_COUNT,
+    SUM_COUPLE,
     SUM_KINETIC,
     SUM_LATERAL,
-    SUM_U,
+    SUM_MOMENT,
+    SUM_RESIDUAL,
+    SUM_ROTATION,
     SUM_X0,
-    SUM_X0U,
-    SUM_X0X0,
 )
+
+INFINITE = 1.0e300
+"""Stands for an undefined certificate figure (no plate force yet, no elastic energy)."""
 
 
 class MeasureKernels(NamedTuple):
@@ -55,20 +115,41 @@ def measure_kernels(p: Precision) -> MeasureKernels:
 
 @wp.func
 def regression_slope(sums: wp.array2d(dtype=wp.float64), w: int, c: int, n: wp.float64) -> wp.float64:
-    """Least-squares slope ``cov(y0, u) / var(y0)`` from the sums of y0, u, y0 u, y0^2 in columns c..c+3."""
+    """Least-squares slope ``cov(y0, u) / var(y0)`` from the sums of y0, u, y0 u, y0^2 in columns c..c+3
+    (0 when ``y0`` does not vary)."""
     my = sums[w, c] / n
     mu = sums[w, c + 1] / n
     cov = sums[w, c + 2] / n - my * mu
     var = sums[w, c + 3] / n - my * my
     slope = wp.float64(0.0)
-    if var > wp.float64(0.0):
+    if var > wp.float64(1.0e-12) * (sums[w, c + 3] / n):  # above the round-off of the sums
         slope = cov / var
     return slope
 
 
+@wp.func
+def add_vec(sums: wp.array2d(dtype=wp.float64), w: int, c: int, x: wp.vec3d):
+    for k in range(3):
+        wp.atomic_add(sums, w, c + k, x[k])
+
+
+@functools.cache
+def _to64(p: Precision):
+    vec3 = p.vec3
+
+    @wp.func
+    def to64(x: vec3) -> wp.vec3d:
+        return wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
+
+    return to64
+
+
 @functools.cache
 def _elem_sums(p: Precision):
-    S, vec3 = p.scalar, p.vec3
+    S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
+    gather_bonds, _, rotation_vector = element_funcs(p)
+    penalty_forces = contact_funcs(p).penalty_forces
+    to64 = _to64(p)
 
     @wp.kernel(module="unique")
     def elem_sums(
@@ -77,18 +158,30 @@ def _elem_sums(p: Precision):
         elem_radius: wp.array(dtype=S),
         elem_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
+        elem_bond_start: wp.array(dtype=wp.int32),
+        elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
+        elem_gap0: wp.array(dtype=vec2),
         world_center: wp.array(dtype=vec3),
-        world_dir: wp.array(dtype=vec3),
+        world_com: wp.array(dtype=vec3),
         world_axis: wp.array(dtype=wp.int32),
-        world_plate_lo: wp.array(dtype=S),
+        world_flags: wp.array(dtype=wp.int32),
         world_k_contact: wp.array(dtype=S),
+        contact_model: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
-        world_plate_hi_in: wp.array(dtype=S),
-        elem_pos_in: wp.array(dtype=vec3),
+        world_plate_in: wp.array(dtype=S),
+        world_alpha_in: wp.array(dtype=vec3),
+        elem_disp_in: wp.array(dtype=vec3),
+        elem_quat_in: wp.array(dtype=quat),
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
+        elem_force_in: wp.array(dtype=vec3),
+        elem_torque_in: wp.array(dtype=vec3),
+        elem_contact_in: wp.array(dtype=wp.int32),
+        bond_force_j_in: wp.array(dtype=vec3),
+        bond_torque_i_in: wp.array(dtype=vec3),
+        bond_torque_j_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
@@ -101,33 +194,54 @@ def _elem_sums(p: Precision):
         om = elem_angvel_in[i]
         ke = S(0.5) * m * wp.dot(v, v) + S(0.5) * wp.dot(om, om) / elem_inv_inertia[i]
         wp.atomic_add(world_sums_out, w, SUM_KINETIC, wp.float64(ke))
-        e = world_dir[w]
-        s = wp.dot(elem_pos_in[i], e)
-        r = elem_radius[i]
-        kc = world_k_contact[w]
-        over_lo = wp.max(world_plate_lo[w] - (s - r), S(0.0))
-        over_hi = wp.max((s + r) - world_plate_hi_in[w], S(0.0))
-        uc = S(0.5) * kc * (over_lo * over_lo + over_hi * over_hi)
-        if uc > S(0.0):
-            wp.atomic_add(world_sums_out, w, SUM_CONTACT_ENERGY, wp.float64(uc))
-        if over_lo <= S(0.0) and over_hi <= S(0.0):  # not in contact with a plate now
-            x0 = wp.float64(wp.dot(elem_pos0[i] - world_center[w], e))
-            u = wp.float64(wp.dot(elem_pos_in[i] - elem_pos0[i], e))
+        a = world_axis[w]
+        u = elem_disp_in[i]
+        f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in, bond_torque_j_in)
+        r = elem_pos0[i] - world_com[w]
+        fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
+        tc = vec3(S(0.0), S(0.0), S(0.0))
+        if world_flags[w] & FLAG_CONSTRAIN != 0:
+            al = world_alpha_in[w]
+            fc = -wp.cross(al, r) * m
+            tc = -al / elem_inv_inertia[i]
+        plate = vec3(S(0.0), S(0.0), S(0.0))  # the plates' force
+        touching = False
+        if world_flags[w] & FLAG_PLATES != 0:
+            if contact_model == CONTACT_PENALTY:
+                gap0 = elem_gap0[i]
+                kc = world_k_contact[w]
+                f_lo, f_hi = penalty_forces(gap0[0] + u[a], gap0[1] - u[a] - world_plate_in[w], S(0.0), S(0.0),
+                                            kc, S(0.0))
+                plate[a] = f_lo - f_hi
+                touching = f_lo > S(0.0) or f_hi > S(0.0)
+                if touching:
+                    wp.atomic_add(world_sums_out, w, SUM_CONTACT_ENERGY,
+                                  wp.float64(S(0.5) * (f_lo * f_lo + f_hi * f_hi) / kc))
+            elif elem_contact_in[i] != FREE:  # held: the plate takes the normal force, the constraint's too
+                plate[a] = -(f[a] + fc[a])
+                touching = True
+        net = f + plate + fc
+        wp.atomic_add(world_sums_out, w, SUM_RESIDUAL, wp.float64(wp.length(net) + wp.length(t + tc) / elem_radius[i]))
+        add_vec(world_sums_out, w, SUM_MOMENT, to64(wp.cross(r, plate)))
+        if touching and contact_model != CONTACT_PENALTY:
+            fc[a] = S(0.0)  # taken by the plate, not by the specimen
+        add_vec(world_sums_out, w, SUM_COUPLE, to64(wp.cross(r, fc) + tc))
+        rel0 = elem_pos0[i] - world_center[w]
+        if not touching:  # the strain regression's elements (eqs. 9-10)
             wp.atomic_add(world_sums_out, w, SUM_COUNT, wp.float64(1.0))
-            wp.atomic_add(world_sums_out, w, SUM_X0, x0)
-            wp.atomic_add(world_sums_out, w, SUM_U, u)
-            wp.atomic_add(world_sums_out, w, SUM_X0U, x0 * u)
-            wp.atomic_add(world_sums_out, w, SUM_X0X0, x0 * x0)
-            rel0 = elem_pos0[i] - world_center[w]
-            disp = elem_pos_in[i] - elem_pos0[i]
-            for k in range(2):
-                a = (world_axis[w] + 1 + k) % 3
-                y0 = wp.float64(rel0[a])
-                uy = wp.float64(disp[a])
-                wp.atomic_add(world_sums_out, w, SUM_LATERAL + 4 * k, y0)
-                wp.atomic_add(world_sums_out, w, SUM_LATERAL + 1 + 4 * k, uy)
-                wp.atomic_add(world_sums_out, w, SUM_LATERAL + 2 + 4 * k, y0 * uy)
-                wp.atomic_add(world_sums_out, w, SUM_LATERAL + 3 + 4 * k, y0 * y0)
+            for k in range(3):
+                c = a + k
+                if c > 2:
+                    c = c - 3
+                col = SUM_X0 + 4 * k  # k = 0: along the load; 1, 2: lateral (axis + 1, axis + 2)
+                y0 = wp.float64(rel0[c])
+                uy = wp.float64(u[c])
+                wp.atomic_add(world_sums_out, w, col, y0)
+                wp.atomic_add(world_sums_out, w, col + 1, uy)
+                wp.atomic_add(world_sums_out, w, col + 2, y0 * uy)
+                wp.atomic_add(world_sums_out, w, col + 3, y0 * y0)
+        add_vec(world_sums_out, w, SUM_ROTATION,
+                to64(wp.cross(r, u) * m + rotation_vector(elem_quat_in[i]) / elem_inv_inertia[i]))
 
     return elem_sums
 
@@ -136,16 +250,41 @@ def _elem_sums(p: Precision):
 def _world_check(p: Precision):
     S = p.scalar
 
+    @wp.func
+    def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: int, modulus: wp.float64):
+        """Largest relative change of E [-] between this check and the last ``window`` ones."""
+        if rec < window or modulus == wp.float64(0.0):
+            return wp.float64(INFINITE)
+        change = wp.float64(0.0)
+        for k in range(rec - window, rec):
+            change = wp.max(change, wp.abs(modulus - history[w, k, HIST_E]))
+        return change / wp.abs(modulus)
+
+    @wp.func
+    def path_works(path: wp.array2d(dtype=wp.float64), w: int, plate: wp.float64, force: wp.float64,
+                   rotation: wp.vec3d, moment: wp.vec3d):
+        """Add this check's increments (trapezoid) to the plate work and the rigid-rotation work [J]."""
+        d_theta = rotation - wp.vec3d(path[w, PATH_ROTATION], path[w, PATH_ROTATION + 1], path[w, PATH_ROTATION + 2])
+        m_mean = (moment + wp.vec3d(path[w, PATH_MOMENT], path[w, PATH_MOMENT + 1], path[w, PATH_MOMENT + 2])) * wp.float64(0.5)
+        path[w, PATH_PLATE_WORK] += wp.float64(0.5) * (force + path[w, PATH_FORCE]) * (plate - path[w, PATH_PLATE])
+        path[w, PATH_RIGID_WORK] += wp.dot(m_mean, d_theta)
+        path[w, PATH_PLATE] = plate
+        path[w, PATH_FORCE] = force
+        for k in range(3):
+            path[w, PATH_ROTATION + k] = rotation[k]
+            path[w, PATH_MOMENT + k] = moment[k]
+
     @wp.kernel(module="unique")
     def world_check(
         # Model:
         world_load_steps: wp.array(dtype=wp.int32),
         world_max_steps: wp.array(dtype=wp.int32),
         world_area: wp.array(dtype=wp.float64),
-        world_plate_hi0: wp.array(dtype=S),
-        tolerance: wp.float64,
+        world_inv_j: wp.array(dtype=wp.mat33d),
+        world_window: wp.array(dtype=wp.int32),
+        tolerance: wp.vec3d,
         # Data in:
-        world_plate_hi_in: wp.array(dtype=S),
+        world_plate_in: wp.array(dtype=S),
         world_reaction_in: wp.array2d(dtype=wp.float64),
         world_step_in: wp.array(dtype=wp.int32),
         # Data out:
@@ -154,61 +293,89 @@ def _world_check(p: Precision):
         world_status_out: wp.array(dtype=wp.int32),
         world_nrec_out: wp.array(dtype=wp.int32),
         world_history_out: wp.array3d(dtype=wp.float64),
+        world_path_out: wp.array2d(dtype=wp.float64),
         world_result_out: wp.array2d(dtype=wp.float64),
     ):
+        """``tolerance``: (kinetic/elastic energy, residual, e_change) limits of the certificate."""
         w = wp.tid()
         if world_active_out[w] == 0:
             return
+        sums = world_sums_out
         step = world_step_in[w]
-        ke = world_sums_out[w, SUM_KINETIC]
-        eel = world_sums_out[w, SUM_BOND_ENERGY] + world_sums_out[w, SUM_CONTACT_ENERGY]
-        n = world_sums_out[w, SUM_COUNT]
+        ke = sums[w, SUM_KINETIC]
+        eel = sums[w, SUM_BOND_ENERGY] + sums[w, SUM_CONTACT_ENERGY]
+        n = sums[w, SUM_COUNT]
         strain = wp.float64(0.0)  # compression positive (eqs. 9-10)
-        if n > wp.float64(1.0):
-            strain = -regression_slope(world_sums_out, w, SUM_X0, n)
-        # lateral strains (expansion positive) -> Poisson ratios nu = eps_lateral / eps_load
         nu_1 = wp.float64(0.0)
         nu_2 = wp.float64(0.0)
-        if n > wp.float64(1.0) and strain != wp.float64(0.0):
-            nu_1 = regression_slope(world_sums_out, w, SUM_LATERAL, n) / strain
-            nu_2 = regression_slope(world_sums_out, w, SUM_LATERAL + 4, n) / strain
+        if n > wp.float64(1.0):
+            strain = -regression_slope(sums, w, SUM_X0, n)
+        if strain != wp.float64(0.0):  # lateral expansion over axial compression
+            nu_1 = regression_slope(sums, w, SUM_LATERAL, n) / strain
+            nu_2 = regression_slope(sums, w, SUM_LATERAL + 4, n) / strain
         f_lo = world_reaction_in[w, 0]
         f_hi = world_reaction_in[w, 1]
         force = wp.float64(0.5) * (f_lo + f_hi)
         modulus = wp.float64(0.0)
+        residual = wp.float64(INFINITE)
         if strain != wp.float64(0.0):
             modulus = force / (world_area[w] * strain)
-
+        if force > wp.float64(0.0):
+            residual = sums[w, SUM_RESIDUAL] / force
+        ke_ratio = wp.float64(INFINITE)
+        if eel > wp.float64(0.0):
+            ke_ratio = ke / eel
         rec = world_nrec_out[w]
+        change = e_change(world_history_out, w, rec, world_window[w], modulus)
+        plate = wp.float64(world_plate_in[w])
+        rotation = world_inv_j[w] * wp.vec3d(sums[w, SUM_ROTATION], sums[w, SUM_ROTATION + 1], sums[w, SUM_ROTATION + 2])
+        moment = wp.vec3d(sums[w, SUM_MOMENT], sums[w, SUM_MOMENT + 1], sums[w, SUM_MOMENT + 2])
+        couple = wp.vec3d(sums[w, SUM_COUPLE], sums[w, SUM_COUPLE + 1], sums[w, SUM_COUPLE + 2])
+        path_works(world_path_out, w, plate, f_hi, rotation, moment)
         if rec < world_history_out.shape[1]:
-            world_history_out[w, rec, 0] = wp.float64(step)
-            world_history_out[w, rec, 1] = wp.float64(world_plate_hi0[w] - world_plate_hi_in[w])
-            world_history_out[w, rec, 2] = force
-            world_history_out[w, rec, 3] = strain
-            world_history_out[w, rec, 4] = ke
-            world_history_out[w, rec, 5] = eel
-            world_history_out[w, rec, 6] = f_lo
-            world_history_out[w, rec, 7] = f_hi
+            h = world_history_out
+            h[w, rec, HIST_STEP] = wp.float64(step)
+            h[w, rec, HIST_PLATE] = plate
+            h[w, rec, HIST_FORCE] = force
+            h[w, rec, HIST_STRAIN] = strain
+            h[w, rec, HIST_KINETIC] = ke
+            h[w, rec, HIST_ELASTIC] = eel
+            h[w, rec, HIST_FORCE_LO] = f_lo
+            h[w, rec, HIST_FORCE_HI] = f_hi
+            h[w, rec, HIST_E] = modulus
+            h[w, rec, HIST_RESIDUAL] = residual
             world_nrec_out[w] = rec + 1
 
         status = STATUS_RUNNING
+        at_rest = step >= world_load_steps[w] and ke_ratio <= tolerance[0] and residual <= tolerance[1]
+        readable = n > wp.float64(1.0) and strain > wp.float64(0.0) and modulus > wp.float64(0.0)
         if not (wp.isfinite(ke) and wp.isfinite(eel) and wp.isfinite(force)):
             status = STATUS_DIVERGED
-        elif step >= world_load_steps[w] and ke <= tolerance * eel:
+        elif at_rest and not readable:
+            status = STATUS_NO_STRAIN
+        elif at_rest and change <= tolerance[2]:
             status = STATUS_CONVERGED
         elif step >= world_max_steps[w]:
             status = STATUS_STEP_BUDGET
         if status != STATUS_RUNNING:
             world_status_out[w] = status
             world_active_out[w] = 0
-            world_result_out[w, RESULT_STEP] = wp.float64(step)
-            world_result_out[w, RESULT_FORCE] = force
-            world_result_out[w, RESULT_STRAIN] = strain
-            world_result_out[w, RESULT_E] = modulus
-            world_result_out[w, RESULT_KE_RATIO] = ke / eel
-            world_result_out[w, RESULT_POISSON_1] = nu_1
-            world_result_out[w, RESULT_POISSON_2] = nu_2
+            r = world_result_out
+            r[w, RESULT_STEP] = wp.float64(step)
+            r[w, RESULT_FORCE] = force
+            r[w, RESULT_STRAIN] = strain
+            r[w, RESULT_E] = modulus
+            r[w, RESULT_KE_RATIO] = ke_ratio
+            r[w, RESULT_POISSON_1] = nu_1
+            r[w, RESULT_POISSON_2] = nu_2
+            r[w, RESULT_RESIDUAL] = residual
+            r[w, RESULT_E_CHANGE] = change
+            for k in range(3):
+                r[w, RESULT_ROTATION + k] = rotation[k]
+                r[w, RESULT_COUPLE + k] = couple[k]
+            r[w, RESULT_PLATE_WORK] = world_path_out[w, PATH_PLATE_WORK]
+            r[w, RESULT_RIGID_WORK] = world_path_out[w, PATH_RIGID_WORK]
         for c in range(N_SUMS):
-            world_sums_out[w, c] = wp.float64(0.0)
+            sums[w, c] = wp.float64(0.0)
 
     return world_check

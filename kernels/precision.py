@@ -18,14 +18,15 @@ class Precision:
 
     name: str
     scalar: type
+    vec2: type
     vec3: type
     vec4: type
     quat: type
     np_dtype: type
 
 
-FLOAT32 = Precision("float32", wp.float32, wp.vec3f, wp.vec4f, wp.quatf, np.float32)
-FLOAT64 = Precision("float64", wp.float64, wp.vec3d, wp.vec4d, wp.quatd, np.float64)
+FLOAT32 = Precision("float32", wp.float32, wp.vec2f, wp.vec3f, wp.vec4f, wp.quatf, np.float32)
+FLOAT64 = Precision("float64", wp.float64, wp.vec2d, wp.vec3d, wp.vec4d, wp.quatd, np.float64)
 
 
 def precision(name: str) -> Precision:

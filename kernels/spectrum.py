@@ -66,14 +66,13 @@ def _power_state(p: Precision):
         elem_world: wp.array(dtype=wp.int32),
         elem_inv_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
-        elem_pos0: wp.array(dtype=vec3),
         world_eps: wp.array(dtype=S),
         velocity_mode: wp.int32,
         # Data in:
         u_t_in: wp.array(dtype=vec3),
         u_r_in: wp.array(dtype=vec3),
         # Data out:
-        elem_pos_out: wp.array(dtype=vec3),
+        elem_disp_out: wp.array(dtype=vec3),
         elem_quat_out: wp.array(dtype=quat),
         elem_vel_out: wp.array(dtype=vec3),
         elem_angvel_out: wp.array(dtype=vec3),
@@ -85,13 +84,13 @@ def _power_state(p: Precision):
         d_r = u_r_in[i] * (eps * wp.sqrt(elem_inv_inertia[i]))
         zero = vec3(S(0.0), S(0.0), S(0.0))
         if velocity_mode == 0:
-            elem_pos_out[i] = elem_pos0[i] + d_t
+            elem_disp_out[i] = d_t
             half = d_r * S(0.5)
             elem_quat_out[i] = wp.normalize(quat(half[0], half[1], half[2], S(1.0)))
             elem_vel_out[i] = zero
             elem_angvel_out[i] = zero
         else:
-            elem_pos_out[i] = elem_pos0[i]
+            elem_disp_out[i] = zero
             elem_quat_out[i] = quat(S(0.0), S(0.0), S(0.0), S(1.0))
             elem_vel_out[i] = d_t
             elem_angvel_out[i] = d_r
@@ -201,14 +200,14 @@ def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.n
     au_t, au_r = wp.zeros_like(u_t), wp.zeros_like(u_r)
     world_eps = wp.array(eps.astype(p.np_dtype), dtype=p.scalar, device=dev)
     sums = wp.zeros((m.n_world, N_POWER), dtype=wp.float64, device=dev)
-    state = [m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, world_eps]
-    data_out = [d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel]
+    state = [m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, world_eps]
+    data_out = [d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel]
     applied = [m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, world_eps]
 
     def apply(velocity_mode: int) -> None:
         wp.launch(kern.power_state, m.n_elem, device=dev, inputs=state + [velocity_mode, u_t, u_r], outputs=data_out)
         stages.bond_forces(m, d)
-        stages.elem_correct(m, d, 0.0, plates=False)
+        stages.elem_correct(m, d, 0.0, loads=False)
         wp.launch(kern.power_apply, m.n_elem, device=dev, inputs=applied + [2 * velocity_mode, u_t, u_r,
                   d.elem_force, d.elem_torque], outputs=[au_t, au_r, sums])
 

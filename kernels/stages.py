@@ -2,9 +2,9 @@
 
 A step is ``world_begin``, ``elem_predict``, ``bond_forces`` and
 ``elem_correct`` (``step.py``, ``beam.py``); a check is ``measure`` and
-``world_check``. Every launch covers the batch's live worlds, elements and
-bonds (``d.live``). Nothing here synchronises with the host, so a chunk of
-steps and its check can be captured in a CUDA graph.
+``world_check`` (``measure.py``). Every launch covers the batch's live worlds,
+elements and bonds (``d.live``). Nothing here synchronises with the host, so
+a chunk of steps and its check can be captured in a CUDA graph.
 """
 
 from __future__ import annotations
@@ -15,43 +15,51 @@ import warp as wp
 from .beam import beam_kernels
 from .measure import measure_kernels
 from .step import step_kernels
-from .types import BatchData, BatchModel
+from .types import CONTACT_PENALTY, CONTACT_RIGID, BatchData, BatchModel
+
+
+def _contact_model(m: BatchModel) -> int:
+    return CONTACT_PENALTY if m.options.contact == "penalty" else CONTACT_RIGID
 
 
 def bond_forces(m: BatchModel, d: BatchData) -> None:
     """Forces and torques of every live bond into ``d.bond_force_j``, ``d.bond_torque_i/j``."""
     wp.launch(beam_kernels(m.p).bond_forces, d.live.bonds, device=m.device, inputs=[
         m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp,
-        d.world_active, d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel,
+        d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
     ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
 
 
 def world_begin(m: BatchModel, d: BatchData) -> None:
-    """Advance each world's step counter and move its plate along the ramp."""
+    """Advance each world's step counter and plate; the rigid rotation to remove this step."""
     wp.launch(step_kernels(m.p).world_begin, d.live.worlds, device=m.device, inputs=[
-        m.world_dt, m.world_load_steps, m.world_plate_hi0, m.world_travel, d.world_active,
-    ], outputs=[d.world_step, d.world_plate_hi, d.world_plate_vel, d.world_reaction])
+        m.world_dt, m.world_load_steps, m.world_travel, m.world_flags, m.world_inv_j, d.world_active,
+    ], outputs=[d.world_step, d.world_plate, d.world_plate_vel, d.world_reaction, d.world_momentum,
+                d.world_omega, d.world_alpha, d.world_alpha_step, d.world_theta])
 
 
 def elem_predict(m: BatchModel, d: BatchData) -> None:
-    """Half kick and drift of every live element."""
+    """Half kick and drift of every live element; rigid plates catch the elements that reach them."""
     wp.launch(step_kernels(m.p).elem_predict, d.live.elems, device=m.device, inputs=[
-        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.world_dt, d.world_active, d.elem_force, d.elem_torque,
-    ], outputs=[d.elem_pos, d.elem_quat, d.elem_vel, d.elem_angvel])
+        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, m.elem_gap0, m.world_dt, m.world_axis,
+        m.world_flags, m.world_com, _contact_model(m),
+        d.world_active, d.world_plate, d.world_plate_vel, d.world_omega, d.world_alpha_step, d.world_theta, d.elem_force,
+        d.elem_torque,
+    ], outputs=[d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_contact])
 
 
-def elem_correct(m: BatchModel, d: BatchData, kick: float, plates: bool = True) -> None:
+def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -> None:
     """Gather bond forces, add plate contact and damping, kick by ``kick`` x dt.
 
-    plates: False turns plates, mass drag and local damping off (the power iteration)."""
-    k_contact, drag = (m.world_k_contact, m.world_drag) if plates else (m.world_zero, m.world_zero)
+    loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
     wp.launch(step_kernels(m.p).elem_correct, d.live.elems, device=m.device, inputs=[
-        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia,
-        m.elem_bond_start, m.elem_bond_list, m.world_dt, m.world_dir, m.world_plate_lo,
-        k_contact, m.world_eta, drag, m.p.scalar(m.options.local_damping if plates else 0.0), m.p.scalar(kick),
-        d.world_active, d.world_plate_hi, d.world_plate_vel, d.elem_pos,
+        m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+        m.elem_pos0, m.elem_gap0, m.world_dt, m.world_axis, m.world_flags, m.world_com, m.world_k_contact,
+        m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
+        int(loads), d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
         d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
-    ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.world_reaction])
+    ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
+                d.world_momentum])
 
 
 def step(m: BatchModel, d: BatchData) -> None:
@@ -63,15 +71,18 @@ def step(m: BatchModel, d: BatchData) -> None:
 
 
 def measure(m: BatchModel, d: BatchData) -> None:
-    """Add energies and the strain regression's sums of every live world to ``d.world_sums``."""
+    """Add energies, the strain regression's sums and the certificate's sums of every live world to
+    ``d.world_sums``."""
     wp.launch(beam_kernels(m.p).bond_energy, d.live.bonds, device=m.device, inputs=[
         m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff,
-        d.world_active, d.elem_pos, d.elem_quat,
+        d.world_active, d.elem_disp, d.elem_quat,
     ], outputs=[d.world_sums])
     wp.launch(measure_kernels(m.p).elem_sums, d.live.elems, device=m.device, inputs=[
-        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_pos0,
-        m.world_center, m.world_dir, m.world_axis, m.world_plate_lo, m.world_k_contact,
-        d.world_active, d.world_plate_hi, d.elem_pos, d.elem_vel, d.elem_angvel,
+        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+        m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
+        _contact_model(m),
+        d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_force,
+        d.elem_torque, d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.world_sums])
 
 
@@ -83,12 +94,15 @@ def chunk(m: BatchModel, d: BatchData) -> None:
 
 
 def check(m: BatchModel, d: BatchData) -> None:
-    """Measure, record a history row, and stop the worlds that converged, ran out of steps or diverged."""
+    """Measure, record a history row, and stop the worlds whose reading is certified, that ran out of
+    steps or diverged."""
     measure(m, d)
+    o = m.options
     wp.launch(measure_kernels(m.p).world_check, d.live.worlds, device=m.device, inputs=[
-        m.world_load_steps, m.world_max_steps, m.world_area, m.world_plate_hi0,
-        wp.float64(m.options.tolerance), d.world_plate_hi, d.world_reaction, d.world_step,
-    ], outputs=[d.world_sums, d.world_active, d.world_status, d.world_nrec, d.world_history, d.world_result])
+        m.world_load_steps, m.world_max_steps, m.world_area, m.world_inv_j, m.world_window,
+        wp.vec3d(o.tolerance, o.residual_tol, o.e_change_tol), d.world_plate, d.world_reaction, d.world_step,
+    ], outputs=[d.world_sums, d.world_active, d.world_status, d.world_nrec, d.world_history, d.world_path,
+                d.world_result])
 
 
 def identity_quaternions(n: int, dtype) -> np.ndarray:
@@ -99,8 +113,7 @@ def identity_quaternions(n: int, dtype) -> np.ndarray:
 
 
 def reset_to_rest(m: BatchModel, d: BatchData) -> None:
-    """Positions back to ``elem_pos0``, rest orientations, no velocities or forces."""
-    d.elem_pos.assign(m.elem_pos0)
+    """No displacement, rest orientations, no velocities, forces or plate contacts."""
     d.elem_quat.assign(identity_quaternions(m.n_elem, m.p.np_dtype))
-    for a in (d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque):
+    for a in (d.elem_disp, d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact):
         a.zero_()

@@ -1,53 +1,78 @@
-"""Time integration, plate contact and per-world bookkeeping kernels.
+"""Time integration of every world at once (method.md §3): one velocity-Verlet step.
 
-One step of velocity Verlet (method.md §3) for every world at once:
-
-1. ``world_begin``   (W threads): advance the world's step counter and move its
-   upper plate along the loading profile; clear the plate reactions.
-2. ``elem_predict``  (N threads): half kick ``v += f/m dt/2``, drift
-   ``x += v dt``; same for rotation, the quaternion advanced by the exact
-   rotation ``exp(w dt)`` (world-frame angular velocity) and renormalised.
+1. ``world_begin``   (W threads): advance the world's step counter and the
+   moving plate along the loading profile; clear the plate reactions; turn
+   the last step's angular momentum and moment into the rigid angular
+   velocity and acceleration to remove (``rotation="suppressed"``).
+2. ``elem_predict``  (N threads): half kick ``v += f/m dt/2`` and drift
+   ``u += v dt`` of the displacement; same for rotation, the quaternion
+   advanced by the exact rotation ``exp(w dt)`` (world-frame angular
+   velocity) and renormalised; elements that reach a rigid plate are held by
+   it (``contacts.py``).
 3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond.
 4. ``elem_correct``  (N threads): gather the element's bond forces from the CSR
-   list (no atomics, no races), add plate contact, second half kick.
+   list (no atomics, no races), plate contact, damping, second half kick.
 
-After step 4 positions and velocities are synchronous, so energies and the
-strain regression measured then belong to one instant.
+After step 4 displacements and velocities are synchronous, so energies and
+the strain regression measured then belong to one instant (``measure.py``).
 
 Loading profile (method.md §6 says "slowly enough to be quasi-static"): the
-moving plate follows the cycloidal ramp ``u(tau) = U (tau - sin(2 pi tau) / (2 pi))``,
-``tau = step / load_steps`` in [0, 1], whose velocity and acceleration both
-start and end at zero, then holds. It leaves a residual vibration of order
-``(P / T)^3`` of a mode of period ``P`` after a ramp of duration ``T``.
+moving plate travels ``U (tau - sin(2 pi tau) / (2 pi))``, ``tau = step /
+load_steps`` in [0, 1], whose velocity and acceleration both start and end at
+zero, then holds. It leaves a residual vibration of order ``(P / T)^3`` of a
+mode of period ``P`` after a ramp of duration ``T``.
+
+Rigid rotation suppressed (``rotation="suppressed"``, the default; method.md
+§6): a specimen with jagged faces touches frictionless plates at a few
+asperities whose forces make a couple that the plates cannot resist, so it
+turns bodily — a mechanism of the set-up, not a property of the material
+(a 13-sphere cut turned 5° and read E(40°) 83 % low). The constraint is
+``C = sum_i m_i r_i x u_i + I_i theta_i = 0`` about the specimen's centre of
+mass, ``r_i`` the rest position relative to it: the mass-weighted mean
+rotation of the specimen (its elements' own rotations included) stays zero.
+It is linear in the displacements and only removes the rigid rotation: a
+deformation whose mean rotation is zero is untouched, and the constraint
+adds no stiffness to any deformation mode. Enforced exactly, as an
+M-orthogonal projection each step: the constraint force is ``-m alpha x r``
+on every element and ``-I alpha`` on its spin, part of the element's force
+(so that damping sees the net out-of-balance force, which vanishes at
+equilibrium). The correct kernel sums the angular momentum ``L = sum m r x v
++ I w`` and the moment ``M = sum r x f + t`` of the new velocities and
+elastic forces (constraint force included, damping not: local damping is not
+momentum-conserving, and feeding its moment to the constraint, whose force
+the damping then sees, is a loop that diverges with mass damping; its moment
+is a rigid acceleration that the next step's ``omega`` removes; on a held
+element the plate takes the normal part, so that a held element is released
+when bonds and constraint together pull it away: the plate's multiplier of
+the constrained problem);
+``world_begin`` forms ``omega = J^-1 L``
+and the correction ``d alpha = J^-1 M`` (``J = sum m (|r|^2 1 - r r^T) + I
+1``), added to ``alpha``; the next predict subtracts ``omega x r`` (and
+``omega`` from the spins) from the velocities and ``d alpha x r`` from the
+accelerations of its half kick, so the drift never sees a rigid rotation;
+and, so that the constraint holds on the displacements too (plates catching
+elements move them, and rotations do not add), the correct kernel also sums
+``C = sum m r x u + I theta`` and the next predict removes the rigid rotation
+``J^-1 C`` from the displacements and orientations. The normal coordinate of an element held by a rigid
+plate is the plate's, not the projection's: those degrees of freedom are left
+out of the projection, whose metric is then ``J' = J - sum_held m g g^T``,
+``g_k = (e_k x r) . e_a`` (summed each step with L and M), so that the plate
+and the rotation constraint hold together. The constraint's reaction couple is ``-M`` (measured
+at the read, ``WorldResult.moment``). Rotations about all three axes are
+removed: the plates exert no moment about the load axis at all and cannot
+hold the other two against the couple of the asperities. ``"free"`` is the
+paper's literal set-up.
 
 Optional mass-proportional damping (``SolverOptions.mass_damping``): a drag
-``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world. It damps the
-slow modes and the rigid rocking of a specimen on frictionless plates that
-bond damping barely reaches, and vanishes at rest, so the static answer is
-unchanged; the plate reaction is read once the specimen is at rest.
-
-Optional local non-viscous damping (``SolverOptions.local_damping`` = alpha,
-Cundall's "local damping" of PFC, default there 0.7): every force and torque
-component gets ``-alpha |f_k| sign(v_k)``. It removes the same fraction of
-energy per cycle from every mode, the slow ones included, vanishes with the
-out-of-balance force (so the static answer is unchanged) and, being bounded
-by the force itself, never makes a mode creep overdamped; rigid motions,
-which carry no force, are left alone.
-
-Plate contact: unilateral penalty on sphere–plate overlap ``delta`` with
-stiffness ``k_c`` [N/m] per world and viscous normal damping ``2 eta
-sqrt(k_c m)``; the normal force is clamped at zero (no tension, no glue,
-frictionless). The strain regression (eqs. 9–10) is taken, at each check,
-over the elements not in contact with a plate at that instant (method.md:
-"the elements that do not interact with either plate"). Choice: the contact
-of the moment, not "ever touched": an element that brushes a plate during
-the ramp and leaves it again depends on the dynamic path, and in a small
-specimen one such element changed the strain by 2 % between two time steps
-converging to the same state (measured on a 2 mm packing).
-
-The measurement at each check (energies, plate force, regression strain,
-the decision to stop) is in ``measure.py``; status codes and the columns of
-the per-world arrays are the named constants of ``types.py``.
+``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world; it vanishes
+at rest. It replaces the local damping, not adds to it: measured with the
+rotation constraint, the two together grow a rigid mode without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
+alpha, Cundall's "local damping" of PFC): every force and torque component
+gets ``-alpha |f_k| sign(v_k)``; it removes the same fraction of energy per
+cycle from every mode, vanishes with the out-of-balance force (so the static
+answer is unchanged) and, being bounded by the force itself, never makes a
+mode creep overdamped. The components of a held element along the load are
+left to the plate.
 """
 
 
@@ -56,7 +81,9 @@ from typing import NamedTuple
 
 import warp as wp
 
+from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
+from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES
 
 
 class StepKernels(NamedTuple):
@@ -75,7 +102,7 @@ def step_kernels(p: Precision) -> StepKernels:
 
 @functools.cache
 def _world_begin(p: Precision):
-    S = p.scalar
+    S, vec3 = p.scalar, p.vec3
     two_pi = 6.283185307179586
 
     @wp.kernel(module="unique")
@@ -83,15 +110,21 @@ def _world_begin(p: Precision):
         # Model:
         world_dt: wp.array(dtype=S),
         world_load_steps: wp.array(dtype=wp.int32),
-        world_plate_hi0: wp.array(dtype=S),
         world_travel: wp.array(dtype=S),
+        world_flags: wp.array(dtype=wp.int32),
+        world_inv_j: wp.array(dtype=wp.mat33d),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         # Data out:
         world_step_out: wp.array(dtype=wp.int32),
-        world_plate_hi_out: wp.array(dtype=S),
+        world_plate_out: wp.array(dtype=S),
         world_plate_vel_out: wp.array(dtype=S),
         world_reaction_out: wp.array2d(dtype=wp.float64),
+        world_momentum_out: wp.array2d(dtype=wp.float64),
+        world_omega_out: wp.array(dtype=vec3),
+        world_alpha_out: wp.array(dtype=vec3),
+        world_alpha_step_out: wp.array(dtype=vec3),
+        world_theta_out: wp.array(dtype=vec3),
     ):
         w = wp.tid()
         if world_active_in[w] == 0:
@@ -105,17 +138,33 @@ def _world_begin(p: Precision):
         if tau >= 1.0:
             rate = 0.0
         u = world_travel[w]
-        world_plate_hi_out[w] = world_plate_hi0[w] - u * S(ramp)
-        world_plate_vel_out[w] = -u * S(rate) / world_dt[w]
+        world_plate_out[w] = u * S(ramp)
+        world_plate_vel_out[w] = u * S(rate) / world_dt[w]
         world_reaction_out[w, 0] = wp.float64(0.0)
         world_reaction_out[w, 1] = wp.float64(0.0)
+        if world_flags[w] & FLAG_CONSTRAIN != 0:
+            mom = world_momentum_out
+            held = wp.mat33d(mom[w, 6], mom[w, 7], mom[w, 8], mom[w, 7], mom[w, 9], mom[w, 10],
+                             mom[w, 8], mom[w, 10], mom[w, 11])
+            inv_j = wp.inverse(wp.inverse(world_inv_j[w]) - held)
+            omega = inv_j * wp.vec3d(mom[w, 0], mom[w, 1], mom[w, 2])
+            d_alpha = inv_j * wp.vec3d(mom[w, 3], mom[w, 4], mom[w, 5])
+            world_omega_out[w] = vec3(S(omega[0]), S(omega[1]), S(omega[2]))
+            step_alpha = vec3(S(d_alpha[0]), S(d_alpha[1]), S(d_alpha[2]))
+            world_alpha_step_out[w] = step_alpha
+            world_alpha_out[w] = world_alpha_out[w] + step_alpha
+            theta = inv_j * wp.vec3d(mom[w, 12], mom[w, 13], mom[w, 14])
+            world_theta_out[w] = vec3(S(theta[0]), S(theta[1]), S(theta[2]))
+            for c in range(15):
+                mom[w, c] = wp.float64(0.0)
 
     return world_begin
 
 
 @functools.cache
 def _elem_predict(p: Precision):
-    S, vec3, quat = p.scalar, p.vec3, p.quat
+    S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
+    hold = contact_funcs(p).hold
 
     @wp.kernel(module="unique")
     def elem_predict(
@@ -123,16 +172,28 @@ def _elem_predict(p: Precision):
         elem_world: wp.array(dtype=wp.int32),
         elem_inv_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
+        elem_pos0: wp.array(dtype=vec3),
+        elem_gap0: wp.array(dtype=vec2),
         world_dt: wp.array(dtype=S),
+        world_axis: wp.array(dtype=wp.int32),
+        world_flags: wp.array(dtype=wp.int32),
+        world_com: wp.array(dtype=vec3),
+        contact_model: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
+        world_plate_in: wp.array(dtype=S),
+        world_plate_vel_in: wp.array(dtype=S),
+        world_omega_in: wp.array(dtype=vec3),
+        world_alpha_step_in: wp.array(dtype=vec3),
+        world_theta_in: wp.array(dtype=vec3),
         elem_force_in: wp.array(dtype=vec3),
         elem_torque_in: wp.array(dtype=vec3),
         # Data out:
-        elem_pos_out: wp.array(dtype=vec3),
+        elem_disp_out: wp.array(dtype=vec3),
         elem_quat_out: wp.array(dtype=quat),
         elem_vel_out: wp.array(dtype=vec3),
         elem_angvel_out: wp.array(dtype=vec3),
+        elem_contact_out: wp.array(dtype=wp.int32),
     ):
         i = wp.tid()
         w = elem_world[i]
@@ -140,22 +201,56 @@ def _elem_predict(p: Precision):
             return
         dt = world_dt[w]
         half = S(0.5) * dt
-        v = elem_vel_out[i] + elem_force_in[i] * (elem_inv_mass[i] * half)
-        om = elem_angvel_out[i] + elem_torque_in[i] * (elem_inv_inertia[i] * half)
+        v = elem_vel_out[i]
+        om = elem_angvel_out[i]
+        flags = world_flags[w]
+        a = world_axis[w]
+        u = elem_disp_out[i]
+        q = elem_quat_out[i]
+        if flags & FLAG_CONSTRAIN != 0:  # remove the rigid rotation (module docstring)
+            r = elem_pos0[i] - world_com[w]
+            omega = world_omega_in[w]
+            alpha = world_alpha_step_in[w]
+            theta = world_theta_in[w]
+            dv = wp.cross(omega, r) + wp.cross(alpha, r) * half
+            du = wp.cross(theta, r)
+            if elem_contact_out[i] != FREE:
+                dv[a] = S(0.0)  # the plate holds it
+                du[a] = S(0.0)
+            v = v - dv
+            om = om - omega - alpha * half
+            u = u - du
+            q = wp.normalize(quat(-S(0.5) * theta[0], -S(0.5) * theta[1], -S(0.5) * theta[2], S(1.0)) * q)
+        v = v + elem_force_in[i] * (elem_inv_mass[i] * half)
+        om = om + elem_torque_in[i] * (elem_inv_inertia[i] * half)
+        u = u + v * dt
+        if flags & FLAG_PLATES != 0 and contact_model == CONTACT_RIGID:
+            gap0 = elem_gap0[i]
+            plate = world_plate_in[w]
+            c = hold(elem_contact_out[i], gap0[0] + u[a], gap0[1] - u[a] - plate)
+            if c == HELD_LO:
+                u[a] = -gap0[0]
+                v[a] = S(0.0)
+            elif c == HELD_HI:
+                u[a] = gap0[1] - plate
+                v[a] = -world_plate_vel_in[w]
+            elem_contact_out[i] = c
         elem_vel_out[i] = v
         elem_angvel_out[i] = om
-        elem_pos_out[i] = elem_pos_out[i] + v * dt
+        elem_disp_out[i] = u
         speed = wp.length(om)
         if speed > S(0.0):
-            dq = wp.quat_from_axis_angle(om / speed, speed * dt)
-            elem_quat_out[i] = wp.normalize(dq * elem_quat_out[i])
+            q = wp.normalize(wp.quat_from_axis_angle(om / speed, speed * dt) * q)
+        elem_quat_out[i] = q
 
     return elem_predict
 
 
 @functools.cache
-def _elem_funcs(p: Precision):
-    S, vec3 = p.scalar, p.vec3
+def element_funcs(p: Precision):
+    """``gather_bonds`` (an element's bond forces from its CSR row), ``damped`` (drag and local damping)
+    and ``rotation_vector`` (of an orientation)."""
+    S, vec3, quat = p.scalar, p.vec3, p.quat
 
     @wp.func
     def gather_bonds(i: int, elem_bond_start: wp.array(dtype=wp.int32), elem_bond_list: wp.array(dtype=wp.int32),
@@ -176,48 +271,76 @@ def _elem_funcs(p: Precision):
         return f, t
 
     @wp.func
+    def sign(x: S) -> S:
+        """-1, 0 or 1 (``wp.sign`` gives 1 at 0, which would damp a component at rest)."""
+        if x > S(0.0):
+            return S(1.0)
+        if x < S(0.0):
+            return S(-1.0)
+        return S(0.0)
+
+    @wp.func
     def damped(f: vec3, t: vec3, v: vec3, om: vec3, drag_t: S, drag_r: S, local_damping: S):
         """Mass-proportional drag (``drag_t = c m``, ``drag_r = c I``), then local non-viscous
-        damping ``-alpha |f_k| sign(v_k)`` per component."""
+        damping ``-alpha |f_k| sign(v_k)`` per component (none on a component at rest)."""
         f = f - v * drag_t
         t = t - om * drag_r
         if local_damping > S(0.0):
             for k in range(3):
-                f[k] = f[k] - local_damping * wp.abs(f[k]) * wp.sign(v[k])
-                t[k] = t[k] - local_damping * wp.abs(t[k]) * wp.sign(om[k])
+                f[k] = f[k] - local_damping * wp.abs(f[k]) * sign(v[k])
+                t[k] = t[k] - local_damping * wp.abs(t[k]) * sign(om[k])
         return f, t
 
-    return gather_bonds, damped
+    @wp.func
+    def rotation_vector(q: quat) -> vec3:
+        """Rotation vector [rad] of a unit quaternion (x, y, z, w)."""
+        v = vec3(q[0], q[1], q[2])
+        if q[3] < S(0.0):  # q and -q are the same rotation
+            v = -v
+        s = wp.length(v)
+        if s < S(1.0e-30):
+            return v * S(2.0)
+        return v * (S(2.0) * wp.atan2(s, wp.abs(q[3])) / s)
+
+    return gather_bonds, damped, rotation_vector
 
 
 @functools.cache
 def _elem_correct(p: Precision):
-    S, vec3 = p.scalar, p.vec3
-    gather_bonds, damped = _elem_funcs(p)
+    S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
+    gather_bonds, damped, rotation_vector = element_funcs(p)
+    cf = contact_funcs(p)
+    rigid_reaction, penalty_forces = cf.rigid_reaction, cf.penalty_forces
 
     @wp.kernel(module="unique")
     def elem_correct(
         # Model:
         elem_world: wp.array(dtype=wp.int32),
-        elem_radius: wp.array(dtype=S),
         elem_mass: wp.array(dtype=S),
         elem_inv_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
         elem_bond_start: wp.array(dtype=wp.int32),
         elem_bond_list: wp.array(dtype=wp.int32),
+        elem_pos0: wp.array(dtype=vec3),
+        elem_gap0: wp.array(dtype=vec2),
         world_dt: wp.array(dtype=S),
-        world_dir: wp.array(dtype=vec3),
-        world_plate_lo: wp.array(dtype=S),
+        world_axis: wp.array(dtype=wp.int32),
+        world_flags: wp.array(dtype=wp.int32),
+        world_com: wp.array(dtype=vec3),
         world_k_contact: wp.array(dtype=S),
         world_eta: wp.array(dtype=S),
         world_drag: wp.array(dtype=S),
+        contact_model: int,
         local_damping: S,
         kick: S,
+        loads: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
-        world_plate_hi_in: wp.array(dtype=S),
+        world_plate_in: wp.array(dtype=S),
         world_plate_vel_in: wp.array(dtype=S),
-        elem_pos_in: wp.array(dtype=vec3),
+        world_alpha_in: wp.array(dtype=vec3),
+        elem_disp_in: wp.array(dtype=vec3),
+        elem_quat_in: wp.array(dtype=quat),
         bond_force_j_in: wp.array(dtype=vec3),
         bond_torque_i_in: wp.array(dtype=vec3),
         bond_torque_j_in: wp.array(dtype=vec3),
@@ -226,40 +349,76 @@ def _elem_correct(p: Precision):
         elem_angvel_out: wp.array(dtype=vec3),
         elem_force_out: wp.array(dtype=vec3),
         elem_torque_out: wp.array(dtype=vec3),
+        elem_contact_out: wp.array(dtype=wp.int32),
         world_reaction_out: wp.array2d(dtype=wp.float64),
+        world_momentum_out: wp.array2d(dtype=wp.float64),
     ):
+        """``loads`` = 0 leaves out plates, damping and the constraint (bond forces alone: the power iteration)."""
         i = wp.tid()
         w = elem_world[i]
         if world_active_in[w] == 0:
             return
         f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in, bond_torque_j_in)
-
-        # frictionless unilateral plates normal to the loading direction
-        e = world_dir[w]
-        s = wp.dot(elem_pos_in[i], e)
-        r = elem_radius[i]
-        vn = wp.dot(elem_vel_out[i], e)
-        kc = world_k_contact[w]
-        cc = S(2.0) * world_eta[w] * wp.sqrt(kc * elem_mass[i])
-        over_lo = world_plate_lo[w] - (s - r)
-        if over_lo > S(0.0):
-            fn = wp.max(kc * over_lo - cc * vn, S(0.0))
-            f = f + e * fn
-            wp.atomic_add(world_reaction_out, w, 0, wp.float64(fn))
-        over_hi = (s + r) - world_plate_hi_in[w]
-        if over_hi > S(0.0):
-            fn = wp.max(kc * over_hi + cc * (vn - world_plate_vel_in[w]), S(0.0))
-            f = f - e * fn
-            wp.atomic_add(world_reaction_out, w, 1, wp.float64(fn))
-
         v = elem_vel_out[i]
         om = elem_angvel_out[i]
-        f, t = damped(f, t, v, om, world_drag[w] * elem_mass[i], world_drag[w] / elem_inv_inertia[i], local_damping)
-
+        flags = world_flags[w] * loads
+        a = world_axis[w]
+        held = FREE
+        r = elem_pos0[i] - world_com[w]
+        if flags & FLAG_CONSTRAIN != 0:  # the rotation constraint's force (module docstring)
+            al = world_alpha_in[w]
+            f = f - wp.cross(al, r) * elem_mass[i]
+            t = t - al / elem_inv_inertia[i]
+        if flags & FLAG_PLATES != 0:
+            if contact_model == CONTACT_RIGID:
+                held = elem_contact_out[i]
+                reaction = rigid_reaction(held, f[a])
+                if reaction >= S(0.0):
+                    f[a] = S(0.0)
+                    wp.atomic_add(world_reaction_out, w, held - 1, wp.float64(reaction))
+                else:
+                    held = FREE
+                elem_contact_out[i] = held
+            else:
+                gap0 = elem_gap0[i]
+                u_a = elem_disp_in[i][a]
+                kc = world_k_contact[w]
+                f_lo, f_hi = penalty_forces(gap0[0] + u_a, gap0[1] - u_a - world_plate_in[w], v[a],
+                                            world_plate_vel_in[w], kc,
+                                            S(2.0) * world_eta[w] * wp.sqrt(kc * elem_mass[i]))
+                f[a] = f[a] + f_lo - f_hi
+                if f_lo > S(0.0):
+                    wp.atomic_add(world_reaction_out, w, 0, wp.float64(f_lo))
+                if f_hi > S(0.0):
+                    wp.atomic_add(world_reaction_out, w, 1, wp.float64(f_hi))
+        mom = wp.cross(r, f) + t  # of the net elastic force: the constraint's correction (not the damping's)
+        if loads != 0:
+            drag = world_drag[w]
+            f, t = damped(f, t, v, om, drag * elem_mass[i], drag / elem_inv_inertia[i], local_damping)
+        if held != FREE:
+            f[a] = S(0.0)  # a held element follows its plate
         elem_force_out[i] = f
         elem_torque_out[i] = t
         h = kick * world_dt[w]
-        elem_vel_out[i] = elem_vel_out[i] + f * (elem_inv_mass[i] * h)
-        elem_angvel_out[i] = elem_angvel_out[i] + t * (elem_inv_inertia[i] * h)
+        v = v + f * (elem_inv_mass[i] * h)
+        om = om + t * (elem_inv_inertia[i] * h)
+        elem_vel_out[i] = v
+        elem_angvel_out[i] = om
+        if flags & FLAG_CONSTRAIN != 0:
+            m_i = elem_mass[i]
+            ang = wp.cross(r, v) * m_i + om / elem_inv_inertia[i]
+            rot = wp.cross(r, elem_disp_in[i]) * m_i + rotation_vector(elem_quat_in[i]) / elem_inv_inertia[i]
+            for k in range(3):
+                wp.atomic_add(world_momentum_out, w, k, wp.float64(ang[k]))
+                wp.atomic_add(world_momentum_out, w, 3 + k, wp.float64(mom[k]))
+                wp.atomic_add(world_momentum_out, w, 12 + k, wp.float64(rot[k]))
+            if held != FREE:  # its normal coordinate is the plate's: out of the projection's metric
+                e = vec3(S(0.0), S(0.0), S(0.0))
+                e[a] = S(1.0)
+                g = wp.cross(r, e)  # g_k = (e_k x r) . e_a
+                for k in range(3):
+                    for c in range(k, 3):  # upper triangle, row by row, in columns 6..11
+                        wp.atomic_add(world_momentum_out, w, 6 + 3 * k - (k * (k - 1)) // 2 + c - k,
+                                      wp.float64(m_i * g[k] * g[c]))
 
     return elem_correct

@@ -15,13 +15,18 @@ inside kernels) and the columns of the per-world arrays ``world_sums``,
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
+from orthodem.presets import SOLVER_PRESETS
+
 from .bonds import BondModel
 from .precision import Precision
+
+_CONVERGED = SOLVER_PRESETS["converged"]
 
 
 class Status(enum.IntEnum):
@@ -31,70 +36,127 @@ class Status(enum.IntEnum):
     CONVERGED = 1
     STEP_BUDGET = 2
     DIVERGED = 3
+    NO_STRAIN = 4
 
     @property
     def label(self) -> str:
         """The status as the result JSON names it."""
-        return {0: "running", 1: "converged", 2: "step budget exhausted", 3: "diverged"}[int(self)]
+        return ("running", "converged", "step budget exhausted", "diverged", "no strain reading")[int(self)]
+
+    @property
+    def reason(self) -> str | None:
+        """The certificate's ``reason`` (contract.md): None when converged."""
+        return (None, None, "step_budget", "diverged", "no_strain")[int(self)]
 
 
 STATUS_RUNNING = wp.constant(int(Status.RUNNING))
 STATUS_CONVERGED = wp.constant(int(Status.CONVERGED))
 STATUS_STEP_BUDGET = wp.constant(int(Status.STEP_BUDGET))
 STATUS_DIVERGED = wp.constant(int(Status.DIVERGED))
+STATUS_NO_STRAIN = wp.constant(int(Status.NO_STRAIN))
+
+CONTACT_RIGID = wp.constant(0)
+"""Plate contact: exact unilateral constraint (an element touching a plate follows it)."""
+CONTACT_PENALTY = wp.constant(1)
+"""Plate contact: penalty spring on the overlap (the paper's code)."""
+CONTACTS = ("rigid", "penalty")
+ROTATIONS = ("suppressed", "free")
+
+FLAG_PLATES = wp.constant(1)
+"""World flag: loaded between plates."""
+FLAG_CONSTRAIN = wp.constant(2)
+"""World flag: its rigid rotations are projected out (``rotation="suppressed"``)."""
 
 # columns of world_sums (float64, per world), summed at each check and cleared by world_check
 SUM_KINETIC = wp.constant(0)          # kinetic energy [J]
 SUM_BOND_ENERGY = wp.constant(1)      # elastic energy of the bonds [J]
-SUM_CONTACT_ENERGY = wp.constant(2)   # elastic energy of the plate contacts [J]
+SUM_CONTACT_ENERGY = wp.constant(2)   # elastic energy of penalty plate contacts [J]
 SUM_COUNT = wp.constant(3)            # elements not in contact with a plate
 SUM_X0 = wp.constant(4)               # their sums of x0, u, x0 u and x0^2 along the load (eqs. 9-10)
 SUM_U = wp.constant(5)
 SUM_X0U = wp.constant(6)
 SUM_X0X0 = wp.constant(7)
 SUM_LATERAL = wp.constant(8)          # then y0, u_y, y0 u_y, y0^2 for lateral axes (axis + 1) % 3 and (axis + 2) % 3
-N_SUMS = wp.constant(16)
+SUM_RESIDUAL = wp.constant(16)        # sum of |out-of-balance force| + |torque| / r [N]
+SUM_ROTATION = wp.constant(17)        # 3 columns: sum m r0 x u + I theta [kg m^2]
+SUM_MOMENT = wp.constant(20)          # 3 columns: moment of the plates' forces about the centre of mass [N m]
+SUM_COUPLE = wp.constant(23)          # 3 columns: the rotation constraint's couple on the specimen [N m]
+N_SUMS = wp.constant(26)
 
 HISTORY_FIELDS = ("step", "plate_displacement", "force", "strain", "kinetic_energy",
-                  "elastic_energy", "force_fixed_plate", "force_moving_plate")
-"""Columns of a world's history rows (one row per check) [-, m, N, -, J, J, N, N]."""
+                  "elastic_energy", "force_fixed_plate", "force_moving_plate", "E", "residual")
+"""Columns of a world's history rows (one row per check) [-, m, N, -, J, J, N, N, Pa, -]."""
 
-RESULT_FIELDS = ("step", "force", "strain", "E", "kinetic_to_elastic", "poisson_1", "poisson_2")
-"""Columns of ``world_result``: the values read when a world stopped."""
+(HIST_STEP, HIST_PLATE, HIST_FORCE, HIST_STRAIN, HIST_KINETIC, HIST_ELASTIC, HIST_FORCE_LO, HIST_FORCE_HI, HIST_E,
+ HIST_RESIDUAL) = (wp.constant(k) for k in range(len(HISTORY_FIELDS)))
 
-RESULT_STEP, RESULT_FORCE, RESULT_STRAIN, RESULT_E, RESULT_KE_RATIO, RESULT_POISSON_1, RESULT_POISSON_2 = (
-    wp.constant(k) for k in range(len(RESULT_FIELDS)))
+RESULT_FIELDS = ("step", "force", "strain", "E", "kinetic_to_elastic", "poisson_1", "poisson_2", "residual",
+                 "e_change", "rotation_x", "rotation_y", "rotation_z", "couple_x", "couple_y", "couple_z",
+                 "plate_work", "rigid_work")
+"""Columns of ``world_result``: the values read when a world stopped [-, N, -, Pa, -, -, -, -, -, rad x 3,
+N m x 3, J, J]."""
+
+(RESULT_STEP, RESULT_FORCE, RESULT_STRAIN, RESULT_E, RESULT_KE_RATIO, RESULT_POISSON_1, RESULT_POISSON_2,
+ RESULT_RESIDUAL, RESULT_E_CHANGE, RESULT_ROTATION, _RY, _RZ, RESULT_COUPLE, _CY, _CZ, RESULT_PLATE_WORK,
+ RESULT_RIGID_WORK) = (wp.constant(k) for k in range(len(RESULT_FIELDS)))
+
+# columns of world_path (float64, per world): the previous check, for the work integrals
+PATH_PLATE, PATH_FORCE, PATH_ROTATION, PATH_MOMENT, PATH_PLATE_WORK, PATH_RIGID_WORK = (
+    wp.constant(k) for k in (0, 1, 2, 5, 8, 9))
+N_PATH = wp.constant(10)
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Numerical settings shared by all worlds of a batch.
+    """Numerical settings shared by all worlds of a batch; the defaults read a certified
+    converged modulus (``PAPER_OPTIONS``: the paper's literal method).
 
     safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
-    at which a world is read; check_every: steps between device checks;
-    load_periods: ramp length in periods of the first axial mode; max_steps:
-    step budget per world (None: ``10 * load_steps + 50000``); contact_stiffness:
-    plate penalty stiffness as a multiple of the world's stiffest bond ``E S / L0``;
-    mass_damping: damping ratio of an added mass-proportional damping at the
-    estimated first-mode frequency (0: off, the paper's bond damping alone);
+    below which a world may be read; residual_tol: out-of-balance force of the
+    elements over the plate force (``measure.py``) below which it may be read;
+    e_change_tol: relative change of E over the last first-mode period below
+    which it may be read (a world is read when all three hold after the loading
+    ramp); check_every: steps between device checks; load_periods: ramp length
+    in periods of the first axial mode; max_steps: step budget per world (None:
+    ``10 * load_steps + 50000``); contact: ``"rigid"`` (exact unilateral
+    constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
+    stiffness as a multiple of the world's stiffest bond ``E S / L0``;
+    rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
+    ``step.py``) or ``"free"``; mass_damping: damping ratio of an added
+    mass-proportional damping at the estimated first-mode frequency (0: off);
     time_step: ``"bound"`` (method.md §3, Gershgorin bound of ``omega_max``) or
     ``"power"`` (``omega_max`` and the damping ratio of its mode measured by
-    power iteration, ``spectrum.py``): the same formula with a tight estimate,
-    a 20-40 times larger step on the paper's specimens; local_damping: alpha of
-    the local non-viscous damping of ``step.py`` (0: off).
+    power iteration, ``spectrum.py``); local_damping: alpha of the local
+    non-viscous damping of ``step.py`` (0: off).
     """
 
-    safety: float = 0.9
-    tolerance: float = 1.0e-4
-    check_every: int = 50
-    load_periods: float = 3.0
+    safety: float = _CONVERGED["safety"]
+    tolerance: float = _CONVERGED["tolerance"]
+    residual_tol: float = _CONVERGED["residual_tol"]
+    e_change_tol: float = _CONVERGED["e_change_tol"]
+    check_every: int = _CONVERGED["check_every"]
+    load_periods: float = _CONVERGED["load_periods"]
     max_steps: int | None = None
-    contact_stiffness: float = 1.0
-    mass_damping: float = 0.0
+    contact: str = _CONVERGED["contact"]
+    contact_stiffness: float = _CONVERGED["contact_stiffness"]
+    rotation: str = _CONVERGED["rotation"]
+    mass_damping: float = _CONVERGED["mass_damping"]
     precision: str = "float64"
     cuda_graph: bool = True
-    time_step: str = "bound"
-    local_damping: float = 0.0
+    time_step: str = _CONVERGED["time_step"]
+    local_damping: float = _CONVERGED["local_damping"]
+
+    @classmethod
+    def preset(cls, name: str, **fields) -> "SolverOptions":
+        """The options of preset ``name`` (``orthodem.presets``), ``fields`` overriding; an unchecked
+        certificate figure (None) is infinite here."""
+        values = {k: (math.inf if v is None else v) for k, v in SOLVER_PRESETS[name].items()}
+        return cls(**{**values, **fields})
+
+
+PAPER_OPTIONS = SolverOptions.preset("paper")
+"""The paper's literal method: bond damping alone, Gershgorin step, penalty plates, a free
+specimen, read at kinetic/elastic energy below 1e-4 (method.md §2, §3, §6)."""
 
 
 @dataclass
@@ -121,14 +183,20 @@ class World:
 
 @dataclass
 class WorldResult:
-    """Outcome of one world: modulus E [Pa], plate force [N], regression strain,
-    steps taken, kinetic/elastic energy ratio when read, status code (``Status``),
-    history (records, fields HISTORY_FIELDS), final positions (N, 3) [m] and
-    rotation_deg, the angle of the elements' mean orientation: a specimen with
-    jagged faces can turn bodily between frictionless plates (method.md §4.1),
-    which this makes visible; poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3)
-    for load axis a, lateral expansion over axial compression by the same
-    regression over the elements not in contact with a plate."""
+    """Outcome of one world, read when it stopped (``RESULT_FIELDS``).
+
+    E [Pa], plate force [N], regression strain (compression positive), steps
+    taken, status (``Status``), time step dt [s], section area [m^2], history
+    (records, ``HISTORY_FIELDS``), final positions (N, 3) [m]; the certificate:
+    kinetic/elastic energy, residual (out-of-balance force over the plate
+    force) and e_change (relative change of E over the last first-mode period);
+    poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3) for load axis a, lateral
+    expansion over axial compression by the same regression; rotation (3,)
+    [rad]: the specimen's rigid rotation about X, Y, Z (mass-weighted, elements'
+    own rotations included); couple (3,) [N m]: the reaction couple of the
+    rotation constraint on the specimen about its centre of mass (0 for a free
+    specimen); plate_work and rigid_work [J]: the work of the moving plate and
+    the part of the plates' work done on the rigid rotation."""
 
     E: float
     force: float
@@ -140,12 +208,27 @@ class WorldResult:
     area: float
     history: np.ndarray = field(repr=False)
     position: np.ndarray = field(repr=False)
-    rotation_deg: float = 0.0
     poisson: tuple[float, float] = (0.0, 0.0)
+    residual: float = 0.0
+    e_change: float = 0.0
+    rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    couple: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    plate_work: float = 0.0
+    rigid_work: float = 0.0
 
     @property
     def converged(self) -> bool:
         return self.status == Status.CONVERGED
+
+    @property
+    def rotation_deg(self) -> float:
+        """Angle [deg] of the rigid rotation."""
+        return math.degrees(math.sqrt(sum(r * r for r in self.rotation)))
+
+    @property
+    def rigid_work_share(self) -> float:
+        """Share of the plate work done on the rigid rotation (0 when the plate did no work)."""
+        return abs(self.rigid_work) / self.plate_work if self.plate_work > 0.0 else 0.0
 
 
 @dataclass
@@ -211,7 +294,10 @@ class BatchModel:
     elem_bond_list: wp.array
     """(2 B,) int32: bond b where the element is its j end, -(b + 1) where it is its i end."""
     elem_pos0: wp.array
-    """(N,) vec3 [m]: positions before the test."""
+    """(N,) vec3 [m]: positions before the test (the state holds displacements from them)."""
+    elem_gap0: wp.array
+    """(N,) vec2 [m]: gaps between the element and the fixed and moving plate before the test
+    (0 for the extreme elements, ``NO_PLATE`` without plates)."""
 
     # worlds
     world_dt: wp.array
@@ -220,10 +306,6 @@ class BatchModel:
     """(W,) int32: steps of the loading ramp."""
     world_max_steps: wp.array
     """(W,) int32: step budget."""
-    world_plate_lo: wp.array
-    """(W,) [m]: fixed plate, coordinate along the load."""
-    world_plate_hi0: wp.array
-    """(W,) [m]: moving plate before the test."""
     world_travel: wp.array
     """(W,) [m]: travel of the moving plate (strain x extent)."""
     world_dir: wp.array
@@ -231,7 +313,16 @@ class BatchModel:
     world_axis: wp.array
     """(W,) int32: load axis 0, 1, 2 = X, Y, Z."""
     world_center: wp.array
-    """(W,) vec3 [m]: centre of the sphere bounds before the test."""
+    """(W,) vec3 [m]: centre of the sphere bounds before the test (strain regression origin)."""
+    world_com: wp.array
+    """(W,) vec3 [m]: centre of mass before the test (the rigid rotation's pivot)."""
+    world_inv_j: wp.array
+    """(W,) mat33 [1/(kg m^2)]: inverse of the specimen's rotational inertia about its centre of mass,
+    elements' own inertia included: ``J = sum m (|r|^2 1 - r r^T) + sum I 1``."""
+    world_flags: wp.array
+    """(W,) int32: ``FLAG_PLATES`` | ``FLAG_CONSTRAIN``."""
+    world_window: wp.array
+    """(W,) int32: checks per first-mode period, the window of ``e_change``."""
     world_k_contact: wp.array
     """(W,) [N/m]: plate penalty stiffness (0 without plates)."""
     world_eta: wp.array
@@ -266,8 +357,9 @@ class BatchModel:
 class BatchData:
     """State of a batch (device arrays), updated by the stage functions."""
 
-    elem_pos: wp.array
-    """(N,) vec3 [m]: positions."""
+    elem_disp: wp.array
+    """(N,) vec3 [m]: displacements from ``elem_pos0`` (float32 holds the small increments of a
+    specimen creeping to rest, which absolute positions cannot)."""
     elem_quat: wp.array
     """(N,) quat (x, y, z, w): orientations."""
     elem_vel: wp.array
@@ -278,6 +370,8 @@ class BatchData:
     """(N,) vec3 [N]: total force of the last step."""
     elem_torque: wp.array
     """(N,) vec3 [N m]: total torque of the last step."""
+    elem_contact: wp.array
+    """(N,) int32: 0 free, 1 held by the fixed plate, 2 by the moving plate (rigid contact)."""
     bond_force_j: wp.array
     """(B,) vec3 [N]: force of each bond on its j end (-that on i)."""
     bond_torque_i: wp.array
@@ -292,12 +386,26 @@ class BatchData:
     """(W,) int32: steps taken."""
     world_nrec: wp.array
     """(W,) int32: history rows written."""
-    world_plate_hi: wp.array
-    """(W,) [m]: moving plate now."""
+    world_plate: wp.array
+    """(W,) [m]: travel of the moving plate so far (towards the fixed one)."""
     world_plate_vel: wp.array
-    """(W,) [m/s]: its velocity along the load."""
+    """(W,) [m/s]: its rate."""
     world_reaction: wp.array
     """(W, 2) float64 [N]: reactions of the fixed and the moving plate in the last step."""
+    world_momentum: wp.array
+    """(W, 15) float64: angular momentum [kg m^2/s] and moment [N m] of the last step's velocities and forces
+    about the centre of mass, the share [kg m^2] of the held elements in the projection's metric (upper
+    triangle) and the constraint's value ``sum m r x u + I theta`` [kg m^2] (``rotation="suppressed"``)."""
+    world_omega: wp.array
+    """(W,) vec3 [rad/s]: rigid angular velocity to remove in the next predict."""
+    world_alpha: wp.array
+    """(W,) vec3 [rad/s^2]: the rotation constraint's angular acceleration (its force ``-m alpha x r``)."""
+    world_alpha_step: wp.array
+    """(W,) vec3 [rad/s^2]: this step's correction of ``world_alpha``, removed from the next half kick."""
+    world_theta: wp.array
+    """(W,) vec3 [rad]: the rigid rotation to remove from the displacements in the next predict."""
+    world_path: wp.array
+    """(W, N_PATH) float64: the previous check's plate travel, force, rotation and moment, and the work integrals."""
     world_sums: wp.array
     """(W, N_SUMS) float64: sums of a check (``SUM_*``)."""
     world_result: wp.array

@@ -20,8 +20,10 @@ class SpecimenRecord(_Open):
 
 
 class AxisModulus(_Open):
-    E: float
-    E_std: float
+    """Mean modulus [Pa] of an axis over the certified runs (None, with ``E_reason``, when none is)."""
+
+    E: float | None
+    E_std: float | None
     E_replicates: list[float]
 
 
@@ -33,11 +35,21 @@ class Anisotropy(_Open):
 
 class OffAxis(_Open):
     angles_deg: list[float]
-    E: list[float]
-    E_std: list[float]
+    E: list[float | None]
+    E_std: list[float | None]
     E_hankinson: list[float] | None = None
     relative_error: list[float] | None = None
     nrmse: float | None = None
+
+
+class Certificate(_Open):
+    """Why a run's reading can be trusted (contract.md, "Converged answers")."""
+
+    converged: bool
+    reason: Literal["step_budget", "diverged", "cancelled", "no_strain"] | None
+    kinetic_to_elastic: float | None
+    residual: float | None
+    e_change: float | None
 
 
 class RunRecord(_Open):
@@ -45,12 +57,13 @@ class RunRecord(_Open):
     axis: Literal["x", "y", "z"]
     angle_deg: float | None
     replicate: int
-    E: float
-    force: float
-    strain: float
+    E: float | None
+    force: float | None
+    strain: float | None
     steps: int
-    kinetic_to_elastic: float
+    kinetic_to_elastic: float | None
     converged: bool
+    certificate: Certificate | None = None
 
 
 class Timing(_Open):
@@ -62,6 +75,7 @@ class Timing(_Open):
 
 class StudyResult(_Open):
     spec: dict
+    warnings: list[str] = []
     specimens: list[SpecimenRecord]
     in_axis: dict[str, AxisModulus] = {}
     anisotropy: Anisotropy | None = None

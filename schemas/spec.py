@@ -12,6 +12,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
 from orthodem.paper import LAWS, PAPER_ANGLES, PAPER_BOND_MODULI, PAPER_RADIUS, PAPER_SIZE
+from orthodem.presets import DEFAULT_PRESET, SOLVER_PRESETS
 
 Axis = Literal["x", "y", "z"]
 Law = Literal[LAWS]
@@ -78,7 +79,11 @@ class Bonds(_BondModel):
 class Tests(_Strict):
     in_axis: list[Axis] = ["x", "y", "z"]
     off_axis_deg: list[Annotated[float, Field(ge=0, le=90)]] = list(PAPER_ANGLES)
-    strain: Annotated[float, Field(gt=0, le=0.2)] = 0.05
+    strain: Annotated[float, Field(gt=0, le=0.2, description="plate travel over the specimen's extent")] = 0.05
+    small_strain: Annotated[float | None, Field(gt=0, le=0.2, description=(
+        "also read every run at this plate strain, side by side (the test's nonlinearity); null: not"))] = 0.001
+    keep_unconverged: Annotated[bool, Field(description=(
+        "keep runs that did not converge in means and ratios (they are always flagged)"))] = False
 
     @field_validator("in_axis")
     @classmethod
@@ -94,27 +99,58 @@ class Tests(_Strict):
     def _not_empty(self) -> "Tests":
         if not self.in_axis and not self.off_axis_deg:
             raise ValueError("tests.in_axis and tests.off_axis_deg must not both be empty")
+        if self.small_strain is not None and self.small_strain >= self.strain:
+            raise ValueError(f"tests.small_strain must be < tests.strain ({self.strain:g})")
         return self
 
 
+_UNCHECKABLE = ("residual_tol", "e_change_tol")
+"""Solver fields whose explicit null means "not checked"; for the others null is the preset's value."""
+
+
 class Solver(_Strict):
+    """Numerical settings. ``preset`` chooses every field below that the spec leaves out
+    (``orthodem.presets``): ``converged`` (default) reads a certified converged modulus,
+    ``paper`` is the paper's literal method; explicit fields override the preset's."""
+
+    preset: Literal["converged", "paper"] = DEFAULT_PRESET
     damping: Annotated[float, Field(ge=0, le=1, description="fraction of critical damping of each bond mode")] = 0.2
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")] = "auto"
     precision: Literal["float32", "float64"] = "float64"
-    safety: Annotated[float, Field(gt=0, le=1, description="fraction of the stable time step")] = 0.9
-    tolerance: Annotated[float, Field(gt=0, lt=1, description="kinetic/elastic energy ratio to read E")] = 1e-4
-    load_periods: Annotated[float, Field(gt=0, le=100)] = 3.0
-    check_every: Annotated[int, Field(ge=1, le=10000)] = 50
+    safety: Annotated[float | None, Field(gt=0, le=1, description="fraction of the stable time step")] = None
+    tolerance: Annotated[float | None, Field(gt=0, lt=1, description=(
+        "kinetic/elastic energy ratio below which E may be read"))] = None
+    residual_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
+        "out-of-balance force over the plate force below which E may be read; null: not checked"))] = None
+    e_change_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
+        "relative change of E over the last first-mode period below which E may be read; null: not checked"))] = None
+    load_periods: Annotated[float | None, Field(gt=0, le=100)] = None
+    check_every: Annotated[int | None, Field(ge=1, le=10000)] = None
     max_steps: Annotated[int | None, Field(ge=1, description="step budget per run (default 10 x ramp + 50,000)")] = None
-    mass_damping: Annotated[float, Field(ge=0, le=10, description=(
-        "optional mass-proportional damping, as a damping ratio at the estimated first-mode frequency; "
-        "0 = the paper's bond damping alone"))] = 0.0
-    time_step: Annotated[Literal["bound", "power"], Field(description=(
+    contact: Annotated[Literal["rigid", "penalty"] | None, Field(description=(
+        "plate contact: 'rigid' (exact unilateral constraint) or 'penalty' (a spring on the overlap)"))] = None
+    contact_stiffness: Annotated[float | None, Field(gt=0, le=1e6, description=(
+        "penalty stiffness as a multiple of the stiffest bond's E S / L0 (contact 'penalty')"))] = None
+    rotation: Annotated[Literal["suppressed", "free"] | None, Field(description=(
+        "the specimen's rigid rotation between frictionless plates: 'suppressed' (projected out) or 'free'"))] = None
+    mass_damping: Annotated[float | None, Field(ge=0, le=10, description=(
+        "optional mass-proportional damping, as a damping ratio at the estimated first-mode frequency"))] = None
+    time_step: Annotated[Literal["bound", "power"] | None, Field(description=(
         "'bound': the stable step from a Gershgorin bound (method.md section 3); 'power': the same "
-        "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = "bound"
-    local_damping: Annotated[float, Field(ge=0, lt=1, description=(
-        "alpha of the optional local non-viscous damping -alpha |f| sign(v) (Cundall); 0 = off. "
-        "With time_step 'power', 0.5 and tolerance 1e-6: the fast relaxation"))] = 0.0
+        "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = None
+    local_damping: Annotated[float | None, Field(ge=0, lt=1, description=(
+        "alpha of the local non-viscous damping -alpha |f| sign(v) (Cundall); 0 = off"))] = None
+
+    @model_validator(mode="after")
+    def _from_preset(self) -> "Solver":
+        for name, value in SOLVER_PRESETS[self.preset].items():
+            unset = name not in self.model_fields_set or getattr(self, name) is None and name not in _UNCHECKABLE
+            if unset:
+                setattr(self, name, value)
+        if self.mass_damping > 0 and self.local_damping > 0:
+            raise ValueError("solver.mass_damping and solver.local_damping must not both be > 0: they are two "
+                             "relaxations, choose one (set the other to 0)")
+        return self
 
 
 class StudySpec(_Strict):

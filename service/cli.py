@@ -10,10 +10,22 @@ from orthodem.service.server import add_commands
 from orthodem.service.study.files import write_json
 
 EXIT_BAD_SPEC = 2
+EXIT_UNCONVERGED = 3
+"""Exit code when a run did not give a certified reading (contract.md, CLI)."""
 
 
 def _progress(args) -> bool:
     return not getattr(args, "quiet", False)
+
+
+def _exit_code(results: list[dict]) -> int:
+    """0 clean, ``EXIT_UNCONVERGED`` when a run of any result did not give a certified reading."""
+    return EXIT_UNCONVERGED if any(not r["converged"] for res in results for r in res.get("runs", [])) else 0
+
+
+def _print_warnings(warnings: list[str]) -> None:
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def cmd_run(args) -> int:
@@ -27,30 +39,32 @@ def cmd_run(args) -> int:
 
         write_study_vtk(args.vtk, study.outcome)
     print(format_summary(study.result))
-    result = study.result
-    failed = [r for r in result["runs"] if not r["converged"]]
-    if failed:
-        print(f"warning: {len(failed)} run(s) did not converge: "
-              + ", ".join(f"{r['test']} {r['axis']} {r['angle_deg'] or ''} ({r['status']})" for r in failed),
-              file=sys.stderr)
-    return 0
+    _print_warnings(study.warnings)
+    return _exit_code([study.result])
+
+
+def _mpa(x) -> str:
+    return f"{x / 1e6:10.4f}" if x is not None else "         -"
 
 
 def format_summary(result: dict) -> str:
-    """A short human-readable table of a result."""
+    """A short human-readable table of a result: moduli at the test strain and at the small strain."""
     lines = []
     for axis, v in result.get("in_axis", {}).items():
-        lines.append(f"E_{axis} = {v['E'] / 1e6:10.4f} MPa  (std {v['E_std'] / 1e6:.4f})")
+        std = f"(std {v['E_std'] / 1e6:.4f})" if v["E_std"] is not None else f"({v.get('E_reason', '')})"
+        small = f"   at small strain {_mpa(v['E_small_strain'])} MPa" if "E_small_strain" in v else ""
+        lines.append(f"E_{axis} = {_mpa(v['E'])} MPa  {std}{small}")
     if result.get("anisotropy"):
         a = result["anisotropy"]
         lines.append(f"E_i/E_j = {a['Ei_Ej']:.3f}   E_i/E_k = {a['Ei_Ek']:.3f}   E_j/E_k = {a['Ej_Ek']:.3f}")
     off = result.get("off_axis")
     if off:
-        lines.append("angle   E [MPa]   E_hankinson [MPa]   rel. error")
+        small = off.get("E_small_strain")
+        lines.append("angle   E [MPa]   E_hankinson [MPa]   rel. error" + ("   E small strain [MPa]" if small else ""))
         for k, a in enumerate(off["angles_deg"]):
-            th = off["E_hankinson"][k] / 1e6 if off["E_hankinson"] else float("nan")
-            re = off["relative_error"][k] if off["relative_error"] else float("nan")
-            lines.append(f"{a:5.1f}  {off['E'][k] / 1e6:9.4f}   {th:9.4f}           {re:+.4f}")
+            th = _mpa(off["E_hankinson"][k]) if off["E_hankinson"] else _mpa(None)
+            re = f"{off['relative_error'][k]:+.4f}" if off["relative_error"] else "      -"
+            lines.append(f"{a:5.1f}  {_mpa(off['E'][k])}   {th}          {re}" + (f"   {_mpa(small[k])}" if small else ""))
         if off.get("nrmse") is not None:
             lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
     t = result["timing"]
@@ -74,17 +88,15 @@ def cmd_sweep(args) -> int:
     timing = answer.result["timing"]
     print(format_set_summary(results))
     print(f"{len(results)} studies, {timing['runs']} runs in {answer.wall_s:.1f} s on {timing['device']}")
-    failed = sum(not r["converged"] for res in results for r in res["runs"])
-    if failed:
-        print(f"warning: {failed} run(s) did not converge", file=sys.stderr)
-    return 0
+    _print_warnings(answer.warnings)
+    return _exit_code(results)
 
 
 def format_set_summary(results: list[dict]) -> str:
     """One line per study: in-axis moduli, anisotropy, NRMSE."""
     lines = [f"{'study':34s} {'E_x':>9s} {'E_y':>9s} {'E_z':>9s} [MPa]  {'Ei/Ej':>7s} {'Ei/Ek':>7s}  NRMSE"]
     for r in results:
-        e = [r["in_axis"].get(a, {}).get("E", float("nan")) / 1e6 for a in "xyz"]
+        e = [(r["in_axis"].get(a, {}).get("E") or float("nan")) / 1e6 for a in "xyz"]
         an = r.get("anisotropy") or {}
         nr = (r.get("off_axis") or {}).get("nrmse")
         lines.append(f"{r['spec']['name'][:34]:34s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}        "
@@ -115,7 +127,8 @@ def cmd_calibrate(args) -> int:
           f"E_bj = {e['j']:.4g} Pa, E_bk = {e['k']:.4g} Pa after {len(answer['iterations'])} iteration(s)")
     if answer["message"]:
         print(answer["message"])
-    return 0
+    _print_warnings(answer.get("warnings", []))
+    return EXIT_UNCONVERGED if answer.get("unconverged_runs") else 0
 
 
 def cmd_bench(args) -> int:

@@ -45,7 +45,8 @@ def lattice_world(n, e_b=E_PAPER, axis=0, strain=0.05, damping=0.2, radius=R) ->
 
 
 def f64(device, **kw) -> dict:
-    return dict(options=SolverOptions(precision="float64", **kw), device=device)
+    """Batch arguments of float64 worlds without the solver's relaxation damping (bond forces alone)."""
+    return dict(options=SolverOptions(**{"precision": "float64", "local_damping": 0.0, **kw}), device=device)
 
 
 __all__ = ["Batch", "SolverOptions", "World", "R", "E_PAPER", "rotation", "quat_of", "quat_mul",

@@ -29,7 +29,7 @@ def test_regular_calibration_is_eq2_checked_by_a_run(tmp_path):
 
 def test_packed_anisotropy_out_of_reach_is_said_clearly():
     data = {"specimen": {"size": 0.002, "replicates": 1}, "bonds": {"law": "hankinson",
-            "target": {"E_i": 5e7, "E_j": 1e6, "E_k": 1e6}}, "solver": {"device": "cpu", "mass_damping": 0.5}}
+            "target": {"E_i": 5e7, "E_j": 1e6, "E_k": 1e6}}, "solver": {"device": "cpu"}}
     answer = calibrate(data, max_iterations=2)
     assert answer["reachable"] is False
     assert "out of reach" in answer["message"] and "E_i/E" in answer["message"]
@@ -47,7 +47,7 @@ def test_bad_target_exits_2(tmp_path, capsys):
 def test_packed_calibration_meets_reachable_targets():
     target = {"E_i": 6e6, "E_j": 4e6, "E_k": 3e6}
     data = {"specimen": {"size": 0.002, "replicates": 1}, "bonds": {"law": "hankinson", "target": target},
-            "tolerance": 0.01, "solver": {"device": "cpu", "mass_damping": 0.5}}
+            "tolerance": 0.01, "solver": {"device": "cpu"}}
     answer = calibrate(data, max_iterations=6)
     assert answer["reachable"] is True and len(answer["iterations"]) <= 5
     for k, v in target.items():

@@ -100,8 +100,8 @@ def test_plate_contact_is_unilateral(device):
 
 
 def test_budget_and_blow_up_end_as_clear_failures(device, rng):
-    short = Batch([lattice_world(4, axis=0)], SolverOptions(max_steps=200), device=device).run()[0]
-    assert short.status == Status.STEP_BUDGET and not short.converged and short.steps == 200
+    short = Batch([lattice_world(4, axis=0)], SolverOptions(max_steps=50), device=device).run()[0]
+    assert short.status == Status.STEP_BUDGET and not short.converged and short.steps == 50
     w = lattice_world(4, axis=0)
     stable = Batch([w], SolverOptions(), device=device).dt[0]
     unstable = Batch([w], SolverOptions(max_steps=5000), device=device, dt=100 * stable)

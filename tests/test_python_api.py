@@ -15,7 +15,7 @@ from orthodem.schemas.spec import SpecError, parse_spec
 ROOT = Path(__file__).resolve().parents[1]
 RTOL = 5e-3
 SMALL = {"name": "api", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
-         "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "strain": 0.01},
+         "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "strain": 0.01, "small_strain": None},
          "solver": {"device": "cpu", "time_step": "power"}}
 
 

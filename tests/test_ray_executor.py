@@ -23,7 +23,7 @@ R = PAPER_RADIUS
 SPEC = {
     "name": "ray regular",
     "specimen": {"arrangement": "regular", "size": 5 * 2 * R, "element_radius": R},
-    "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 45, 90], "strain": 0.02},
+    "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 45, 90], "strain": 0.02, "small_strain": None},
     "solver": {"device": "cpu", "time_step": "power"},
 }
 
@@ -55,7 +55,7 @@ def test_ray_result_equals_local(local_ray):
 def test_ray_cancel_stops_the_tasks(local_ray):
     long = dict(SPEC, specimen=dict(SPEC["specimen"], size=11 * 2 * R),
                 tests={"in_axis": ["x", "y", "z", "x"], "off_axis_deg": [], "strain": 0.02},
-                solver={"device": "cpu"})  # the bound step: minutes of stepping
+                solver={"device": "cpu", "preset": "paper"})  # the bound step: minutes of stepping
     spec = parse_spec(long)
     t0 = time.time()
     cancel_at = t0 + 3.0

@@ -1,30 +1,89 @@
-"""The optional mass-proportional damping gives the default's moduli (method.md §2:
-a faster relaxation is welcome if the modulus stays within 0.5 % of the default).
-Both read converged (kinetic energy below 1e-6 of the elastic): at 1e-4 either
-reading still carries the creep of the soft modes (tests/test_fast_relaxation.py)."""
+"""The default solver reads the converged modulus, whatever its numerical devices (issue 13: to 0.2 %).
 
-import numpy as np
+On the CI suite (regular lattice in-axis X, Y, Z; a 45 deg regular cut; a 2 mm
+packing x 4 laws x X, Y, Z, 45 deg), each against the default solver run to a
+tight reference (kinetic/elastic energy below 1e-9, out-of-balance force below
+1e-6 of the plate force, E still within 1e-7 over a first-mode period):
+
+- the default certificate itself (KE/E < 1e-6, residual < 1e-3, e_change < 1e-4);
+- half the time step (``safety`` 0.45);
+- the paper's relaxation (the Gershgorin step, bond damping alone) and a
+  mass-proportional damping instead of the local one, both read at the
+  default certificate;
+- the plate penalty: the paper's penalty contact tends to the rigid plates as
+  its stiffness grows (the rigid plates are its limit, without a stiffness).
+"""
+
 import pytest
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.lattice import rotated_cut_lattice, rotation_z
 from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.packing import pack_specimen
 from orthodem.kernels.types import SolverOptions, World
+from orthodem.paper import LAWS
 from tests.helpers import E_PAPER, R, lattice_world
 
-OPTION_RTOL = 5e-3
+DEVICE_RTOL = 2e-3       # issue 13: independent of numerical devices to 0.2 %
+TIGHT = SolverOptions(tolerance=1e-9, residual_tol=1e-6, e_change_tol=1e-7)
 
 
-def test_mass_damping_matches_bond_damping(device):
-    pk = pack_specimen(0.003, R, 0.05, 0.654, 4.53, seed=5)
+def suite() -> tuple[list[str], list[World]]:
+    names, worlds = [], []
+    for a in range(3):
+        names.append(f"regular {'xyz'[a]}")
+        worlds.append(lattice_world(5, axis=a, strain=0.002))
+    cut = rotated_cut_lattice(12 * R, R, 45.0, "centre")
+    names.append("regular 45 deg")
+    worlds.append(World(cut.position, cut.radius, build_bonds(cut.position, cut.radius, cut.bond_pairs,
+                                                              E_PAPER[cut.bond_axis]), axis=0, strain=0.05, frame=cut.frame))
+    pk = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=5)
     branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
-    young = law_modulus(direction_cosines(branch, np.eye(3)), E_PAPER, "linear")
-    packed = World(pk.position, pk.radius, build_bonds(pk.position, pk.radius, pk.bond_pairs, young), axis=0, strain=0.01)
-    worlds = [lattice_world(5, axis=a) for a in range(3)] + [packed]
-    default = Batch(worlds, SolverOptions(tolerance=1e-6), device=device).run()
-    fast = Batch(worlds, SolverOptions(tolerance=1e-6, mass_damping=0.5), device=device).run()
-    for d, f in zip(default, fast):
-        assert d.converged and f.converged
-        assert f.E == pytest.approx(d.E, rel=OPTION_RTOL)
-    print("steps default", [d.steps for d in default], "mass damping", [f.steps for f in fast])
+    for law in LAWS:
+        for axis, angle in ((0, 0.0), (1, 0.0), (2, 0.0), (0, 45.0)):
+            frame = rotation_z(angle)
+            young = law_modulus(direction_cosines(branch, frame), E_PAPER, law)
+            names.append(f"packed {law} {'xyz'[axis]} {angle:g} deg")
+            worlds.append(World(pk.position, pk.radius, build_bonds(pk.position, pk.radius, pk.bond_pairs, young),
+                                axis=axis, strain=0.002, frame=frame))
+    return names, worlds
+
+
+@pytest.fixture(scope="module")
+def reference(device):
+    names, worlds = suite()
+    tight = Batch(worlds, TIGHT, device=device).run()
+    assert all(r.converged for r in tight)
+    return names, worlds, tight
+
+
+@pytest.mark.parametrize("label, options", [
+    ("default", SolverOptions()),
+    ("half step", SolverOptions(safety=0.45)),
+    ("paper relaxation", SolverOptions(time_step="bound", local_damping=0.0, max_steps=400_000)),
+    ("mass damping", SolverOptions(mass_damping=0.5, local_damping=0.0)),
+])
+def test_reading_does_not_depend_on_numerical_devices(device, reference, label, options):
+    names, worlds, tight = reference
+    res = Batch(worlds, options, device=device).run()
+    worst = max(abs(r.E / t.E - 1) for r, t in zip(res, tight))
+    print(f"{label}: max |E/E_tight - 1| = {worst:.2e}, steps {sum(r.steps for r in res)} "
+          f"(tight {sum(t.steps for t in tight)})")
+    for name, r, t in zip(names, res, tight):
+        assert r.converged, name
+        assert r.E == pytest.approx(t.E, rel=DEVICE_RTOL), name
+
+
+def test_penalty_plates_tend_to_the_rigid_plates(device):
+    """The paper's penalty (k_c = the stiffest bond's E S / L0) reads this 2 mm packing 7 % soft along X;
+    a stiffer penalty comes closer to the rigid plates, which are its limit."""
+    worlds = suite()[1][4:8]  # the on-off packing X, Y, Z, 45 deg
+    rigid = Batch(worlds, SolverOptions(), device=device).run()
+    gaps = []
+    for k in (1.0, 3.0, 10.0, 30.0):
+        soft = Batch(worlds, SolverOptions(contact="penalty", contact_stiffness=k), device=device).run()
+        assert all(s.converged for s in soft)
+        gaps.append(max(abs(s.E / r.E - 1) for s, r in zip(soft, rigid)))
+    print("penalty x1, x3, x10, x30 against rigid:", [f"{g:.2e}" for g in gaps])
+    assert all(a > b for a, b in zip(gaps, gaps[1:])) and gaps[0] > 0.02 and gaps[-1] < 5e-3

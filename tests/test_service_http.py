@@ -23,13 +23,13 @@ RTOL = 5e-3
 
 def small_study(name="small", n=4, axes=("x",)):
     return {"name": name, "specimen": {"arrangement": "regular", "size": n * 2 * R, "element_radius": R},
-            "tests": {"in_axis": list(axes), "off_axis_deg": []}, "solver": {"device": "cpu"}}
+            "tests": {"in_axis": list(axes), "off_axis_deg": [], "small_strain": None}, "solver": {"device": "cpu"}}
 
 
 def long_study(name="long"):
-    """Several seconds of stepping on one CPU core."""
+    """Several seconds of stepping on one CPU core (the paper's method: the Gershgorin step, read tight)."""
     s = small_study(name, n=7, axes=("x", "y", "z"))
-    s["solver"]["tolerance"] = 1e-9
+    s["solver"].update(preset="paper", tolerance=1e-9)
     return s
 
 

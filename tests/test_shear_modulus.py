@@ -21,13 +21,16 @@ minimised at ``theta = gamma/2 (E_bi - E_bj) / (E_bi + E_bj)``:
 
 A finite specimen is softer off-axis: the jagged faces cut by the box leave
 elements with one or two bonds and the section from the sphere bounds includes
-them, a layer of a few spacings whose share falls as 1 / n (n spheres per
-side). Measured G_fit / G_ij for E_b = (10, 5, 1) MPa at the paper's 5 % strain
-and angles: 0.675 (n = 11), 0.835 (21), 0.918 (41). So the test extrapolates the two larger
-sizes to the infinite specimen (Richardson, first order in 1 / n) and asks the
-closed form of it. The off-axis curves are of one-layer slabs: the cut does not
-depend on Z and, without diagonal bonds, the Z beams of a test loaded in the
-X-Y plane stay undeformed, so a slab is the cube per layer (tested below).
+them, a layer of a few spacings. Measured G_fit / G_ij for E_b = (10, 5, 1) MPa
+at the paper's 5 % strain and angles, rigid plates, rotation suppressed (the
+default): 0.879 (n = 21), 0.949 (n = 41), 0.981 (n = 61) spheres per side
+(with the penalty plates of the paper's code 0.835 and 0.918 for n = 21, 41).
+So CI checks that the fit approaches the closed form from below as the cut
+grows, n = 41 within 6 %, and the slow suite that n = 61 is within 2 %
+(issue 7; the direct shear test of issue 15 measures G without a fit). The
+off-axis curves are of one-layer slabs: the cut does not depend on Z and,
+without diagonal bonds, the Z beams of a test loaded in the X-Y plane stay
+undeformed, so a slab is the cube per layer (tested below).
 
 At the paper's bond moduli (E_bi / E_bj = 20) the 5 % plate strain is not small
 off-axis: the shear strain turns the material axes by degrees during the test
@@ -45,9 +48,9 @@ from orthodem.service.study.analysis import orthotropic_fit
 from tests.helpers import Batch, R, SolverOptions, World
 
 E_B = np.array([1.0e7, 5.0e6, 1.0e6])   # [Pa]; E_bi / E_bj = 2
-G_RTOL = 0.02                            # issue 7: within 2 % of the closed form
+G_RTOL = 0.02                            # issue 7: within 2 % of the closed form (n = 61, slow)
+G_CI_RTOL = 0.06                         # n = 41 (measured 5.1 % below)
 SLAB_RTOL = 2e-3                         # slab against cube: same response per layer
-FAST = SolverOptions(time_step="power", local_damping=0.5, tolerance=1e-6)  # test_fast_relaxation: within 0.5 % of default
 
 
 def closed_form_shear_modulus(e_bi: float, e_bj: float) -> float:
@@ -62,7 +65,7 @@ def _off_axis_world(n: int, alpha: float, layers: int | None = 1) -> World:
 
 
 def _fitted_shear_modulus(n: int, device: str) -> float:
-    res = Batch([_off_axis_world(n, a) for a in PAPER_ANGLES], FAST, device=device).run()
+    res = Batch([_off_axis_world(n, a) for a in PAPER_ANGLES], SolverOptions(), device=device).run()
     assert all(r.converged for r in res)
     e = np.array([r.E for r in res])
     # the ends are the in-axis moduli of eq. 2 (E_b pi / 4): the slab cuts are exact there
@@ -72,18 +75,21 @@ def _fitted_shear_modulus(n: int, device: str) -> float:
 
 def test_slab_is_the_cube_per_layer(device):
     worlds = [_off_axis_world(11, 30.0, layers=None), _off_axis_world(11, 30.0, layers=1)]
-    cube, slab = Batch(worlds, FAST, device=device).run()
+    cube, slab = Batch(worlds, SolverOptions(), device=device).run()
     assert cube.converged and slab.converged
     assert len(worlds[0].radius) == 11 * len(worlds[1].radius)
     assert slab.E == pytest.approx(cube.E, rel=SLAB_RTOL)
 
 
-def test_fitted_shear_modulus_extrapolates_to_the_closed_form(device):
+def test_fitted_shear_modulus_approaches_the_closed_form(device):
     g_closed = closed_form_shear_modulus(E_B[0], E_B[1])
-    n1, n2 = 21, 41
-    g1, g2 = _fitted_shear_modulus(n1, device), _fitted_shear_modulus(n2, device)
-    # the finite specimens are softer, less so the larger
-    assert g1 < g2 < g_closed
-    g_inf = (n2 * g2 - n1 * g1) / (n2 - n1)
-    print(f"G_fit/G_closed: n={n1} {g1 / g_closed:.4f}, n={n2} {g2 / g_closed:.4f}, extrapolated {g_inf / g_closed:.4f}")
-    assert g_inf == pytest.approx(g_closed, rel=G_RTOL)
+    g21, g41 = _fitted_shear_modulus(21, device), _fitted_shear_modulus(41, device)
+    print(f"G_fit/G_closed: n=21 {g21 / g_closed:.4f}, n=41 {g41 / g_closed:.4f}")
+    assert g21 < g41 < g_closed   # the finite specimens are softer, less so the larger
+    assert g41 == pytest.approx(g_closed, rel=G_CI_RTOL)
+
+
+@pytest.mark.slow
+def test_fitted_shear_modulus_of_a_large_cut_is_the_closed_form(device):
+    g61 = _fitted_shear_modulus(61, device)
+    assert g61 == pytest.approx(closed_form_shear_modulus(E_B[0], E_B[1]), rel=G_RTOL)

@@ -20,13 +20,14 @@ OMEGA_RTOL = 5e-3   # the Rayleigh quotient after 100 iterations approaches lamb
 R = PAPER_RADIUS
 
 
-def reference_omega(world: World) -> float:
-    """sqrt(lambda_max(M^-1/2 K M^-1/2)) of the bonds, plus the plate bound k_c / m_min."""
+def reference_omega(world: World, penalty: bool) -> float:
+    """sqrt(lambda_max(M^-1/2 K M^-1/2)) of the bonds, plus the penalty plates' bound k_c / m_min
+    (rigid plates are a constraint: they add no stiffness)."""
     mass, inertia = element_mass(world.radius, world.density)
     scale = 1.0 / np.sqrt(np.stack([mass] * 3 + [inertia] * 3, 1).ravel())
     a = sp.diags(scale) @ stiffness_matrix(world) @ sp.diags(scale)
     lam = spla.eigsh(a, k=1, which="LA", return_eigenvectors=False, tol=1e-10)[0]
-    kc = world.bonds.stiff[:, 0].max() if world.plates else 0.0
+    kc = world.bonds.stiff[:, 0].max() if world.plates and penalty else 0.0
     return float(np.sqrt(lam + kc / mass.min()))
 
 
@@ -37,15 +38,17 @@ def packed_world(size=0.002, seed=3, plates=True) -> World:
     return World(pk.position, pk.radius, bonds, axis=1, plates=plates)
 
 
-def test_power_omega_matches_eigsh(device):
+@pytest.mark.parametrize("contact", ["rigid", "penalty"])
+def test_power_omega_matches_eigsh(device, contact):
     worlds = [lattice_world(5), lattice_world(4, e_b=[2e7, 3e7, 1e6], axis=2), packed_world()]
-    batch = Batch(worlds, SolverOptions(time_step="power"), device=device)
+    undamped = dict(local_damping=0.0, contact=contact)
+    batch = Batch(worlds, SolverOptions(time_step="power", **undamped), device=device)
     for w, omega in zip(worlds, batch.model.omega_max):
-        ref = reference_omega(w)
+        ref = reference_omega(w, contact == "penalty")
         assert ref * (1 - OMEGA_RTOL) <= omega <= ref * (1 + 1e-6)
     # damping ratio of the top mode: eta-like, far below the bound's max(beta) omega / 2
     assert np.all((batch.model.zeta_max > 0.05) & (batch.model.zeta_max < 0.5))
-    bound = Batch(worlds, SolverOptions(), device=device)
+    bound = Batch(worlds, SolverOptions(time_step="bound", **undamped), device=device)
     assert np.all(batch.dt > 10 * bound.dt)
 
 
@@ -54,7 +57,7 @@ def test_power_step_is_the_verlet_stability_limit(device):
     2 / omega_max, blow-up at 1.05 of it."""
     w = packed_world(plates=False)
     w.bonds = build_bonds(w.position, w.radius, w.bonds.pairs, w.bonds.young, damping=0.0)
-    probe = Batch([w], SolverOptions(time_step="power", safety=1.0), device=device)
+    probe = Batch([w], SolverOptions(time_step="power", safety=1.0, local_damping=0.0), device=device)
     limit = 2.0 / probe.model.omega_max[0]
     assert probe.dt[0] == pytest.approx(limit, rel=1e-9)  # zeta = 0 without damping
     rng = np.random.default_rng(7)
@@ -62,7 +65,7 @@ def test_power_step_is_the_verlet_stability_limit(device):
     v0, w0 = 1e-4 * rng.standard_normal((n, 3)), 1e-1 * rng.standard_normal((n, 3))
     growth = {}
     for factor in (0.95, 1.05):
-        b = Batch([w], SolverOptions(), device=device, dt=factor * limit)
+        b = Batch([w], SolverOptions(local_damping=0.0), device=device, dt=factor * limit)
         b.set_state(velocity=v0, angular_velocity=w0)
         e0 = sum(x[0] for x in b.energies())
         b.steps(3000)

@@ -13,6 +13,7 @@ from orthodem.service.study.analysis import hankinson, nrmse, relative_error
 
 R = PAPER_RADIUS
 RTOL = 5e-3
+EXACT_RTOL = 1e-4   # rigid plates on a lattice: eq. 2 exactly, up to the certificate's tolerance
 SMALL_REGULAR = {
     "name": "small regular",
     "specimen": {"arrangement": "regular", "size": 6 * 2 * R, "element_radius": R},
@@ -32,7 +33,11 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
     assert main(["run", _write(tmp_path, SMALL_REGULAR), "--out", str(out), "--h5", str(h5), "--quiet"]) == 0
     result = json.loads(out.read_text())
     e = {a: result["in_axis"][a]["E"] for a in "xyz"}
-    np.testing.assert_allclose([e["x"], e["y"], e["z"]], np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=RTOL)
+    # rigid plates: the lattice's closed form (eq. 2) exactly, at the test strain and at the small strain
+    np.testing.assert_allclose([e["x"], e["y"], e["z"]], np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=EXACT_RTOL)
+    small = [result["in_axis"][a]["E_small_strain"] for a in "xyz"]
+    np.testing.assert_allclose(small, np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=EXACT_RTOL)
+    assert result["warnings"] == []
     assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20, rel=RTOL)
     assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100, rel=RTOL)
     assert "off_axis" not in result or result["off_axis"] is None
@@ -41,20 +46,24 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
     run = result["runs"][0]
     for key in ("test", "axis", "angle_deg", "replicate", "E", "force", "strain", "steps", "kinetic_to_elastic", "converged"):
         assert key in run
+    assert [r["strain_level"] for r in result["runs"]] == ["test"] * 3 + ["small"] * 3
+    cert = run["certificate"]
+    assert cert["converged"] and cert["reason"] is None
+    assert cert["kinetic_to_elastic"] <= 1e-6 and cert["residual"] <= 1e-3 and cert["e_change"] <= 1e-4
     assert result["timing"]["device"] == "cpu" and result["timing"]["bond_steps_per_s"] > 0
     with h5py.File(h5) as f:
         assert json.loads(f.attrs["result"])["in_axis"]["x"]["E"] == result["in_axis"]["x"]["E"]
         g = f["specimens/0"]
         assert g["position"].shape == (216, 3) and g["bond_pairs"].shape == (540, 2)
         assert set(g) == {"position", "radius", "bond_pairs", "bond_radius", "bond_young_modulus"}
-        assert set(f["runs"]) == {"0", "1", "2"}
+        assert set(f["runs"]) == {str(k) for k in range(6)}
         assert f["runs/0/force"].shape == f["runs/0/strain"].shape
     assert "E_x" in capsys.readouterr().out
 
 
 def test_regular_off_axis_study_reports_hankinson_and_nrmse(tmp_path):
     spec = dict(SMALL_REGULAR, tests={"in_axis": [], "off_axis_deg": [0, 45, 90], "strain": 0.05},
-                solver={"device": "cpu", "mass_damping": 0.5})
+                solver={"device": "cpu"})
     out = tmp_path / "r.json"
     assert main(["run", _write(tmp_path, spec), "--out", str(out), "--quiet"]) == 0
     off = json.loads(out.read_text())["off_axis"]

@@ -15,10 +15,10 @@ from orthodem.service.study.sweep import paper_sweep, parse_set
 
 R = PAPER_RADIUS
 REGULAR = {"name": "reg", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
-           "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "strain": 0.01},
+           "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "strain": 0.01, "small_strain": None},
            "solver": {"device": "cpu", "time_step": "power"}}
 PACKED = {"specimen": {"arrangement": "packed", "size": 0.0015, "replicates": 2},
-          "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 90], "strain": 0.01},
+          "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 90], "strain": 0.01, "small_strain": None},
           "solver": {"device": "cpu", "time_step": "power"}}
 
 

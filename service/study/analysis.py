@@ -17,12 +17,13 @@ def relative_error(measured, reference) -> np.ndarray:
     return (measured - reference) / reference
 
 
-def nrmse(alpha_deg, measured, reference) -> float:
+def nrmse(alpha_deg, measured, reference) -> float | None:
     """Eq. (12) exactly as printed in the paper:
     ``sqrt(sum (E - E_th)^2) / (n (max E - min E))`` over the angles strictly
     between 0 and 90 degrees (``n`` of them), ``max E - min E`` taken over all
     measured angles. (Not the usual RMSE / range: the paper's own Table 6 cannot
-    be recomputed from it; rankings, not values, compare.)
+    be recomputed from it; rankings, not values, compare.) None when there is no
+    inner angle or the curve is constant.
     """
     a = np.asarray(alpha_deg, float)
     e, th = np.asarray(measured, float), np.asarray(reference, float)
@@ -30,7 +31,7 @@ def nrmse(alpha_deg, measured, reference) -> float:
     n = int(inner.sum())
     spread = float(e.max() - e.min())
     if n == 0 or spread == 0.0:
-        return float("nan")
+        return None
     return float(np.sqrt(np.sum((e[inner] - th[inner]) ** 2)) / (n * spread))
 
 
@@ -53,7 +54,9 @@ def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
     with ``E_i = E(0)``, ``E_j = E(90)`` the measured ends and ``nu_ij`` the
     measured Poisson ratio; the one unknown coefficient of ``sin^2 cos^2`` is
     fitted linearly in compliance over the inner angles. Returns G [Pa], nu,
-    E_fit (at every angle) and rmse [Pa] of E_fit against the measurement.
+    E_fit (at every angle) and rmse [Pa] of E_fit against the measurement; G and
+    rmse are None, with ``reason``, when no inner angle fixes the coefficient or the
+    fitted compliance gives no positive G.
     """
     a = np.deg2rad(np.asarray(alpha_deg, float))
     e = np.asarray(measured, float)
@@ -63,8 +66,13 @@ def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
     mixed = s2 * c2
     inner = mixed > 1e-12
     if not inner.any():
-        return {"G": float("nan"), "nu": nu_ij, "E_fit": e.tolist(), "rmse": float("nan")}
+        return {"G": None, "nu": float(nu_ij), "E_fit": None, "rmse": None,
+                "reason": "the fit needs angles strictly between 0 and 90 deg"}
     coef = float(np.sum(mixed[inner] * (1.0 / e[inner] - base[inner])) / np.sum(mixed[inner] ** 2))
+    compliance = coef + 2.0 * nu_ij / e_i
     e_fit = 1.0 / (base + coef * mixed)
-    g = 1.0 / (coef + 2.0 * nu_ij / e_i)
-    return {"G": float(g), "nu": float(nu_ij), "E_fit": e_fit.tolist(), "rmse": float(np.sqrt(np.mean((e_fit - e) ** 2)))}
+    if not compliance > 0.0 or not np.all(np.isfinite(e_fit)):
+        return {"G": None, "nu": float(nu_ij), "E_fit": None, "rmse": None,
+                "reason": "the fitted shear compliance is not positive: the curve is not an orthotropic law's"}
+    return {"G": float(1.0 / compliance), "nu": float(nu_ij), "E_fit": e_fit.tolist(),
+            "rmse": float(np.sqrt(np.mean((e_fit - e) ** 2)))}

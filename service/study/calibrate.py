@@ -43,8 +43,10 @@ def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec
     return cal.study(), np.array([t.E_i, t.E_j, t.E_k]), cal.tolerance
 
 
-def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cancelled) -> np.ndarray:
-    """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all run together by ``runner``."""
+def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cancelled) -> tuple[np.ndarray, int]:
+    """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all run together by ``runner``,
+    and the number of runs that did not give a certified reading (their E is not used; an axis without a
+    certified run makes the point's modulus NaN, which stops the iteration)."""
     worlds = []
     geometry = [geometry_of(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
     for e_b in points:
@@ -56,8 +58,9 @@ def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cance
             bonds = bond_model(s, g, young)
             worlds += [world_of(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]
     res = runner.run(worlds, solver_options(spec), lambda f: None, cancelled)
-    e = np.array([r.E for r in res]).reshape(len(points), len(specimens), 3)
-    return e.mean(axis=1)
+    e = np.array([r.E if r.converged and r.E > 0 else np.nan for r in res]).reshape(len(points), len(specimens), 3)
+    with np.errstate(all="ignore"):
+        return np.nanmean(e, axis=1), sum(not r.converged for r in res)
 
 
 def _lattice_axis(specimen) -> np.ndarray:
@@ -66,7 +69,16 @@ def _lattice_axis(specimen) -> np.ndarray:
 
 
 def _entry(e_b, achieved) -> dict:
-    return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, map(float, achieved)))}
+    achieved = [float(a) if np.isfinite(a) else None for a in achieved]
+    return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, achieved))}
+
+
+def _certified(answer: dict, unconverged: int) -> dict:
+    """The answer with its ``warnings`` and the count of runs without a certified reading."""
+    answer["unconverged_runs"] = unconverged
+    answer["warnings"] = [f"{unconverged} run(s) did not give a certified reading and were left out"] \
+        if unconverged else []
+    return answer
 
 
 def calibrate(data: dict, device: str | None = None, progress: Callable[[float, str], None] | None = None,
@@ -83,27 +95,33 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
     if spec.specimen.arrangement == "regular":
         e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.radius_ratio))
         specimens = plan_regular(spec)[0]
-        achieved = _measure(spec, specimens, [e_b], runner, cancelled)[0]
+        e, bad = _measure(spec, specimens, [e_b], runner, cancelled)
+        achieved = e[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
         report(1.0, "done")
-        return {"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
-                "message": "" if ok else "the regular lattice missed the closed form (eq. 2): check the solver settings"}
+        return _certified({"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
+                           "message": "" if ok else "the regular lattice missed the closed form (eq. 2): "
+                                                    "check the solver settings"}, bad)
 
     specimens = [packed_specimen(spec, r, device, cancelled) for r in range(spec.specimen.replicates)]
     x = np.log(target)
     y_star = np.log(target)
-    iterations, best = [], None
+    iterations, best, bad = [], None, 0
     for it in range(max_iterations):
         report(it / max_iterations, f"iteration {it + 1}")
         points = [np.exp(x)] + [np.exp(x + STEP * np.eye(3)[m]) for m in range(3)]
-        e = _measure(spec, specimens, points, runner, cancelled)
+        e, n_bad = _measure(spec, specimens, points, runner, cancelled)
+        bad += n_bad
+        if not np.all(np.isfinite(e)):
+            break
         iterations.append(_entry(points[0], e[0]))
         err = np.abs(e[0] / target - 1)
         if best is None or err.max() < best[2].max():
             best = (points[0], e[0], err)
         if err.max() <= tol:
             report(1.0, "done")
-            return {"reachable": True, **_entry(points[0], e[0]), "iterations": iterations, "message": ""}
+            return _certified({"reachable": True, **_entry(points[0], e[0]), "iterations": iterations,
+                               "message": ""}, bad)
         y = np.log(e)
         jac = (y[1:] - y[0]).T / STEP          # J[a, m] = d log E_a / d log E_bm
         try:
@@ -113,13 +131,18 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
         x = x + np.clip(dx, -np.log(3.0), np.log(3.0))
         if np.exp(x.max() - x.min()) > MAX_RATIO:
             break
+    if best is None:
+        report(1.0, "done")
+        return _certified({"reachable": False, **_entry(np.exp(x), np.full(3, np.nan)), "iterations": iterations,
+                           "message": "no certified reading of the starting point: see the warnings"}, bad)
     e_b, achieved, err = best
     ratios = {"E_i/E_j": (0, 1), "E_i/E_k": (0, 2), "E_j/E_k": (1, 2)}
     miss = {name: (achieved[a] / achieved[b], target[a] / target[b]) for name, (a, b) in ratios.items()}
     worst = max(miss, key=lambda k: abs(np.log(miss[k][0] / miss[k][1])))
     got, want = miss[worst]
     report(1.0, "done")
-    return {"reachable": False, **_entry(e_b, achieved), "iterations": iterations,
-            "message": (f"{worst} = {want:.3g} is out of reach of the packed arrangement with the {spec.bonds.law} law "
-                        f"(closest reached: {got:.3g}, moduli within {100 * err.max():.1f} %); "
-                        f"try another law, or the regular arrangement, whose anisotropy is the bond moduli's own")}
+    return _certified({"reachable": False, **_entry(e_b, achieved), "iterations": iterations,
+                       "message": (f"{worst} = {want:.3g} is out of reach of the packed arrangement with the "
+                                   f"{spec.bonds.law} law (closest reached: {got:.3g}, moduli within "
+                                   f"{100 * err.max():.1f} %); try another law, or the regular arrangement, whose "
+                                   f"anisotropy is the bond moduli's own")}, bad)

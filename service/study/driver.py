@@ -9,11 +9,13 @@ Knows nothing of HTTP or the queue.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable
 
 from orthodem.kernels.types import SolverOptions, WorldResult
+from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
 from .runner import LocalRunner
@@ -44,12 +46,10 @@ def resolve_device(name: str) -> str:
 
 
 def solver_options(spec: StudySpec) -> SolverOptions:
-    """The kernels' solver options of a spec."""
+    """The kernels' solver options of a spec (an unchecked certificate figure is infinite there)."""
     s = spec.solver
-    return SolverOptions(safety=s.safety, tolerance=s.tolerance, check_every=s.check_every,
-                         load_periods=s.load_periods, max_steps=s.max_steps, precision=s.precision,
-                         mass_damping=s.mass_damping, time_step=s.time_step,
-                         local_damping=s.local_damping)
+    fields = {name: (math.inf if getattr(s, name) is None else getattr(s, name)) for name in SOLVER_PRESETS[s.preset]}
+    return SolverOptions(**fields, max_steps=s.max_steps, precision=s.precision)
 
 
 def run_study(

@@ -8,7 +8,7 @@ the same packing with its material frame rotated by each angle about Z.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,11 +44,24 @@ class SpecimenData:
 
 @dataclass
 class Run:
-    test: str            # "in_axis" | "off_axis"
-    axis: str            # load axis
+    """One test of a study: ``test`` "in_axis" | "off_axis", load ``axis``, ``angle_deg`` of the
+    material frame (off-axis), ``replicate``, the ``world`` it runs as, and ``level``: "test" (the
+    spec's plate strain) or "small" (the same test at ``tests.small_strain``)."""
+
+    test: str
+    axis: str
     angle_deg: float | None
     replicate: int
     world: World
+    level: str = "test"
+
+
+def with_small_strain(spec: StudySpec, runs: list[Run]) -> list[Run]:
+    """``runs`` and, when ``tests.small_strain`` is set, the same tests at that plate strain."""
+    small = spec.tests.small_strain
+    if small is None:
+        return runs
+    return runs + [replace(r, level="small", world=replace(r.world, strain=small)) for r in runs]
 
 
 def regular_bond_moduli(spec: StudySpec, bond_axis: np.ndarray) -> np.ndarray:
@@ -97,7 +110,7 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
         cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs),
                            regular_bond_moduli(spec, cut.bond_axis))
         runs.append(Run("off_axis", "x", float(angle), 0, world_of(spec, cut.position, cut.radius, cut_bonds, 0, cut.frame)))
-    return specimens, runs
+    return specimens, with_small_strain(spec, runs)
 
 
 def packing_key(spec: StudySpec, replicate: int) -> tuple:
@@ -158,4 +171,4 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
             young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
             runs.append(Run("off_axis", "x", float(angle), rep,
                             world_of(spec, s.position, s.radius, bond_model(spec, geometry, young), 0, rotation_z(angle))))
-    return specimens, runs
+    return specimens, with_small_strain(spec, runs)

@@ -1,6 +1,20 @@
-"""The contract's result dict of a study from its per-run results (method.md §7)."""
+"""The contract's result dict of a study from its per-run results (method.md §7).
+
+Every run carries its certificate (contract.md, "Converged answers"). A run
+whose reading is not certified (step budget, divergence, no strain reading)
+is marked and left out of every mean and ratio unless ``tests.keep_unconverged``
+is set; the result's ``warnings`` say so, and say when a run turned bodily on
+the plates by more than ``rotation_threshold`` (a free specimen: its rigid
+rotation moved the reading). A figure that cannot be formed is ``null`` with
+a ``*_reason`` beside it, never NaN and never E = 0 as an answer.
+
+Runs at ``tests.small_strain`` (``strain_level: "small"``) give the moduli
+``E_small_strain`` beside each modulus at the test's plate strain.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -10,68 +24,160 @@ from orthodem.schemas.spec import StudySpec
 from .analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
 from .specimens import AXES, Run
 
+ROTATION_STRAIN_SHARE = 1e-3
+"""A rigid rotation theta moves the strain regression along the load by theta^2 / 2 (second order,
+``x0 (cos theta - 1)``): a run warns when that exceeds this share of its plate strain."""
+
+
+def rotation_threshold(plate_strain: float) -> float:
+    """Rigid rotation [deg] above which a run warns: ``theta^2 / 2 = 1e-3 x plate strain``."""
+    return math.degrees(math.sqrt(2.0 * ROTATION_STRAIN_SHARE * plate_strain))
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) and abs(x) < 1e299 else None
+
+
+def run_record(run: Run, res: WorldResult) -> dict:
+    """One run of the result: what it read and its certificate."""
+    status = Status(res.status)
+    readable = status not in (Status.NO_STRAIN, Status.DIVERGED)
+    return {
+        "test": run.test, "axis": run.axis, "angle_deg": run.angle_deg, "replicate": run.replicate,
+        "strain_level": run.level, "plate_strain": run.world.strain,
+        "E": _finite(res.E) if readable else None, "force": _finite(res.force), "strain": _finite(res.strain),
+        "steps": res.steps, "kinetic_to_elastic": _finite(res.kinetic_to_elastic), "converged": res.converged,
+        "status": status.label,
+        "certificate": {"converged": res.converged, "reason": status.reason,
+                        "kinetic_to_elastic": _finite(res.kinetic_to_elastic), "residual": _finite(res.residual),
+                        "e_change": _finite(res.e_change)},
+        "rotation_deg": res.rotation_deg, "rigid_rotation_deg": [math.degrees(r) for r in res.rotation],
+        "constraint_couple": list(res.couple), "rigid_work_share": res.rigid_work_share,
+        "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: _finite(res.poisson[k]) for k in range(2)},
+        "dt": res.dt, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
+    }
+
+
+def _usable(record: dict, keep: bool) -> bool:
+    return record["E"] is not None and record["E"] > 0 and (record["converged"] or keep)
+
+
+def _mean(records: list[dict], key=lambda r: r["E"]) -> tuple[float | None, float | None, list[float]]:
+    values = [key(r) for r in records]
+    if not values:
+        return None, None, []
+    m, s = mean_std(values)
+    return m, s, values
+
+
+def _select(records, keep, level="test", **match) -> list[dict]:
+    return [r for r in records if r["strain_level"] == level and _usable(r, keep)
+            and all(r[k] == v for k, v in match.items())]
+
+
+def in_axis_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
+    """Mean modulus, Poisson ratios and small-strain modulus of every tested axis."""
+    out = {}
+    for axis in spec.tests.in_axis:
+        mine = [r for r in records if r["test"] == "in_axis" and r["axis"] == axis and r["strain_level"] == "test"]
+        used = _select(records, keep, test="in_axis", axis=axis)
+        e, sd, values = _mean(used)
+        entry = {"E": e, "E_std": sd, "E_replicates": values, "converged": all(r["converged"] for r in mine),
+                 "replicates_left_out": sorted({r["replicate"] for r in mine} - {r["replicate"] for r in used})}
+        if e is None:
+            entry["E_reason"] = "no run of this axis gave a certified reading"
+        lateral = [a for a in AXES if a != axis]
+        entry["poisson"] = {a: _mean([r for r in used if r["poisson"][a] is not None],
+                                     key=lambda r, a=a: r["poisson"][a])[0] for a in lateral}
+        small = _mean(_select(records, keep, "small", test="in_axis", axis=axis))
+        if spec.tests.small_strain is not None:
+            entry["E_small_strain"], entry["E_small_strain_std"] = small[0], small[1]
+            entry["nonlinearity"] = e / small[0] - 1.0 if e and small[0] else None
+        out[axis] = entry
+    return out
+
+
+def anisotropy_summary(in_axis: dict, records: list[dict], keep: bool) -> dict | None:
+    """Degrees of anisotropy of the means, and their scatter over replicates with all three axes."""
+    if any(in_axis[a]["E"] is None for a in AXES):
+        return None
+    out = anisotropy(*(in_axis[a]["E"] for a in AXES))
+    by_rep: dict[int, dict] = {}
+    for r in _select(records, keep, test="in_axis"):
+        by_rep.setdefault(r["replicate"], {})[r["axis"]] = r["E"]
+    ratios = [anisotropy(*(e[a] for a in AXES)) for e in by_rep.values() if len(e) == 3]
+    if len(ratios) > 1:
+        out["std"] = {k: mean_std([r[k] for r in ratios])[1] for k in ratios[0]}
+    return out
+
+
+def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, nu_ij: float | None) -> dict:
+    """The off-axis curve, its Hankinson reference, relative error, NRMSE and orthotropic fit."""
+    angles = list(spec.tests.off_axis_deg)
+    curve = [_mean(_select(records, keep, test="off_axis", angle_deg=float(a))) for a in angles]
+    off = {"angles_deg": angles, "E": [c[0] for c in curve], "E_std": [c[1] for c in curve],
+           "E_hankinson": None, "relative_error": None, "nrmse": None}
+    if spec.tests.small_strain is not None:
+        off["E_small_strain"] = [_mean(_select(records, keep, "small", test="off_axis", angle_deg=float(a)))[0]
+                                 for a in angles]
+    e = off["E"]
+    if not (0 in angles and 90 in angles):
+        off["nrmse_reason"] = "the Hankinson reference needs 0 and 90 deg among the angles"
+        return off
+    if any(v is None for v in e):
+        off["nrmse_reason"] = "an angle has no certified reading"
+        return off
+    th = hankinson(angles, e[angles.index(0)], e[angles.index(90)])
+    off["E_hankinson"] = th.tolist()
+    off["relative_error"] = relative_error(e, th).tolist()
+    off["nrmse"] = nrmse(angles, e, th)
+    if off["nrmse"] is None:
+        off["nrmse_reason"] = "eq. 12 needs angles strictly between 0 and 90 deg and a non-constant curve"
+        return off
+    off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e) - th) ** 2)))
+    off["orthotropic_fit"] = orthotropic_fit(angles, e, nu_ij or 0.0)
+    return off
+
+
+def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
+    """What a user must know about the numbers: uncertified runs, bodily turns."""
+    out = []
+    bad = [r for r in records if not r["converged"]]
+    if bad:
+        reasons = sorted({r["status"] for r in bad})
+        what = "kept in the means (tests.keep_unconverged)" if spec.tests.keep_unconverged else \
+            "left out of every mean and ratio"
+        out.append(f"{len(bad)} of {len(records)} runs did not give a certified reading ({', '.join(reasons)}): "
+                   f"{what}; see runs[].certificate")
+    turned = [r for r in records if r["rotation_deg"] > rotation_threshold(r["plate_strain"])]
+    if turned:
+        worst = max(turned, key=lambda r: r["rotation_deg"])
+        out.append(f"{len(turned)} run(s) turned bodily between the plates, up to {worst['rotation_deg']:.3g} deg "
+                   f"({worst['test']} {worst['axis']} {worst['angle_deg'] or ''}); above "
+                   f"{rotation_threshold(worst['plate_strain']):.2g} deg the turn moves the strain reading by more "
+                   f"than 0.1 %: solver.rotation 'suppressed' removes this mechanism of the set-up")
+    return out
+
 
 def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldResult],
               device: str, wall_s: float, wall_run: float) -> dict:
     """The contract's result dict from per-run results."""
-    records = []
-    for run, res in zip(runs, results):
-        records.append({
-            "test": run.test, "axis": run.axis, "angle_deg": run.angle_deg, "replicate": run.replicate,
-            "E": res.E, "force": res.force, "strain": res.strain, "steps": res.steps,
-            "kinetic_to_elastic": res.kinetic_to_elastic, "converged": res.converged,
-            "status": Status(res.status).label,
-            "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: res.poisson[k] for k in range(2)},
-            "dt": res.dt, "rotation_deg": res.rotation_deg, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
-        })
+    records = [run_record(run, res) for run, res in zip(runs, results)]
+    keep = spec.tests.keep_unconverged
     out: dict = {
         "spec": spec.model_dump(mode="json"),
         "specimens": [{"replicate": s.replicate, "elements": int(len(s.radius)), "bonds": int(len(s.bond_pairs)),
                        "volume_fraction": s.volume_fraction, "coordination": s.coordination,
                        "reattached_bonds": s.reattached} for s in specimens],
-        "in_axis": {},
+        "warnings": study_warnings(spec, records),
+        "in_axis": in_axis_summary(spec, records, keep),
         "runs": records,
     }
-    for axis in spec.tests.in_axis:
-        mine = [r for r in records if r["test"] == "in_axis" and r["axis"] == axis]
-        values = [r["E"] for r in mine]
-        e, sd = mean_std(values)
-        poisson = {lat: mean_std([r["poisson"][lat] for r in mine])[0] for lat in mine[0]["poisson"]}
-        out["in_axis"][axis] = {"E": e, "E_std": sd, "E_replicates": values, "poisson": poisson,
-                                "converged": all(r["converged"] for r in mine)}
     if set(spec.tests.in_axis) == set(AXES):
-        ratios = [anisotropy(*(r["E"] for r in sorted(
-            (r for r in records if r["test"] == "in_axis" and r["replicate"] == rep), key=lambda r: AXES.index(r["axis"]))))
-            for rep in range(len(specimens))]
-        out["anisotropy"] = anisotropy(*(out["in_axis"][a]["E"] for a in AXES))
-        if len(ratios) > 1:
-            out["anisotropy"]["std"] = {k: mean_std([r[k] for r in ratios])[1] for k in ratios[0]}
-    angles = spec.tests.off_axis_deg
-    if angles:
-        e_mean, e_std, per_rep = [], [], []
-        for a in angles:
-            values = [r["E"] for r in records if r["test"] == "off_axis" and r["angle_deg"] == a]
-            m, s = mean_std(values)
-            e_mean.append(m)
-            e_std.append(s)
-        off = {"angles_deg": list(angles), "E": e_mean, "E_std": e_std,
-               "E_hankinson": None, "relative_error": None, "nrmse": None}
-        if 0 in angles and 90 in angles:
-            th = hankinson(angles, e_mean[angles.index(0)], e_mean[angles.index(90)])
-            off["E_hankinson"] = th.tolist()
-            off["relative_error"] = relative_error(e_mean, th).tolist()
-            off["nrmse"] = nrmse(angles, e_mean, th)
-            for rep in range(len(specimens)):
-                e_rep = [next(r["E"] for r in records if r["test"] == "off_axis" and r["angle_deg"] == a
-                              and r["replicate"] == rep) for a in angles]
-                th_rep = hankinson(angles, e_rep[angles.index(0)], e_rep[angles.index(90)])
-                per_rep.append(nrmse(angles, e_rep, th_rep))
-            if len(per_rep) > 1:
-                off["nrmse_replicates"] = per_rep
-            nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y", 0.0)
-            off["orthotropic_fit"] = orthotropic_fit(angles, e_mean, nu)
-            off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e_mean) - th) ** 2)))
-        out["off_axis"] = off
+        out["anisotropy"] = anisotropy_summary(out["in_axis"], records, keep)
+    if spec.tests.off_axis_deg:
+        nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y")
+        out["off_axis"] = off_axis_summary(spec, records, keep, nu)
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,

@@ -30,8 +30,8 @@ def _preset(label, arrangement, law="on_off", size=PAPER_SIZE, replicates=10, an
 
 PRESETS = {
     "quick": _preset("quick regular 6³ (seconds)", "regular", size=6 * 2 * PAPER_RADIUS, replicates=1, angles=[]),
-    "regular": _preset("paper: regular", "regular", replicates=1, solver={"mass_damping": 0.5}),
-    **{law: _preset(f"paper: packed, {law}", "packed", law, solver={"mass_damping": 0.5})
+    "regular": _preset("paper: regular", "regular", replicates=1),
+    **{law: _preset(f"paper: packed, {law}", "packed", law)
        for law in LAWS},
 }
 

@@ -1,0 +1,31 @@
+"""Solver presets: the one source of the numerical settings of a study (contract.md, "Converged answers").
+
+``converged`` (the default) reads a certified converged modulus: the step
+from a power iteration of the bond stiffness, Cundall's local damping, rigid
+plates (an exact unilateral constraint), the specimen's rigid rotation
+suppressed, and a reading only once kinetic/elastic energy, out-of-balance
+force and the change of E over a first-mode period are all small
+(``orthodem.kernels.measure``). ``paper`` is the paper's literal method:
+the Gershgorin step, bond damping alone, penalty plates, a free specimen,
+read at kinetic/elastic energy below 1e-4 (``None``: a figure not checked).
+The kernels' ``SolverOptions`` defaults are ``converged``; the study spec's
+``solver`` fields default to the chosen preset's.
+"""
+
+SOLVER_PRESETS = {
+    "converged": {
+        "time_step": "power", "local_damping": 0.5, "mass_damping": 0.0, "safety": 0.9,
+        "tolerance": 1.0e-6, "residual_tol": 1.0e-3, "e_change_tol": 1.0e-4,
+        "contact": "rigid", "contact_stiffness": 1.0, "rotation": "suppressed",
+        "load_periods": 3.0, "check_every": 50,
+    },
+    "paper": {
+        "time_step": "bound", "local_damping": 0.0, "mass_damping": 0.0, "safety": 0.9,
+        "tolerance": 1.0e-4, "residual_tol": None, "e_change_tol": None,
+        "contact": "penalty", "contact_stiffness": 1.0, "rotation": "free",
+        "load_periods": 3.0, "check_every": 50,
+    },
+}
+"""Solver fields of each preset; ``None`` leaves a certificate figure unchecked."""
+
+DEFAULT_PRESET = "converged"
