@@ -1,6 +1,7 @@
 """Bond constants of the beam model (method.md §2), computed once on the host.
 
-Section: ``r_b = radius_ratio (r_i + r_j) / 2``, ``S = pi r_b^2``,
+Section: ``r_b = radius_ratio (r_i + r_j) / 2``, one ratio for all bonds or one
+per bond (direction-dependent sections, issue 16), ``S = pi r_b^2``,
 ``I_b = pi r_b^4 / 4``, ``J = 2 I_b``, ``G = E / (2 (1 + nu))``.
 Elements are created with identity orientation, so both body-frame chord
 directions equal the initial chord ``n0`` and both torsion references equal one
@@ -72,9 +73,22 @@ class BondGeometry:
     i_red: np.ndarray
 
 
-def bond_geometry(position: np.ndarray, radius: np.ndarray, pairs: np.ndarray, radius_ratio: float = 1.0,
-                  density: float = 1000.0) -> BondGeometry:
-    """The geometry of bonds ``pairs`` between spheres at ``position`` (N, 3) [m]."""
+def bond_radius(radius: np.ndarray, pairs: np.ndarray, radius_ratio: float | np.ndarray = 1.0) -> np.ndarray:
+    """Beam radius ``r_b = radius_ratio (r_i + r_j) / 2`` [m] (B,) of bonds ``pairs`` (B, 2)
+    between spheres of ``radius`` (N,) [m]; radius_ratio: a scalar or (B,) [1], > 0."""
+    ratio = np.asarray(radius_ratio, dtype=np.float64)
+    if ratio.ndim and ratio.shape != (len(pairs),):
+        raise ValueError(f"radius_ratio must be a scalar or one per bond ({len(pairs)},), not {ratio.shape}")
+    if np.any(ratio <= 0.0):
+        raise ValueError("radius_ratio must be > 0")
+    return (ratio if ratio.ndim else float(ratio)) * 0.5 * (radius[pairs[:, 0]] + radius[pairs[:, 1]])
+
+
+def bond_geometry(position: np.ndarray, radius: np.ndarray, pairs: np.ndarray,
+                  radius_ratio: float | np.ndarray = 1.0, density: float = 1000.0) -> BondGeometry:
+    """The geometry of bonds ``pairs`` (B, 2) between spheres at ``position`` (N, 3) [m] of
+    ``radius`` (N,) [m]; radius_ratio: one ratio or one per bond (B,) [1] (``bond_radius``);
+    density [kg/m^3]."""
     pairs = canonical_pairs(pairs)
     i, j = pairs[:, 0], pairs[:, 1]
     d = position[j] - position[i]
@@ -82,7 +96,7 @@ def bond_geometry(position: np.ndarray, radius: np.ndarray, pairs: np.ndarray, r
     if np.any(len0 <= 0.0):
         raise ValueError("bonded elements must not coincide")
     n0 = d / len0[:, None]
-    rb = radius_ratio * 0.5 * (radius[i] + radius[j])
+    rb = bond_radius(radius, pairs, radius_ratio)
     mass, moment = element_mass(radius, density)
     return BondGeometry(pairs, len0, n0, torsion_reference(n0), rb, np.pi * rb**2, np.pi * rb**4 / 4.0,
                         mass[i] * mass[j] / (mass[i] + mass[j]), moment[i] * moment[j] / (moment[i] + moment[j]))
@@ -133,7 +147,7 @@ def build_bonds(
     pairs: np.ndarray,
     young: np.ndarray,
     poisson: float = 0.3,
-    radius_ratio: float = 1.0,
+    radius_ratio: float | np.ndarray = 1.0,
     density: float = 1000.0,
     damping: float = 0.2,
     model: str = "euler_bernoulli",
@@ -141,7 +155,8 @@ def build_bonds(
 ) -> BondModel:
     """Beam constants for bonds ``pairs`` between spheres at ``position`` (N, 3) [m].
 
-    young: (B,) or scalar bond Young's modulus [Pa]; damping: fraction eta of
+    young: (B,) or scalar bond Young's modulus [Pa]; radius_ratio: scalar or (B,)
+    (``bond_radius``); damping: fraction eta of
     critical damping of each bond mode (see ``beam.py``); model:
     ``"euler_bernoulli"`` or ``"timoshenko"``, the latter with shear
     coefficient ``k`` (default ``6 (1 + nu) / (7 + 6 nu)``, a solid circle) and

@@ -30,6 +30,24 @@ so that the total still meets the coordination. The bonds added are reported
 are rattlers that the closest-gap rule leaves unbonded, far more than the
 issue's estimate of 5-20 per 10,000; dropping them would lose 0.02 in volume
 fraction, hence reattachment.
+
+Fabric-biased bonding (issue 16): direction weights ``w = (w_i, w_j, w_k) > 0``
+rank the same candidates by an effective gap
+``gap_eff = gap - r_mean * (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``, ``u`` the
+direction cosines of the pair in the material frame (the world frame of the
+packing): a pair along axis ``a`` is treated as ``r_mean ln w_a`` closer than it
+is, a pair in between by the quadratic form of its direction (smooth in the
+direction and in the weights). A shift rather than a ratio because gaps are
+negative in a jammed packing (small overlaps), where dividing by a weight
+would reverse the preference; ``r_mean`` makes it scale-free. Only ratios of
+the weights matter (a common factor shifts every pair alike), and equal
+weights, ``(1, 1, 1)`` the default, are the paper's rule exactly (no shift is
+computed). The candidates are the unbiased ones (gap below ``0.25 r_mean``),
+so the bias only chooses among near neighbours and never bonds across a
+sphere; the number of bonds, hence the coordination, is the same, and islands
+are reattached by their smallest true gap as without bias. Useful range:
+weights 0.1-10 (a weight of ``exp(0.25) = 1.28`` already moves a pair across the
+whole candidate range of gaps).
 """
 
 import functools
@@ -238,10 +256,27 @@ def reattach_islands(position, radius, pairs: np.ndarray, device="cpu") -> tuple
         added += len(new)
 
 
-def bond_closest_gaps(position, radius, coordination: float, device="cpu", iterations: int = 6) -> tuple[np.ndarray, int]:
-    """Bond pairs (B, 2), smallest surface gap first, islands reattached, with
+def biased_gaps(position, pairs: np.ndarray, gaps: np.ndarray, r_mean: float, bias) -> np.ndarray:
+    """Effective gaps [m] (P,) of pairs (P, 2) with surface ``gaps`` (P,) [m] under the
+    direction weights ``bias`` (w_i, w_j, w_k) > 0 (module docstring); the gaps
+    themselves when the weights are equal."""
+    w = np.asarray(bias, dtype=np.float64)
+    if w.shape != (3,) or np.any(w <= 0.0):
+        raise ValueError("the bonding bias must be three weights > 0")
+    if np.all(w == w[0]):
+        return gaps
+    d = position[pairs[:, 1]] - position[pairs[:, 0]]
+    u2 = d**2 / np.sum(d**2, axis=1, keepdims=True)
+    return gaps - r_mean * (u2 @ np.log(w))
+
+
+def bond_closest_gaps(position, radius, coordination: float, device="cpu", iterations: int = 6,
+                      bias=(1.0, 1.0, 1.0)) -> tuple[np.ndarray, int]:
+    """Bond pairs (B, 2), smallest (effective) surface gap first, islands reattached, with
     ``2 B / N`` as close to ``coordination`` as the rule allows.
 
+    position: (N, 3) [m]; radius: (N,) [m]; bias: direction weights (w_i, w_j, w_k)
+    of the ranking (``biased_gaps``; equal weights: the paper's closest gaps).
     The closest-gap selection takes ``B0`` bonds and ``reattach_islands`` adds
     ``k`` more; ``B0`` is lowered by the excess and the selection redone (a few
     passes) so that the total meets the target. Returns the pairs and ``k``.
@@ -257,7 +292,7 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
         gap_max *= 2.0
     if len(pairs) < want:
         raise ValueError(f"only {len(pairs)} neighbour pairs for {want} bonds: coordination too high")
-    order = pairs[np.lexsort((pairs[:, 1], pairs[:, 0], gaps))]
+    order = pairs[np.lexsort((pairs[:, 1], pairs[:, 0], biased_gaps(position, pairs, gaps, r_mean, bias)))]
     best = None
     take = want
     for _ in range(iterations):
@@ -270,14 +305,30 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
     return best
 
 
-def pack_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, coordination: float,
-                  seed: int, device="cpu", cancelled=None) -> Packing:
-    """A bonded random packing, reproducible from ``seed`` on a given device (see module docstring)."""
+def compact_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, seed: int, device="cpu",
+                     cancelled=None) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (N, 3) [m] and radii (N,) [m] of the compacted, unbonded packing of ``seed``
+    in the cube of side ``size`` [m] (module docstring)."""
     rng = np.random.default_rng(seed)
     radius = draw_radii(size, r_mean, spread, volume_fraction, rng)
-    position = compact(size, radius, rng, device=device, cancelled=cancelled)
-    pairs, reattached = bond_closest_gaps(position, radius, coordination, device)
+    return compact(size, radius, rng, device=device, cancelled=cancelled), radius
+
+
+def bond_packing(position, radius, size: float, r_mean: float, coordination: float, device="cpu",
+                 bonding_bias=(1.0, 1.0, 1.0)) -> Packing:
+    """The bonded packing of spheres at ``position`` (N, 3) [m] of ``radius`` (N,) [m] in the
+    cube of side ``size`` [m]: closest-gap bonds (``bond_closest_gaps``) and their overlaps
+    over the nominal mean radius ``r_mean`` [m]."""
+    pairs, reattached = bond_closest_gaps(position, radius, coordination, device, bias=bonding_bias)
     d = np.linalg.norm(position[pairs[:, 1]] - position[pairs[:, 0]], axis=1)
     over = np.maximum(radius[pairs[:, 0]] + radius[pairs[:, 1]] - d, 0.0) / r_mean
     vf = float(np.sum(4.0 / 3.0 * np.pi * radius**3) / size**3)
     return Packing(position, radius, pairs, vf, reattached, float(over.mean()), float(over.max()))
+
+
+def pack_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, coordination: float,
+                  seed: int, device="cpu", cancelled=None, bonding_bias=(1.0, 1.0, 1.0)) -> Packing:
+    """A bonded random packing, reproducible from ``seed`` on a given device (see module docstring);
+    bonding_bias: direction weights (w_i, w_j, w_k) of the closest-gap bonding."""
+    position, radius = compact_specimen(size, r_mean, spread, volume_fraction, seed, device, cancelled)
+    return bond_packing(position, radius, size, r_mean, coordination, device, bonding_bias)

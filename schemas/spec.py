@@ -11,14 +11,27 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
-from orthodem.paper import LAWS, PAPER_ANGLES, PAPER_BOND_MODULI, PAPER_RADIUS, PAPER_SIZE
+from orthodem.paper import BOND_LAWS, LAWS, PAPER_ANGLES, PAPER_BOND_MODULI, PAPER_RADIUS, PAPER_SIZE, TABLE_LAW
 
 Axis = Literal["x", "y", "z"]
-Law = Literal[LAWS]
+Law = Literal[BOND_LAWS]
+PaperLaw = Literal[LAWS]
+UNION_TAGS = ("uniform", "per_axis")
+"""Tags of the one-value-or-per-axis unions, left out of error messages' field paths."""
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+class BondingBias(_Strict):
+    """Direction weights of the closest-gap bonding (kernels/packing.py): candidate pairs are
+    ranked by ``gap - r_mean (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``. Equal
+    weights are the paper's rule; only ratios matter; useful range 0.1-10."""
+
+    i: Annotated[float, Field(gt=0, le=100, description="weight of bonds along i")] = 1.0
+    j: Annotated[float, Field(gt=0, le=100, description="weight of bonds along j")] = 1.0
+    k: Annotated[float, Field(gt=0, le=100, description="weight of bonds along k")] = 1.0
 
 
 class Specimen(_Strict):
@@ -34,6 +47,8 @@ class Specimen(_Strict):
     seed: Annotated[int, Field(ge=0)] = 1
     replicates: Annotated[int, Field(ge=1, le=100)] = 10
     cut: Literal["centre", "inside"] = "centre"
+    bonding_bias: Annotated[BondingBias, Field(description=(
+        "direction weights of the closest-gap bonding (packed); 1, 1, 1 = the paper's rule"))] = BondingBias()
 
     @model_validator(mode="after")
     def _fits(self) -> "Specimen":
@@ -62,13 +77,100 @@ class YoungModulus(_Strict):
     k: Annotated[float, Field(gt=0, description="E_bk [Pa]")] = PAPER_BOND_MODULI[2]
 
 
+RatioValue = Annotated[float, Field(gt=0, le=2)]
+
+
+class RadiusRatio(_Strict):
+    """Beam radius over the mean radius of the two elements, by material axis: sections by
+    direction, interpolated between the axes by ``bonds.radius_law``."""
+
+    i: Annotated[RatioValue, Field(description="radius ratio of bonds along i")] = 1.0
+    j: Annotated[RatioValue, Field(description="radius ratio of bonds along j")] = 1.0
+    k: Annotated[RatioValue, Field(description="radius ratio of bonds along k")] = 1.0
+
+
+def _uniform_or_per_axis(value) -> str:
+    return "per_axis" if isinstance(value, (dict, BaseModel)) else "uniform"
+
+
+RadiusRatioSpec = Annotated[Union[Annotated[RatioValue, Tag("uniform")], Annotated[RadiusRatio, Tag("per_axis")]],
+                            Discriminator(_uniform_or_per_axis)]
+Grid = Annotated[list[Annotated[float, Field(ge=0, le=90)]], Field(min_length=1, max_length=181)]
+
+
+class LawTable(_Strict):
+    """A user-defined law: values at the nodes of a grid of the folded angles [deg] of
+    kernels/laws.py, interpolated bilinearly and clamped to the grid's ends."""
+
+    theta_deg: Annotated[Grid, Field(description="angle from the i axis [deg], increasing in [0, 90]")]
+    phi_deg: Annotated[Grid, Field(description="angle in the (j, k) plane from j [deg], increasing in [0, 90]")]
+    young_modulus: Annotated[list[list[Annotated[float, Field(gt=0)]]], Field(max_length=181, description=(
+        "bond Young's modulus [Pa]: one row per theta_deg, one value per phi_deg"))]
+    radius_ratio: Annotated[list[list[RatioValue]] | None, Field(max_length=181, description=(
+        "optional radius ratio of the bond sections, same shape; default: bonds.radius_ratio"))] = None
+
+    @field_validator("theta_deg", "phi_deg")
+    @classmethod
+    def _increasing(cls, v: list[float]) -> list[float]:
+        if any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError("must increase")
+        return v
+
+    @model_validator(mode="after")
+    def _shapes(self) -> "LawTable":
+        rows, cols = len(self.theta_deg), len(self.phi_deg)
+        for name in ("young_modulus", "radius_ratio"):
+            grid = getattr(self, name)
+            if grid is not None and (len(grid) != rows or any(len(row) != cols for row in grid)):
+                raise ValueError(f"bonds.table.{name} must have {rows} rows (one per theta_deg) "
+                                 f"of {cols} values (one per phi_deg)")
+        return self
+
+
 class _BondModel(_Strict):
     poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5)] = 0.3
-    radius_ratio: Annotated[float, Field(gt=0, le=2)] = 1.0
+    radius_ratio: Annotated[RadiusRatioSpec, Field(description=(
+        "beam radius over the mean element radius: one value, or one per material axis "
+        "{i, j, k} interpolated by radius_law"))] = 1.0
     law: Law = "on_off"
+    radius_law: Annotated[PaperLaw | None, Field(description=(
+        "law interpolating a per-axis radius_ratio between the axes (default: law; with law 'table' "
+        "and a per-axis radius_ratio, name one of the paper's laws)"))] = None
+    table: Annotated[LawTable | None, Field(description="the tabulated law of law 'table'")] = None
     model: Literal["euler_bernoulli", "timoshenko"] = "euler_bernoulli"
     shear_coefficient: Annotated[float | None, Field(gt=0, description=(
         "Timoshenko shear coefficient k (default 6 (1 + nu) / (7 + 6 nu), a solid circle)"))] = None
+
+    @model_validator(mode="after")
+    def _law_fields(self) -> "_BondModel":
+        table = self.law == TABLE_LAW
+        if table and self.table is None:
+            raise ValueError("bonds.table is required when bonds.law is 'table'")
+        if not table and self.table is not None:
+            raise ValueError("bonds.table applies only to bonds.law 'table'")
+        if self.section_source() == TABLE_LAW and (self.radius_ratio != 1.0 or self.radius_law is not None):
+            raise ValueError("bonds.radius_ratio and bonds.radius_law must be left at their defaults (1.0, none) "
+                             "when bonds.table.radius_ratio gives the sections")
+        if self.section_source() == "per_axis" and self.section_law() == TABLE_LAW:
+            raise ValueError("bonds.radius_law is required (one of " + ", ".join(LAWS) + ") when bonds.radius_ratio "
+                             "is per axis and bonds.law is 'table' without bonds.table.radius_ratio")
+        return self
+
+    def section_source(self) -> str:
+        """Where the bond sections come from: ``"uniform"`` (one radius_ratio), ``"per_axis"``
+        (radius_ratio by axis and radius_law) or ``"table"`` (table.radius_ratio)."""
+        if self.table is not None and self.table.radius_ratio is not None:
+            return TABLE_LAW
+        return "per_axis" if isinstance(self.radius_ratio, RadiusRatio) else "uniform"
+
+    def section_law(self) -> str:
+        """The law interpolating a per-axis radius_ratio: radius_law, else law."""
+        return self.radius_law or self.law
+
+    def axis_radius_ratios(self) -> tuple[float, float, float]:
+        """The radius ratios (i, j, k) of bonds along the material axes (regular lattice, eq. 2)."""
+        r = self.radius_ratio
+        return (r.i, r.j, r.k) if isinstance(r, RadiusRatio) else (r, r, r)
 
 
 class Bonds(_BondModel):
@@ -128,8 +230,16 @@ class StudySpec(_Strict):
     @model_validator(mode="after")
     def _regular_has_one_replicate(self) -> "StudySpec":
         if self.specimen.arrangement == "regular":
+            _no_table_on_lattice(self.bonds)
             self.specimen.replicates = 1
         return self
+
+
+def _no_table_on_lattice(bonds: _BondModel) -> None:
+    """A regular lattice takes its bond values by lattice axis, so a table does not apply."""
+    if bonds.law == TABLE_LAW:
+        raise ValueError("bonds.law 'table' applies to packed specimens only: a regular lattice takes "
+                         "bonds.young_modulus and bonds.radius_ratio by lattice axis")
 
 
 class Target(_Strict):
@@ -152,6 +262,13 @@ class CalibrationSpec(_Strict):
     tests: Tests = Tests(off_axis_deg=[])
     solver: Solver = Solver()
     tolerance: Annotated[float, Field(gt=0, lt=1, description="relative tolerance on every target")] = 0.01
+
+    @model_validator(mode="after")
+    def _moduli_to_calibrate(self) -> "CalibrationSpec":
+        if self.bonds.law == TABLE_LAW:
+            raise ValueError("bonds.law 'table' cannot be calibrated: its moduli are bonds.table.young_modulus, "
+                             "not the bond moduli (i, j, k) that a calibration finds")
+        return self
 
     def study(self, e_b: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> StudySpec:
         """The in-axis X, Y, Z study of this specimen with bond moduli ``e_b`` [Pa]."""
@@ -188,6 +305,8 @@ _RULES = {
     "extra_forbidden": "is not a known field",
     "finite_number": "must be a finite number",
     "missing": "is required",
+    "too_short": "must have at least {min_length} values",
+    "too_long": "must have at most {max_length} values",
 }
 
 
@@ -195,7 +314,7 @@ def error_messages(exc: ValidationError) -> list[str]:
     """Readable ``field.path rule`` messages of a pydantic validation error."""
     out = []
     for err in exc.errors():
-        parts = [str(p) for p in err["loc"] if p != "body"]
+        parts = [str(p) for p in err["loc"] if p != "body" and p not in UNION_TAGS]
         if parts and parts[0] in JOB_KINDS:  # the tag of the study/calibration union
             parts = parts[1:]
         loc = ".".join(parts)
