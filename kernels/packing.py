@@ -33,21 +33,22 @@ fraction, hence reattachment.
 
 Fabric-biased bonding (issue 16): direction weights ``w = (w_i, w_j, w_k) > 0``
 rank the same candidates by an effective gap
-``gap_eff = gap - r_mean * (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``, ``u`` the
-direction cosines of the pair in the material frame (the world frame of the
-packing): a pair along axis ``a`` is treated as ``r_mean ln w_a`` closer than it
-is, a pair in between by the quadratic form of its direction (smooth in the
-direction and in the weights). A shift rather than a ratio because gaps are
-negative in a jammed packing (small overlaps), where dividing by a weight
-would reverse the preference; ``r_mean`` makes it scale-free. Only ratios of
-the weights matter (a common factor shifts every pair alike), and equal
-weights, ``(1, 1, 1)`` the default, are the paper's rule exactly (no shift is
-computed). The candidates are the unbiased ones (gap below ``0.25 r_mean``),
-so the bias only chooses among near neighbours and never bonds across a
-sphere; the number of bonds, hence the coordination, is the same, and islands
-are reattached by their smallest true gap as without bias. Useful range:
-weights 0.1-10 (a weight of ``exp(0.25) = 1.28`` already moves a pair across the
-whole candidate range of gaps).
+``gap_eff = gap - 0.25 r_mean (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``,
+``u`` the direction cosines of the pair in the material frame (the world frame
+of the packing): a pair along axis ``a`` is treated as ``0.25 r_mean ln w_a``
+closer than it is, a pair in between by the quadratic form of its direction
+(smooth in the direction and in the weights). A shift rather than a ratio
+because gaps are negative in a jammed packing (small overlaps), where dividing
+by a weight would reverse the preference; the scale ``0.25 r_mean`` is the
+width of the candidate window, so ``w_a = e`` moves a pair across all of it and
+the response is graded over weights 0.1-10 (beyond, it saturates: every
+candidate near the favoured axis is taken). Only ratios of the weights matter
+(a common factor shifts every pair alike), and equal weights, ``(1, 1, 1)`` the
+default, are the paper's rule exactly (no shift is computed). The candidates
+are the unbiased ones (gap below ``0.25 r_mean``), so the bias only chooses
+among near neighbours and never bonds across a sphere; the number of bonds,
+hence the coordination, is the same, and islands are reattached by their
+smallest true gap as without bias.
 """
 
 import functools
@@ -57,6 +58,10 @@ import numpy as np
 import warp as wp
 
 from .bonds import canonical_pairs
+
+CANDIDATE_GAP = 0.25
+"""Surface gap below which a pair is a bond candidate, over the mean radius; also the
+scale of the bonding bias's shift."""
 
 
 @dataclass
@@ -237,7 +242,7 @@ def reattach_islands(position, radius, pairs: np.ndarray, device="cpu") -> tuple
         label = clusters(len(radius), pairs)
         if label.max() == 0:
             return pairs, added
-        gap_max = 0.25 * float(radius.mean())
+        gap_max = CANDIDATE_GAP * float(radius.mean())
         while True:
             cand, gaps = candidate_pairs(position, radius, gap_max, device)
             link = label[cand[:, 0]] != label[cand[:, 1]]
@@ -267,7 +272,7 @@ def biased_gaps(position, pairs: np.ndarray, gaps: np.ndarray, r_mean: float, bi
         return gaps
     d = position[pairs[:, 1]] - position[pairs[:, 0]]
     u2 = d**2 / np.sum(d**2, axis=1, keepdims=True)
-    return gaps - r_mean * (u2 @ np.log(w))
+    return gaps - CANDIDATE_GAP * r_mean * (u2 @ np.log(w))
 
 
 def bond_closest_gaps(position, radius, coordination: float, device="cpu", iterations: int = 6,
@@ -284,7 +289,7 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
     n = len(radius)
     r_mean = float(radius.mean())
     want = int(round(coordination * n / 2.0))
-    gap_max = 0.25 * r_mean
+    gap_max = CANDIDATE_GAP * r_mean
     while True:
         pairs, gaps = candidate_pairs(position, radius, gap_max, device)
         if len(pairs) >= want or gap_max > 4 * r_mean:

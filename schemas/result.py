@@ -11,12 +11,18 @@ class _Open(BaseModel):
     model_config = ConfigDict(extra="allow")
 
 
+class Fabric(_Open):
+    tensor: list[list[float]]
+    axis_share: list[float]
+
+
 class SpecimenRecord(_Open):
     replicate: int
     elements: int
     bonds: int
     volume_fraction: float
     coordination: float
+    fabric: Fabric | None = None
 
 
 class AxisModulus(_Open):

@@ -26,8 +26,8 @@ class _Strict(BaseModel):
 
 class BondingBias(_Strict):
     """Direction weights of the closest-gap bonding (kernels/packing.py): candidate pairs are
-    ranked by ``gap - r_mean (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``. Equal
-    weights are the paper's rule; only ratios matter; useful range 0.1-10."""
+    ranked by ``gap - 0.25 r_mean (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``. Equal
+    weights are the paper's rule; only ratios matter; graded over 0.1-10."""
 
     i: Annotated[float, Field(gt=0, le=100, description="weight of bonds along i")] = 1.0
     j: Annotated[float, Field(gt=0, le=100, description="weight of bonds along j")] = 1.0

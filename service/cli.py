@@ -99,8 +99,9 @@ def cmd_specimen(args) -> int:
     built = specimen(args.spec, args.replicate)
     built.save(args.out, vtk=args.vtk)
     s = built.result
+    share = ", ".join(f"{a} {100 * v:.1f} %" for a, v in zip("ijk", s["fabric"]["axis_share"]))
     print(f"{s['elements']} elements, {s['bonds']} bonds, volume fraction {s['volume_fraction']:.4f}, "
-          f"coordination {s['coordination']:.3f} -> {args.out}")
+          f"coordination {s['coordination']:.3f}, bonds within 10 deg of an axis: {share} -> {args.out}")
     return 0
 
 

@@ -199,7 +199,7 @@ class Specimen:
     def result(self) -> dict:
         d = self.data
         return {"replicate": d.replicate, "elements": int(len(d.radius)), "bonds": int(len(d.bond_pairs)),
-                "volume_fraction": d.volume_fraction, "coordination": d.coordination}
+                "volume_fraction": d.volume_fraction, "coordination": d.coordination, "fabric": d.fabric}
 
     def save(self, h5: str | Path, vtk: str | Path | None = None) -> None:
         """Write the specimen file of contract.md (and a ParaView .vtu)."""

@@ -36,8 +36,9 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
     assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20, rel=RTOL)
     assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100, rel=RTOL)
     assert "off_axis" not in result or result["off_axis"] is None
+    lattice_fabric = {"tensor": (np.eye(3) / 3).tolist(), "axis_share": [1 / 3] * 3}  # a third of the bonds per axis
     assert result["specimens"] == [{"replicate": 0, "elements": 216, "bonds": 540, "volume_fraction": pytest.approx(np.pi / 6),
-                                    "coordination": 5.0, "reattached_bonds": 0}]
+                                    "coordination": 5.0, "reattached_bonds": 0, "fabric": lattice_fabric}]
     run = result["runs"][0]
     for key in ("test", "axis", "angle_deg", "replicate", "E", "force", "strain", "steps", "kinetic_to_elastic", "converged"):
         assert key in run
@@ -75,6 +76,8 @@ def test_specimen_command_writes_the_contract_layout(tmp_path):
         np.testing.assert_allclose(f["bond_radius"][:], R)
         for key in ("arrangement", "seed", "volume_fraction", "coordination", "spec"):
             assert key in f.attrs
+        np.testing.assert_array_equal(f.attrs["fabric_tensor"], np.eye(3) / 3)
+        np.testing.assert_array_equal(f.attrs["fabric_axis_share"], [1 / 3] * 3)
         assert StudySpec.model_validate_json(f.attrs["spec"]).specimen.arrangement == "regular"
 
 

@@ -81,7 +81,7 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
     runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     if spec.specimen.arrangement == "regular":
-        e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.radius_ratio))
+        e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.axis_radius_ratios()))
         specimens = plan_regular(spec)[0]
         achieved = _measure(spec, specimens, [e_b], runner, cancelled)[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))

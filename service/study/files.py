@@ -38,12 +38,15 @@ def _write_specimen_group(g: h5py.Group, specimen, spec) -> None:
     g.attrs["volume_fraction"] = specimen.volume_fraction
     g.attrs["coordination"] = specimen.coordination
     g.attrs["reattached_bonds"] = specimen.reattached
+    g.attrs["fabric_tensor"] = np.asarray(specimen.fabric["tensor"])
+    g.attrs["fabric_axis_share"] = np.asarray(specimen.fabric["axis_share"])
 
 
 def write_specimen_h5(path, specimen, spec) -> None:
     """One specimen: datasets position, radius, bond_pairs, bond_radius,
     bond_young_modulus; attributes arrangement, seed, volume_fraction,
-    coordination, spec (normalised spec JSON)."""
+    coordination, fabric_tensor (3, 3) ``<n (x) n>`` and fabric_axis_share (3,)
+    (kernels/fabric.py), spec (normalised spec JSON)."""
     final, tmp = _atomic(path)
     with h5py.File(tmp, "w") as f:
         _write_specimen_group(f, specimen, spec)

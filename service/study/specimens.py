@@ -4,19 +4,30 @@ Runs of a regular study: the ``n^3`` lattice loaded along X, Y, Z (in-axis),
 and for each off-axis angle the rotated-and-cut lattice loaded along X.
 Runs of a packed study: each replicate's packing loaded along X, Y, Z, and
 the same packing with its material frame rotated by each angle about Z.
+
+Bond values by direction (issue 16): a bond's modulus and, with sections by
+direction, its radius ratio come from its direction cosines in the material
+frame of its run, so both are recomputed for every rotated frame; a regular
+lattice takes both by lattice axis (its bonds lie along the axes). Packings
+are cached in two levels: the compaction (geometry and seed) and the bonds
+(coordination and bonding bias), so studies that differ in bonding only
+share one compaction.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from orthodem.kernels.bonds import BondGeometry, BondModel, bond_geometry, bonds_from_geometry
+from orthodem.kernels.bonds import BondGeometry, BondModel, bond_geometry, bond_radius, bonds_from_geometry
+from orthodem.kernels.fabric import fabric
 from orthodem.kernels.lattice import cubic_lattice, rotated_cut_lattice, rotation_z
-from orthodem.kernels.laws import direction_cosines, law_modulus
-from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.laws import direction_cosines, law_modulus, table_value
+from orthodem.kernels.packing import bond_packing, compact_specimen
 from orthodem.kernels.types import World
+from orthodem.paper import TABLE_LAW
 from orthodem.schemas.spec import StudySpec
 
 AXES = "xyz"
@@ -25,7 +36,8 @@ AXES = "xyz"
 @dataclass
 class SpecimenData:
     """One built specimen: position (N, 3) [m], radius (N,) [m], bond_pairs (B, 2),
-    bond_radius (B,) [m], bond_young_modulus (B,) [Pa] (material frame at 0 deg)."""
+    bond_radius (B,) [m], bond_young_modulus (B,) [Pa] (material frame at 0 deg),
+    frame (3, 3) its material axes."""
 
     replicate: int
     position: np.ndarray
@@ -40,6 +52,11 @@ class SpecimenData:
     @property
     def coordination(self) -> float:
         return 2.0 * len(self.bond_pairs) / len(self.radius)
+
+    @cached_property
+    def fabric(self) -> dict:
+        """``{"tensor": <n (x) n> 3x3, "axis_share": [i, j, k]}`` of the bonds in the material frame."""
+        return fabric(self.position, self.bond_pairs, self.frame)
 
 
 @dataclass
@@ -57,9 +74,37 @@ def regular_bond_moduli(spec: StudySpec, bond_axis: np.ndarray) -> np.ndarray:
     return np.array([y.i, y.j, y.k])[bond_axis]
 
 
+def bond_cosines(position, pairs, frame) -> np.ndarray:
+    """Folded direction cosines (B, 3) of bonds ``pairs`` (B, 2) in the material ``frame`` (3, 3)."""
+    return direction_cosines(position[pairs[:, 1]] - position[pairs[:, 0]], frame)
+
+
+def law_moduli(spec: StudySpec, u: np.ndarray) -> np.ndarray:
+    """Bond moduli [Pa] (B,) of the spec's law at folded direction cosines ``u`` (B, 3)."""
+    b = spec.bonds
+    if b.law == TABLE_LAW:
+        return table_value(u, b.table.theta_deg, b.table.phi_deg, b.table.young_modulus)
+    return law_modulus(u, (b.young_modulus.i, b.young_modulus.j, b.young_modulus.k), b.law)
+
+
+def section_ratios(spec: StudySpec, u_of) -> float | np.ndarray:
+    """Radius ratio of the bonds: the spec's one ratio (a float, today's rule), or one per bond
+    (B,) [1] from the folded direction cosines ``u_of()`` (B, 3), computed only then: the
+    table's, or the per-axis ratios interpolated by the radius law (by closest axis, i.e.
+    lattice axis, for a regular lattice)."""
+    b = spec.bonds
+    source = b.section_source()
+    if source == "uniform":
+        return b.radius_ratio
+    if source == TABLE_LAW:
+        return table_value(u_of(), b.table.theta_deg, b.table.phi_deg, b.table.radius_ratio)
+    law = "on_off" if spec.specimen.arrangement == "regular" else b.section_law()
+    return law_modulus(u_of(), b.axis_radius_ratios(), law)
+
+
 def specimen_record(spec: StudySpec, replicate: int, position, radius, pairs, young, frame) -> SpecimenData:
     """The record of a built specimen; its volume fraction from the sphere bounds."""
-    rb = spec.bonds.radius_ratio * 0.5 * (radius[pairs[:, 0]] + radius[pairs[:, 1]])
+    rb = bond_radius(radius, pairs, section_ratios(spec, lambda: bond_cosines(position, pairs, frame)))
     volume = np.prod((position + radius[:, None]).max(0) - (position - radius[:, None]).min(0))
     vf = float(np.sum(4.0 / 3.0 * np.pi * radius**3) / volume)
     return SpecimenData(replicate, position, radius, pairs, rb, young, vf, frame)
@@ -72,9 +117,12 @@ def bond_model(spec: StudySpec, geometry: BondGeometry, young) -> BondModel:
                                shear_coefficient=b.shear_coefficient)
 
 
-def geometry_of(spec: StudySpec, position, radius, pairs) -> BondGeometry:
-    """The bond geometry of ``pairs`` with the spec's radius ratio and density."""
-    return bond_geometry(position, radius, pairs, spec.bonds.radius_ratio, spec.specimen.density)
+def geometry_of(spec: StudySpec, position, radius, pairs, frame=None) -> BondGeometry:
+    """The bond geometry of ``pairs`` with the spec's density and sections (``section_ratios``)
+    in the material ``frame`` (3, 3), default identity."""
+    frame = np.eye(3) if frame is None else frame
+    ratio = section_ratios(spec, lambda: bond_cosines(position, pairs, frame))
+    return bond_geometry(position, radius, pairs, ratio, spec.specimen.density)
 
 
 def world_of(spec: StudySpec, position, radius, bonds: BondModel, axis: int, frame) -> World:
@@ -89,21 +137,23 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     lat = cubic_lattice(sp.lattice_n(), sp.element_radius)
     young = regular_bond_moduli(spec, lat.bond_axis)
     specimens = [specimen_record(spec, 0, lat.position, lat.radius, lat.bond_pairs, young, lat.frame)]
-    bonds = bond_model(spec, geometry_of(spec, lat.position, lat.radius, lat.bond_pairs), young)
+    bonds = bond_model(spec, geometry_of(spec, lat.position, lat.radius, lat.bond_pairs, lat.frame), young)
     runs = [Run("in_axis", a, None, 0, world_of(spec, lat.position, lat.radius, bonds, AXES.index(a), lat.frame))
             for a in spec.tests.in_axis]
     for angle in spec.tests.off_axis_deg:
         cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut)
-        cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs),
-                           regular_bond_moduli(spec, cut.bond_axis))
+        cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
+                               regular_bond_moduli(spec, cut.bond_axis))
         runs.append(Run("off_axis", "x", float(angle), 0, world_of(spec, cut.position, cut.radius, cut_bonds, 0, cut.frame)))
     return specimens, runs
 
 
 def packing_key(spec: StudySpec, replicate: int) -> tuple:
-    """What a packing depends on: the specimen geometry and the seed."""
+    """What a packing depends on: the specimen geometry, the bonding rule and the seed (last)."""
     sp = spec.specimen
-    return (sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination, sp.seed + replicate)
+    bias = (sp.bonding_bias.i, sp.bonding_bias.j, sp.bonding_bias.k)
+    return (sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination, bias,
+            sp.seed + replicate)
 
 
 def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancelled=None,
@@ -111,27 +161,41 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     """Replicate ``replicate`` of a packed spec: packing from ``seed + replicate``, bond moduli at 0 deg.
 
     packings: optional cache of packings shared by the studies of a set (the
-    packing depends on the geometry and seed only, not on the bonds)."""
+    packing depends on the geometry, bonding and seed only, not on the bonds'
+    values; its compaction on the geometry and seed only)."""
     sp = spec.specimen
+    cache = packings if packings is not None else {}
     key = packing_key(spec, replicate)
-    pk = packings.get(key) if packings is not None else None
-    if pk is None:
-        pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
-                           sp.coordination, sp.seed + replicate, device=device, cancelled=cancelled)
-        if packings is not None:
-            packings[key] = pk
+    *_, bias, seed = key
+    if key not in cache:
+        compaction = ("compaction", sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, seed)
+        if compaction not in cache:
+            cache[compaction] = compact_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
+                                                 seed, device=device, cancelled=cancelled)
+        position, radius = cache[compaction]
+        cache[key] = bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device, bias)
+    pk = cache[key]
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
-                           packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
+                          packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
     return rec
 
 
 def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np.ndarray:
     """Bond moduli [Pa] of the spec's law with the material frame rotated by ``angle_deg`` about Z."""
+    return law_moduli(spec, bond_cosines(position, pairs, rotation_z(angle_deg)))
+
+
+def packed_geometry(spec: StudySpec, s: SpecimenData, angle_deg: float, cache: dict) -> BondGeometry:
+    """The bond geometry of packed specimen ``s`` in the material frame rotated by ``angle_deg``
+    about Z, cached: one per packing when the sections are uniform, one per frame otherwise."""
     b = spec.bonds
-    branch = position[pairs[:, 1]] - position[pairs[:, 0]]
-    e_b = (b.young_modulus.i, b.young_modulus.j, b.young_modulus.k)
-    return law_modulus(direction_cosines(branch, rotation_z(angle_deg)), e_b, b.law)
+    frame_key = None if b.section_source() == "uniform" else float(angle_deg)
+    sections = b.model_dump_json(include={"radius_ratio", "radius_law", "law", "table"})
+    key = ("geometry", *packing_key(spec, s.replicate), sections, spec.specimen.density, frame_key)
+    if key not in cache:
+        cache[key] = geometry_of(spec, s.position, s.radius, s.bond_pairs, rotation_z(angle_deg))
+    return cache[key]
 
 
 def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=None,
@@ -147,15 +211,12 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
         specimens.append(s)
-        key = ("geometry", *packing_key(spec, rep), spec.bonds.radius_ratio, spec.specimen.density)
-        if key not in cache:
-            cache[key] = geometry_of(spec, s.position, s.radius, s.bond_pairs)
-        geometry = cache[key]
-        bonds = bond_model(spec, geometry, s.bond_young_modulus)
+        bonds = bond_model(spec, packed_geometry(spec, s, 0.0, cache), s.bond_young_modulus)
         for a in spec.tests.in_axis:
             runs.append(Run("in_axis", a, None, rep, world_of(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))))
         for angle in spec.tests.off_axis_deg:
             young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
+            bonds_at = bond_model(spec, packed_geometry(spec, s, angle, cache), young)
             runs.append(Run("off_axis", "x", float(angle), rep,
-                            world_of(spec, s.position, s.radius, bond_model(spec, geometry, young), 0, rotation_z(angle))))
+                            world_of(spec, s.position, s.radius, bonds_at, 0, rotation_z(angle))))
     return specimens, runs

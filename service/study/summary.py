@@ -28,7 +28,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
         "spec": spec.model_dump(mode="json"),
         "specimens": [{"replicate": s.replicate, "elements": int(len(s.radius)), "bonds": int(len(s.bond_pairs)),
                        "volume_fraction": s.volume_fraction, "coordination": s.coordination,
-                       "reattached_bonds": s.reattached} for s in specimens],
+                       "reattached_bonds": s.reattached, "fabric": s.fabric} for s in specimens],
         "in_axis": {},
         "runs": records,
     }
