@@ -188,13 +188,14 @@ def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np
 
 def packed_geometry(spec: StudySpec, s: SpecimenData, angle_deg: float, cache: dict) -> BondGeometry:
     """The bond geometry of packed specimen ``s`` in the material frame rotated by ``angle_deg``
-    about Z, cached: one per packing when the sections are uniform, one per frame otherwise."""
-    b = spec.bonds
-    frame_key = None if b.section_source() == "uniform" else float(angle_deg)
-    sections = b.model_dump_json(include={"radius_ratio", "radius_law", "law", "table"})
-    key = ("geometry", *packing_key(spec, s.replicate), sections, spec.specimen.density, frame_key)
+    about Z: with uniform sections one per packing, ratio and density, cached in ``cache`` (it
+    does not depend on the frame); with sections by direction computed for the frame."""
+    frame = rotation_z(angle_deg)
+    if spec.bonds.section_source() != "uniform":
+        return geometry_of(spec, s.position, s.radius, s.bond_pairs, frame)
+    key = ("geometry", *packing_key(spec, s.replicate), spec.bonds.radius_ratio, spec.specimen.density)
     if key not in cache:
-        cache[key] = geometry_of(spec, s.position, s.radius, s.bond_pairs, rotation_z(angle_deg))
+        cache[key] = geometry_of(spec, s.position, s.radius, s.bond_pairs, frame)
     return cache[key]
 
 
