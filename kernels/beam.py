@@ -63,7 +63,7 @@ from typing import Callable, NamedTuple
 import warp as wp
 
 from .precision import Precision
-from .types import SUM_BOND_ENERGY
+from .types import FLAG_SHEAR, ROLE_INTERIOR, SUM_BOND_ENERGY, SUM_VIRIAL
 
 
 class BeamFuncs(NamedTuple):
@@ -247,18 +247,34 @@ def _bond_energy(p: Precision):
         bond_dir: wp.array(dtype=vec3),
         bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec4),
+        elem_role: wp.array(dtype=wp.int32),
+        world_flags: wp.array(dtype=wp.int32),
+        world_axis: wp.array(dtype=wp.int32),
+        world_axis_b: wp.array(dtype=wp.int32),
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
+        bond_force_j_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
+        """Elastic energy of every bond and, for a shear test, its share of the interior virial
+        ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends)."""
         b = wp.tid()
         w = bond_world[b]
         if world_active_in[w] == 0:
             return
         e = bond_elem[b]
+        if world_flags[w] & FLAG_SHEAR != 0:
+            inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
+            if inside > 0:
+                d = bond_dir[b] * bond_len0[b] + elem_disp_in[e[1]] - elem_disp_in[e[0]]
+                f = bond_force_j_in[b]
+                x = world_axis[w]
+                y = world_axis_b[w]
+                wp.atomic_add(world_sums_out, w, SUM_VIRIAL,
+                              wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x])))
         n, length, ext, th_i, th_j, tw = beam_deformation(
             elem_disp_in[e[0]], elem_disp_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
             bond_len0[b], bond_dir[b], bond_ref[b],

@@ -16,24 +16,27 @@ volume.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import warp as wp
 
 from .bonds import element_mass, stable_time_step
 from .precision import precision
+from .shear import shear_area, shear_roles
 from .spectrum import power_time_step
 from .stages import identity_quaternions
 from .types import (
     CONTACTS,
     FLAG_CONSTRAIN,
     FLAG_PLATES,
+    FLAG_SHEAR,
     HISTORY_FIELDS,
     N_PATH,
     N_SUMS,
     RESULT_FIELDS,
     ROTATIONS,
+    TESTS,
     BatchData,
     BatchModel,
     LaunchSize,
@@ -117,7 +120,8 @@ class WorldSetup:
     """Host arrays of the tests' set-up, (W,) unless noted: Gershgorin step [s] (``time_step="bound"``),
     section [m^2], plate travel [m], penalty [N/m], first period [s], mass drag [1/s], load direction and
     regression origin (W, 3), centre of mass (W, 3) [m], inverse rotational inertia (W, 3, 3)
-    [1/(kg m^2)], flags (``FLAG_*``), and per element the gaps to the two plates (N, 2) [m]."""
+    [1/(kg m^2)], flags (``FLAG_*``), the shear plane's second axis, the volume per element [m^3], and
+    per element the gaps to the two plates (N, 2) [m], the shear test's roles (N,) and drive (N, 3) [m]."""
 
     dt: np.ndarray
     area: np.ndarray
@@ -130,7 +134,11 @@ class WorldSetup:
     com: np.ndarray
     inv_j: np.ndarray
     flags: np.ndarray
-    gap0: list
+    axis_b: np.ndarray
+    cell_volume: np.ndarray
+    gap0: list = field(default_factory=list)
+    role: list = field(default_factory=list)
+    drive: list = field(default_factory=list)
 
 
 def rotational_inertia(position: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,13 +162,35 @@ def _plates(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
     s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
 
 
+def _shear(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
+    """The set-up of world ``w``'s shear test (``shear.py``): roles, drive, ramp, section, flags.
+
+    Ramp: ``load_periods`` times twice the longer first axial period along the two axes (a shear
+    wave is slower than a compression wave; the relaxation after the ramp removes what is left)."""
+    a, b = world.axis, world.shear_axis
+    role, drive = shear_roles(world.position, world.radius, a, b)
+    s.role[-1], s.drive[-1] = role, drive * world.strain
+    s.travel[w] = 1.0
+    s.area[w] = shear_area(world.position, world.radius, a, b)
+    periods = []
+    for axis in (a, b):
+        length, _, _, area = cross_section(world.position, world.radius, axis)
+        periods.append(first_period(replace(world, axis=axis), area, length))
+    s.period[w] = 2.0 * max(periods)
+    s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
+    s.flags[w] = FLAG_SHEAR
+
+
 def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> WorldSetup:
-    """The set-up of every world's compression test (plates, section, ramp period, step bound)."""
+    """The set-up of every world's test (plates or shear drive, section, ramp period, step bound)."""
     W = len(worlds)
     s = WorldSetup(*(np.zeros(W) for _ in range(6)), np.zeros((W, 3)), np.zeros((W, 3)), np.zeros((W, 3)),
-                   np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), [])
+                   np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), np.zeros(W, dtype=np.int32), np.zeros(W))
     for w, world in enumerate(worlds):
-        penalty = world.plates and opt.contact == "penalty"
+        if world.test not in TESTS:
+            raise ValueError(f"test must be one of {TESTS}, not {world.test!r}")
+        shear = world.test == "shear"
+        penalty = world.plates and opt.contact == "penalty" and not shear
         s.k_contact[w] = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if penalty else 0.0
         if bound_step:
             s.dt[w] = stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w], opt.safety)
@@ -171,10 +201,18 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
         mass, inertia = element_mass(world.radius, world.density)
         s.com[w], j = rotational_inertia(world.position, mass, inertia)
         s.inv_j[w] = np.linalg.inv(j)
-        if world.plates:
+        n = len(world.radius)
+        s.axis_b[w] = world.shear_axis if shear else (world.axis + 1) % 3
+        s.cell_volume[w] = float(np.prod((world.position + world.radius[:, None]).max(0)
+                                         - (world.position - world.radius[:, None]).min(0))) / n
+        s.role.append(np.zeros(n, dtype=np.int32))
+        s.drive.append(np.zeros((n, 3)))
+        if shear:
+            _shear(world, opt, s, w)
+        if world.plates and not shear:
             _plates(world, opt, s, w)
         else:
-            s.gap0.append(np.full((len(world.radius), 2), NO_PLATE))
+            s.gap0.append(np.full((n, 2), NO_PLATE))
     return s
 
 
@@ -220,10 +258,12 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup) -> tu
         elem_mass=up.real(mass), elem_inv_mass=up.real(1.0 / mass), elem_inv_inertia=up.real(1.0 / inertia),
         elem_bond_start=up.i32(start), elem_bond_list=up.i32(entries),
         elem_pos0=up.real(np.concatenate([w.position for w in worlds]), p.vec3),
-        elem_gap0=up.real(np.concatenate(s.gap0), p.vec2),
+        elem_gap0=up.real(np.concatenate(s.gap0), p.vec2), elem_role=up.i32(np.concatenate(s.role)),
+        elem_drive=up.real(np.concatenate(s.drive), p.vec3),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
         world_travel=up.real(s.travel),
         world_dir=up.real(s.direction, p.vec3), world_axis=up.i32([w.axis for w in worlds]),
+        world_axis_b=up.i32(s.axis_b), world_cell_volume=up.arr(s.cell_volume, wp.float64),
         world_center=up.real(s.center, p.vec3), world_com=up.real(s.com, p.vec3),
         world_inv_j=up.arr(s.inv_j, wp.mat33d), world_flags=up.i32(s.flags), world_window=up.i32(np.full(W, 2)),
         world_k_contact=up.real(s.k_contact),

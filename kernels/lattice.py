@@ -35,9 +35,20 @@ class Lattice:
 
 def rotation_z(alpha_deg: float) -> np.ndarray:
     """(3, 3) rotation by ``alpha_deg`` degrees about Z."""
-    a = np.deg2rad(alpha_deg)
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return plane_rotation(0, 1, alpha_deg)
+
+
+PLANES = {"ij": (0, 1), "ik": (0, 2), "jk": (1, 2)}
+"""Material planes of the off-axis and shear tests and their axes (a, b)."""
+
+
+def plane_rotation(a: int, b: int, alpha_deg: float) -> np.ndarray:
+    """(3, 3) rotation by ``alpha_deg`` degrees in the plane of axes ``a`` and ``b``, turning ``e_a``
+    towards ``e_b``: ``R e_a = cos e_a + sin e_b``, ``R e_b = -sin e_a + cos e_b`` (about Z for (0, 1))."""
+    t = np.deg2rad(alpha_deg)
+    r = np.eye(3)
+    r[a, a], r[b, a], r[a, b], r[b, b] = np.cos(t), np.sin(t), -np.sin(t), np.cos(t)
+    return r
 
 
 def _lattice_bonds(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -74,15 +85,26 @@ def cubic_lattice(n: int, radius: float) -> Lattice:
 
 
 def rotated_cut_lattice(size: float, radius: float, alpha_deg: float, cut: str = "centre",
-                        layers: int | None = None) -> Lattice:
-    """Lattice rotated by ``alpha_deg`` about Z and cut to the cube of side ``size`` [m].
+                        layers: int | None = None, plane: tuple[int, int] = (0, 1)) -> Lattice:
+    """Lattice rotated by ``alpha_deg`` in ``plane`` (a, b) (``plane_rotation``: about Z for the
+    default (0, 1)) and cut to the cube of side ``size`` [m].
 
     For ``alpha_deg`` = 0 or 90 with ``size = 2 n radius`` this is the n^3 lattice.
-    ``layers``: number of Z layers (default ``n``, the cube). The cut does not
-    depend on Z and, with no diagonal bonds, the Z beams of a test loaded in the
-    X-Y plane stay undeformed, so a slab of one layer is the cube's response
-    per layer at ``n^2`` instead of ``n^3`` elements (used for size studies).
+    ``layers``: number of layers along the third axis (default ``n``, the cube). The
+    cut does not depend on that axis and, with no diagonal bonds, its beams stay
+    undeformed in a test loaded in the plane, so a slab of one layer is the cube's
+    response per layer at ``n^2`` instead of ``n^3`` elements (used for size studies).
     """
+    a, b = plane
+    perm = [a, b, 3 - a - b]  # canonical axes (rotation about the third) -> world and material axes
+    lat = _rotated_cut_about_z(size, radius, alpha_deg, cut, layers)
+    pos = np.empty_like(lat.position)
+    pos[:, perm] = lat.position
+    return Lattice(pos, lat.radius, lat.bond_pairs, np.asarray(perm)[lat.bond_axis], plane_rotation(a, b, alpha_deg))
+
+
+def _rotated_cut_about_z(size: float, radius: float, alpha_deg: float, cut: str, layers: int | None) -> Lattice:
+    """``rotated_cut_lattice`` in the plane (0, 1)."""
     if cut not in ("centre", "inside"):
         raise ValueError("cut must be 'centre' or 'inside'")
     spacing = 2.0 * radius

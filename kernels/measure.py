@@ -49,6 +49,7 @@ from .types import (
     CONTACT_PENALTY,
     FLAG_CONSTRAIN,
     FLAG_PLATES,
+    FLAG_SHEAR,
     HIST_E,
     HIST_ELASTIC,
     HIST_FORCE,
@@ -79,6 +80,8 @@ from .types import (
     RESULT_ROTATION,
     RESULT_STEP,
     RESULT_STRAIN,
+    ROLE_DRIVEN,
+    ROLE_INTERIOR,
     STATUS_CONVERGED,
     STATUS_DIVERGED,
     STATUS_NO_STRAIN,
@@ -93,6 +96,7 @@ from .types import (
     SUM_MOMENT,
     SUM_RESIDUAL,
     SUM_ROTATION,
+    SUM_VIRIAL,
     SUM_X0,
 )
 
@@ -167,6 +171,8 @@ def _elem_sums(p: Precision):
         world_axis: wp.array(dtype=wp.int32),
         world_flags: wp.array(dtype=wp.int32),
         world_k_contact: wp.array(dtype=S),
+        elem_role: wp.array(dtype=wp.int32),
+        world_axis_b: wp.array(dtype=wp.int32),
         contact_model: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -221,12 +227,17 @@ def _elem_sums(p: Precision):
                 plate[a] = -(f[a] + fc[a])
                 touching = True
         net = f + plate + fc
+        if world_flags[w] & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
+            net = vec3(S(0.0), S(0.0), S(0.0))  # the drive balances it
         wp.atomic_add(world_sums_out, w, SUM_RESIDUAL, wp.float64(wp.length(net) + wp.length(t + tc) / elem_radius[i]))
         add_vec(world_sums_out, w, SUM_MOMENT, to64(wp.cross(r, plate)))
         if touching and contact_model != CONTACT_PENALTY:
             fc[a] = S(0.0)  # taken by the plate, not by the specimen
         add_vec(world_sums_out, w, SUM_COUPLE, to64(wp.cross(r, fc) + tc))
         rel0 = elem_pos0[i] - world_center[w]
+        shear = world_flags[w] & FLAG_SHEAR != 0
+        if shear and elem_role[i] != ROLE_INTERIOR:
+            touching = True  # driven, or in a free-face layer: not the shear test's interior
         if not touching:  # the strain regression's elements (eqs. 9-10)
             wp.atomic_add(world_sums_out, w, SUM_COUNT, wp.float64(1.0))
             for k in range(3):
@@ -236,6 +247,11 @@ def _elem_sums(p: Precision):
                 col = SUM_X0 + 4 * k  # k = 0: along the load; 1, 2: lateral (axis + 1, axis + 2)
                 y0 = wp.float64(rel0[c])
                 uy = wp.float64(u[c])
+                if shear:  # k = 0: u_a against x_b; k = 1: u_b against x_a (shear.py)
+                    ab = wp.vec2i(a, world_axis_b[w])
+                    if k < 2:
+                        y0 = wp.float64(rel0[ab[1 - k]])
+                        uy = wp.float64(u[ab[k]])
                 wp.atomic_add(world_sums_out, w, col, y0)
                 wp.atomic_add(world_sums_out, w, col + 1, uy)
                 wp.atomic_add(world_sums_out, w, col + 2, y0 * uy)
@@ -282,6 +298,8 @@ def _world_check(p: Precision):
         world_area: wp.array(dtype=wp.float64),
         world_inv_j: wp.array(dtype=wp.mat33d),
         world_window: wp.array(dtype=wp.int32),
+        world_flags: wp.array(dtype=wp.int32),
+        world_cell_volume: wp.array(dtype=wp.float64),
         tolerance: wp.vec3d,
         # Data in:
         world_plate_in: wp.array(dtype=S),
@@ -308,14 +326,19 @@ def _world_check(p: Precision):
         strain = wp.float64(0.0)  # compression positive (eqs. 9-10)
         nu_1 = wp.float64(0.0)
         nu_2 = wp.float64(0.0)
-        if n > wp.float64(1.0):
-            strain = -regression_slope(sums, w, SUM_X0, n)
-        if strain != wp.float64(0.0):  # lateral expansion over axial compression
-            nu_1 = regression_slope(sums, w, SUM_LATERAL, n) / strain
-            nu_2 = regression_slope(sums, w, SUM_LATERAL + 4, n) / strain
         f_lo = world_reaction_in[w, 0]
         f_hi = world_reaction_in[w, 1]
         force = wp.float64(0.5) * (f_lo + f_hi)
+        if world_flags[w] & FLAG_SHEAR != 0:  # shear.py: gamma and tau S from the interior
+            if n > wp.float64(1.0):
+                strain = regression_slope(sums, w, SUM_X0, n) + regression_slope(sums, w, SUM_LATERAL, n)
+                force = -sums[w, SUM_VIRIAL] / (n * world_cell_volume[w]) * world_area[w]
+        else:
+            if n > wp.float64(1.0):
+                strain = -regression_slope(sums, w, SUM_X0, n)
+            if strain != wp.float64(0.0):  # lateral expansion over axial compression
+                nu_1 = regression_slope(sums, w, SUM_LATERAL, n) / strain
+                nu_2 = regression_slope(sums, w, SUM_LATERAL + 4, n) / strain
         modulus = wp.float64(0.0)
         residual = wp.float64(INFINITE)
         if strain != wp.float64(0.0):

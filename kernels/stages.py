@@ -41,8 +41,8 @@ def world_begin(m: BatchModel, d: BatchData) -> None:
 def elem_predict(m: BatchModel, d: BatchData) -> None:
     """Half kick and drift of every live element; rigid plates catch the elements that reach them."""
     wp.launch(step_kernels(m.p).elem_predict, d.live.elems, device=m.device, inputs=[
-        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, m.elem_gap0, m.world_dt, m.world_axis,
-        m.world_flags, m.world_com, _contact_model(m),
+        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, m.elem_gap0, m.elem_role, m.elem_drive,
+        m.world_dt, m.world_axis, m.world_flags, m.world_com, _contact_model(m),
         d.world_active, d.world_plate, d.world_plate_vel, d.world_omega, d.world_alpha_step, d.world_theta, d.elem_force,
         d.elem_torque,
     ], outputs=[d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_contact])
@@ -54,8 +54,8 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
     loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
     wp.launch(step_kernels(m.p).elem_correct, d.live.elems, device=m.device, inputs=[
         m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
-        m.elem_pos0, m.elem_gap0, m.world_dt, m.world_axis, m.world_flags, m.world_com, m.world_k_contact,
-        m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
+        m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
+        m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
         int(loads), d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
         d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
@@ -74,13 +74,13 @@ def measure(m: BatchModel, d: BatchData) -> None:
     """Add energies, the strain regression's sums and the certificate's sums of every live world to
     ``d.world_sums``."""
     wp.launch(beam_kernels(m.p).bond_energy, d.live.bonds, device=m.device, inputs=[
-        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff,
-        d.world_active, d.elem_disp, d.elem_quat,
+        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
+        m.world_axis, m.world_axis_b, d.world_active, d.elem_disp, d.elem_quat, d.bond_force_j,
     ], outputs=[d.world_sums])
     wp.launch(measure_kernels(m.p).elem_sums, d.live.elems, device=m.device, inputs=[
         m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
-        _contact_model(m),
+        m.elem_role, m.world_axis_b, _contact_model(m),
         d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_force,
         d.elem_torque, d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.world_sums])
@@ -99,7 +99,8 @@ def check(m: BatchModel, d: BatchData) -> None:
     measure(m, d)
     o = m.options
     wp.launch(measure_kernels(m.p).world_check, d.live.worlds, device=m.device, inputs=[
-        m.world_load_steps, m.world_max_steps, m.world_area, m.world_inv_j, m.world_window,
+        m.world_load_steps, m.world_max_steps, m.world_area, m.world_inv_j, m.world_window, m.world_flags,
+        m.world_cell_volume,
         wp.vec3d(o.tolerance, o.residual_tol, o.e_change_tol), d.world_plate, d.world_reaction, d.world_step,
     ], outputs=[d.world_sums, d.world_active, d.world_status, d.world_nrec, d.world_history, d.world_path,
                 d.world_result])

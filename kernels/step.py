@@ -13,6 +13,10 @@
 4. ``elem_correct``  (N threads): gather the element's bond forces from the CSR
    list (no atomics, no races), plate contact, damping, second half kick.
 
+A shear test's driven elements (``shear.py``) follow their prescribed
+displacement along the same ramp as the moving plate (``world_plate`` is then
+the ramp's fraction); their rotations are free.
+
 After step 4 displacements and velocities are synchronous, so energies and
 the strain regression measured then belong to one instant (``measure.py``).
 
@@ -83,7 +87,7 @@ import warp as wp
 
 from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
-from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES
+from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
 
 
 class StepKernels(NamedTuple):
@@ -174,6 +178,8 @@ def _elem_predict(p: Precision):
         elem_inv_inertia: wp.array(dtype=S),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
+        elem_role: wp.array(dtype=wp.int32),
+        elem_drive: wp.array(dtype=vec3),
         world_dt: wp.array(dtype=S),
         world_axis: wp.array(dtype=wp.int32),
         world_flags: wp.array(dtype=wp.int32),
@@ -235,6 +241,9 @@ def _elem_predict(p: Precision):
                 u[a] = gap0[1] - plate
                 v[a] = -world_plate_vel_in[w]
             elem_contact_out[i] = c
+        if flags & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:  # the shear test's boundary layer
+            u = elem_drive[i] * world_plate_in[w]
+            v = elem_drive[i] * world_plate_vel_in[w]
         elem_vel_out[i] = v
         elem_angvel_out[i] = om
         elem_disp_out[i] = u
@@ -323,6 +332,7 @@ def _elem_correct(p: Precision):
         elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
+        elem_role: wp.array(dtype=wp.int32),
         world_dt: wp.array(dtype=S),
         world_axis: wp.array(dtype=wp.int32),
         world_flags: wp.array(dtype=wp.int32),
@@ -397,6 +407,8 @@ def _elem_correct(p: Precision):
             f, t = damped(f, t, v, om, drag * elem_mass[i], drag / elem_inv_inertia[i], local_damping)
         if held != FREE:
             f[a] = S(0.0)  # a held element follows its plate
+        if flags & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
+            f = vec3(S(0.0), S(0.0), S(0.0))  # its translation is prescribed
         elem_force_out[i] = f
         elem_torque_out[i] = t
         h = kick * world_dt[w]

@@ -66,6 +66,11 @@ FLAG_PLATES = wp.constant(1)
 """World flag: loaded between plates."""
 FLAG_CONSTRAIN = wp.constant(2)
 """World flag: its rigid rotations are projected out (``rotation="suppressed"``)."""
+FLAG_SHEAR = wp.constant(4)
+"""World flag: a direct shear test (``shear.py``), its boundary layer driven, no plates."""
+TESTS = ("compression", "shear")
+ROLE_INTERIOR, ROLE_DRIVEN = wp.constant(0), wp.constant(1)
+"""``elem_role``: measured interior, driven layer of a shear test (``shear.py``; 2: a free-face layer)."""
 
 # columns of world_sums (float64, per world), summed at each check and cleared by world_check
 SUM_KINETIC = wp.constant(0)          # kinetic energy [J]
@@ -81,7 +86,8 @@ SUM_RESIDUAL = wp.constant(16)        # sum of |out-of-balance force| + |torque|
 SUM_ROTATION = wp.constant(17)        # 3 columns: sum m r0 x u + I theta [kg m^2]
 SUM_MOMENT = wp.constant(20)          # 3 columns: moment of the plates' forces about the centre of mass [N m]
 SUM_COUPLE = wp.constant(23)          # 3 columns: the rotation constraint's couple on the specimen [N m]
-N_SUMS = wp.constant(26)
+SUM_VIRIAL = wp.constant(26)          # shear test: interior virial sum w (d_a f_b + d_b f_a) / 2 [N m]
+N_SUMS = wp.constant(27)
 
 HISTORY_FIELDS = ("step", "plate_displacement", "force", "strain", "kinetic_energy",
                   "elastic_energy", "force_fixed_plate", "force_moving_plate", "E", "residual")
@@ -161,13 +167,16 @@ specimen, read at kinetic/elastic energy below 1e-4 (method.md §2, §3, §6).""
 
 @dataclass
 class World:
-    """One specimen under one compression test.
+    """One specimen under one test.
 
     position: (N, 3) [m]; radius: (N,) [m]; bonds: constants of its B bonds;
     density [kg/m^3]; axis: load direction 0, 1, 2 = X, Y, Z; strain: plate
     travel over the initial extent along the axis; damping: eta of the plate
     contacts (the bonds carry their own); plates: False for a free specimen;
-    frame: (3, 3) material axes (columns) in world axes.
+    frame: (3, 3) material axes (columns) in world axes; test: "compression"
+    (between plates) or "shear" (the direct shear test of ``shear.py`` in the
+    plane of world axes ``axis`` and ``shear_axis``, ``strain`` its engineering
+    shear strain gamma; plates do not apply).
     """
 
     position: np.ndarray
@@ -179,6 +188,8 @@ class World:
     damping: float = 0.2
     plates: bool = True
     frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+    test: str = "compression"
+    shear_axis: int = 1
 
 
 @dataclass
@@ -298,6 +309,10 @@ class BatchModel:
     elem_gap0: wp.array
     """(N,) vec2 [m]: gaps between the element and the fixed and moving plate before the test
     (0 for the extreme elements, ``NO_PLATE`` without plates)."""
+    elem_role: wp.array
+    """(N,) int32: ``ROLE_*`` of the element in a shear test (``ROLE_INTERIOR`` otherwise)."""
+    elem_drive: wp.array
+    """(N,) vec3 [m]: displacement of a driven element at the end of the ramp (shear test)."""
 
     # worlds
     world_dt: wp.array
@@ -311,7 +326,11 @@ class BatchModel:
     world_dir: wp.array
     """(W,) vec3: unit load direction."""
     world_axis: wp.array
-    """(W,) int32: load axis 0, 1, 2 = X, Y, Z."""
+    """(W,) int32: load axis 0, 1, 2 = X, Y, Z (shear: the plane's first axis a)."""
+    world_axis_b: wp.array
+    """(W,) int32: the shear plane's second axis b (compression: unused)."""
+    world_cell_volume: wp.array
+    """(W,) float64 [m^3]: the specimen's volume (sphere bounds) per element (shear test's virial)."""
     world_center: wp.array
     """(W,) vec3 [m]: centre of the sphere bounds before the test (strain regression origin)."""
     world_com: wp.array

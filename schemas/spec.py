@@ -178,12 +178,43 @@ class Bonds(_BondModel):
     young_modulus: YoungModulus = YoungModulus()
 
 
+Plane = Literal["ij", "ik", "jk"]
+PLANES = ("ij", "ik", "jk")
+Angle = Annotated[float, Field(ge=0, le=90)]
+
+
+class OffAxis(_Strict):
+    """Off-axis tests in material planes: plane ``ab`` turns the material frame by each angle
+    from ``a`` towards ``b`` and loads along the world axis of ``a`` (E(0) = E_a, E(90) = E_b)."""
+
+    planes: list[Plane] = ["ij"]
+    angles_deg: list[Angle] = list(PAPER_ANGLES)
+
+    @field_validator("planes")
+    @classmethod
+    def _unique_planes(cls, v: list[str]) -> list[str]:
+        return sorted(set(v), key=PLANES.index)
+
+    @field_validator("angles_deg")
+    @classmethod
+    def _unique_angles(cls, v: list[float]) -> list[float]:
+        return sorted(set(v))
+
+
 class Tests(_Strict):
     in_axis: list[Axis] = ["x", "y", "z"]
-    off_axis_deg: list[Annotated[float, Field(ge=0, le=90)]] = list(PAPER_ANGLES)
+    off_axis_deg: Annotated[list[Angle], Field(description="off-axis angles of plane ij (rotation about k)")] = \
+        list(PAPER_ANGLES)
+    off_axis: OffAxis | None = None
+    shear: Annotated[list[Plane], Field(description="direct shear tests of these material planes")] = []
+    constants: Annotated[bool, Field(description=(
+        "run the tests the nine constants need: in-axis x, y, z and the three shear tests (and no off-axis "
+        "test unless given)"))] = False
     strain: Annotated[float, Field(gt=0, le=0.2, description="plate travel over the specimen's extent")] = 0.05
     small_strain: Annotated[float | None, Field(gt=0, le=0.2, description=(
         "also read every run at this plate strain, side by side (the test's nonlinearity); null: not"))] = 0.001
+    shear_strain: Annotated[float, Field(gt=0, le=0.05, description=(
+        "engineering shear strain of the direct shear tests"))] = 0.001
     keep_unconverged: Annotated[bool, Field(description=(
         "keep runs that did not converge in means and ratios (they are always flagged)"))] = False
 
@@ -197,13 +228,30 @@ class Tests(_Strict):
     def _unique_angles(cls, v: list[float]) -> list[float]:
         return sorted(set(v))
 
+    @field_validator("shear")
+    @classmethod
+    def _unique_planes(cls, v: list[str]) -> list[str]:
+        return sorted(set(v), key=PLANES.index)
+
     @model_validator(mode="after")
     def _not_empty(self) -> "Tests":
-        if not self.in_axis and not self.off_axis_deg:
+        if (self.constants or self.off_axis is not None) and "off_axis_deg" not in self.model_fields_set:
+            self.off_axis_deg = []  # the paper's default angles only where nothing else is asked
+        if self.constants:
+            self.in_axis, self.shear = ["x", "y", "z"], list(PLANES)
+        if not (self.in_axis or self.off_axis_deg or self.shear or self.off_axis and self.off_axis.angles_deg):
             raise ValueError("tests.in_axis and tests.off_axis_deg must not both be empty")
         if self.small_strain is not None and self.small_strain >= self.strain:
             raise ValueError(f"tests.small_strain must be < tests.strain ({self.strain:g})")
         return self
+
+    def planes(self) -> dict[str, list[float]]:
+        """The off-axis angles [deg] of every tested material plane (``off_axis_deg`` is plane ij's)."""
+        out = {"ij": list(self.off_axis_deg)} if self.off_axis_deg else {}
+        if self.off_axis is not None:
+            for plane in self.off_axis.planes:
+                out[plane] = sorted(set(out.get(plane, [])) | set(self.off_axis.angles_deg))
+        return {p: out[p] for p in PLANES if p in out}
 
 
 _UNCHECKABLE = ("residual_tol", "e_change_tol")

@@ -80,7 +80,7 @@ def test_radius_ratio_by_direction_gives_the_hand_sections(law):
     np.testing.assert_allclose(g.radius, rb, rtol=1e-13)
     np.testing.assert_allclose(g.inertia, np.pi * rb**4 / 4, rtol=1e-12)
     # the beam constants follow: k_ax = E S / L0 with the law's modulus
-    young = packed_bond_moduli(spec, position, pairs, 0.0)
+    young = packed_bond_moduli(spec, position, pairs)
     bonds = bond_model(spec, g, young)
     np.testing.assert_allclose(bonds.stiff[:, 0], young * np.pi * rb**2 / (radius[0] + radius[1:]), rtol=1e-12)
     rec = specimen_record(spec, 0, position, radius, pairs, young, np.eye(3))
@@ -159,7 +159,7 @@ def test_table_value_off_the_grid_by_hand():
     # 3/4 (30 + 20) / 2 + 1/4 (3 + 1) / 2 = 18.75 + 0.5 = 19.25 MPa
     spec = packed({"law": "table", "table": {"theta_deg": GRID_T, "phi_deg": GRID_P, "young_modulus": VALUES}})
     position, radius, pairs = star([direction(45, 75), direction(10, 30)])
-    e = packed_bond_moduli(spec, position, pairs, 0.0)
+    e = packed_bond_moduli(spec, position, pairs)
     # theta = 10 in [0, 30] at t = 1/3, phi = 30 in [0, 60] at s = 1/2:
     # 2/3 * 100 + 1/3 (40 + 30) / 2 = 66.667 + 11.667 = 78.333 MPa
     np.testing.assert_allclose(e, [19.25e6, (200 + 35) / 3 * 1e6], rtol=1e-12)
@@ -179,7 +179,7 @@ def test_a_non_monotonic_table_gives_a_non_monotonic_modulus():
                                              "young_modulus": [[10e6], [50e6], [10e6]]}})
     angles = [0, 22.5, 45, 67.5, 90]
     position, radius, pairs = star([direction(a, 30) for a in angles], radii=[1e-4] * 6)
-    e = packed_bond_moduli(spec, position, pairs, 0.0)
+    e = packed_bond_moduli(spec, position, pairs)
     np.testing.assert_allclose(e, [10e6, 30e6, 50e6, 30e6, 10e6], rtol=1e-12)
     assert np.all(np.diff(e[:3]) > 0) and np.all(np.diff(e[2:]) < 0)
 
@@ -315,7 +315,7 @@ def test_defaults_reproduce_the_papers_bonds_exactly(compaction):
                                       plain.bond_pairs)
     spec = packed(specimen={"size": 0.003, "seed": 7})
     pairs = plain.bond_pairs
-    young = packed_bond_moduli(spec, position, pairs, 0.0)
+    young = packed_bond_moduli(spec, position, pairs)
     # on-off by hand: the modulus of the axis of the largest direction cosine
     d = np.abs(position[pairs[:, 1]] - position[pairs[:, 0]])
     np.testing.assert_array_equal(young, np.array(PAPER_BOND_MODULI)[np.argmax(d, axis=1)])

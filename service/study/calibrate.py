@@ -53,7 +53,7 @@ def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cance
         s = spec.model_copy(deep=True)
         s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k = (float(v) for v in e_b)
         for sp, g in zip(specimens, geometry):
-            young = packed_bond_moduli(s, sp.position, sp.bond_pairs, 0.0) if spec.specimen.arrangement == "packed" \
+            young = packed_bond_moduli(s, sp.position, sp.bond_pairs) if spec.specimen.arrangement == "packed" \
                 else np.asarray(e_b)[_lattice_axis(sp)]
             bonds = bond_model(s, g, young)
             worlds += [world_of(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]

@@ -23,7 +23,7 @@ import numpy as np
 
 from orthodem.kernels.bonds import BondGeometry, BondModel, bond_geometry, bond_radius, bonds_from_geometry
 from orthodem.kernels.fabric import fabric
-from orthodem.kernels.lattice import cubic_lattice, rotated_cut_lattice, rotation_z
+from orthodem.kernels.lattice import PLANES, cubic_lattice, plane_rotation, rotated_cut_lattice
 from orthodem.kernels.laws import direction_cosines, law_modulus, table_value
 from orthodem.kernels.packing import bond_packing, compact_specimen
 from orthodem.kernels.types import World
@@ -61,9 +61,10 @@ class SpecimenData:
 
 @dataclass
 class Run:
-    """One test of a study: ``test`` "in_axis" | "off_axis", load ``axis``, ``angle_deg`` of the
-    material frame (off-axis), ``replicate``, the ``world`` it runs as, and ``level``: "test" (the
-    spec's plate strain) or "small" (the same test at ``tests.small_strain``)."""
+    """One test of a study: ``test`` "in_axis" | "off_axis" | "shear", load ``axis`` (a shear test:
+    its plane's first axis), ``angle_deg`` of the material frame (off-axis), ``replicate``, the
+    ``world`` it runs as, ``level``: "test" (the spec's plate strain) or "small" (the same test at
+    ``tests.small_strain``), and the material ``plane`` of an off-axis or shear test."""
 
     test: str
     axis: str
@@ -71,6 +72,7 @@ class Run:
     replicate: int
     world: World
     level: str = "test"
+    plane: str | None = None
 
 
 def with_small_strain(spec: StudySpec, runs: list[Run]) -> list[Run]:
@@ -78,7 +80,14 @@ def with_small_strain(spec: StudySpec, runs: list[Run]) -> list[Run]:
     small = spec.tests.small_strain
     if small is None:
         return runs
-    return runs + [replace(r, level="small", world=replace(r.world, strain=small)) for r in runs]
+    return runs + [replace(r, level="small", world=replace(r.world, strain=small)) for r in runs if r.test != "shear"]
+
+
+def shear_world(spec: StudySpec, position, radius, bonds: BondModel, plane: str) -> World:
+    """The direct shear test (``kernels/shear.py``) of ``plane`` at ``tests.shear_strain``."""
+    a, b = PLANES[plane]
+    return World(position, radius, bonds, density=spec.specimen.density, axis=a, shear_axis=b,
+                 strain=spec.tests.shear_strain, damping=spec.solver.damping, test="shear")
 
 
 def regular_bond_moduli(spec: StudySpec, bond_axis: np.ndarray) -> np.ndarray:
@@ -153,11 +162,16 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     bonds = bond_model(spec, geometry_of(spec, lat.position, lat.radius, lat.bond_pairs, lat.frame), young)
     runs = [Run("in_axis", a, None, 0, world_of(spec, lat.position, lat.radius, bonds, AXES.index(a), lat.frame))
             for a in spec.tests.in_axis]
-    for angle in spec.tests.off_axis_deg:
-        cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut)
-        cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
-                               regular_bond_moduli(spec, cut.bond_axis))
-        runs.append(Run("off_axis", "x", float(angle), 0, world_of(spec, cut.position, cut.radius, cut_bonds, 0, cut.frame)))
+    runs += [Run("shear", AXES[PLANES[p][0]], None, 0, shear_world(spec, lat.position, lat.radius, bonds, p), plane=p)
+             for p in spec.tests.shear]
+    for plane, angles in spec.tests.planes().items():
+        for angle in angles:
+            cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut, plane=PLANES[plane])
+            cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
+                                   regular_bond_moduli(spec, cut.bond_axis))
+            a = PLANES[plane][0]
+            runs.append(Run("off_axis", AXES[a], float(angle), 0,
+                            world_of(spec, cut.position, cut.radius, cut_bonds, a, cut.frame), plane=plane))
     return specimens, with_small_strain(spec, runs)
 
 
@@ -189,21 +203,20 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
         cache[key] = bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device, bias)
     pk = cache[key]
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
-                          packed_bond_moduli(spec, pk.position, pk.bond_pairs, 0.0), np.eye(3))
+                          packed_bond_moduli(spec, pk.position, pk.bond_pairs), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
     return rec
 
 
-def packed_bond_moduli(spec: StudySpec, position, pairs, angle_deg: float) -> np.ndarray:
-    """Bond moduli [Pa] of the spec's law with the material frame rotated by ``angle_deg`` about Z."""
-    return law_moduli(spec, bond_cosines(position, pairs, rotation_z(angle_deg)))
+def packed_bond_moduli(spec: StudySpec, position, pairs, frame: np.ndarray | None = None) -> np.ndarray:
+    """Bond moduli [Pa] of the spec's law in the material ``frame`` (3, 3), default the world axes."""
+    return law_moduli(spec, bond_cosines(position, pairs, np.eye(3) if frame is None else frame))
 
 
-def packed_geometry(spec: StudySpec, s: SpecimenData, angle_deg: float, cache: dict) -> BondGeometry:
-    """The bond geometry of packed specimen ``s`` in the material frame rotated by ``angle_deg``
-    about Z: with uniform sections one per packing, ratio and density, cached in ``cache`` (it
-    does not depend on the frame); with sections by direction computed for the frame."""
-    frame = rotation_z(angle_deg)
+def packed_geometry(spec: StudySpec, s: SpecimenData, frame: np.ndarray, cache: dict) -> BondGeometry:
+    """The bond geometry of packed specimen ``s`` in the material ``frame`` (3, 3): with uniform
+    sections one per packing, ratio and density, cached in ``cache`` (it does not depend on the
+    frame); with sections by direction computed for the frame."""
     if spec.bonds.section_source() != "uniform":
         return geometry_of(spec, s.position, s.radius, s.bond_pairs, frame)
     key = ("geometry", *packing_key(spec, s.replicate), spec.bonds.radius_ratio, spec.specimen.density)
@@ -225,12 +238,17 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
         specimens.append(s)
-        bonds = bond_model(spec, packed_geometry(spec, s, 0.0, cache), s.bond_young_modulus)
+        bonds = bond_model(spec, packed_geometry(spec, s, np.eye(3), cache), s.bond_young_modulus)
         for a in spec.tests.in_axis:
             runs.append(Run("in_axis", a, None, rep, world_of(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))))
-        for angle in spec.tests.off_axis_deg:
-            young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
-            bonds_at = bond_model(spec, packed_geometry(spec, s, angle, cache), young)
-            runs.append(Run("off_axis", "x", float(angle), rep,
-                            world_of(spec, s.position, s.radius, bonds_at, 0, rotation_z(angle))))
+        runs += [Run("shear", AXES[PLANES[p][0]], None, rep, shear_world(spec, s.position, s.radius, bonds, p),
+                     plane=p) for p in spec.tests.shear]
+        for plane, angles in spec.tests.planes().items():
+            a, b = PLANES[plane]
+            for angle in angles:
+                frame = plane_rotation(a, b, angle)
+                young = packed_bond_moduli(spec, s.position, s.bond_pairs, frame)
+                bonds_at = bond_model(spec, packed_geometry(spec, s, frame, cache), young)
+                runs.append(Run("off_axis", AXES[a], float(angle), rep,
+                                world_of(spec, s.position, s.radius, bonds_at, a, frame), plane=plane))
     return specimens, with_small_strain(spec, runs)

@@ -22,6 +22,7 @@ from orthodem.kernels.types import Status, WorldResult
 from orthodem.schemas.spec import StudySpec
 
 from .analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
+from .constants import constants_summary
 from .specimens import AXES, Run
 
 ROTATION_STRAIN_SHARE = 1e-3
@@ -44,7 +45,7 @@ def run_record(run: Run, res: WorldResult) -> dict:
     readable = status not in (Status.NO_STRAIN, Status.DIVERGED)
     return {
         "test": run.test, "axis": run.axis, "angle_deg": run.angle_deg, "replicate": run.replicate,
-        "strain_level": run.level, "plate_strain": run.world.strain,
+        "plane": run.plane, "strain_level": run.level, "plate_strain": run.world.strain,
         "E": _finite(res.E) if readable else None, "force": _finite(res.force), "strain": _finite(res.strain),
         "steps": res.steps, "kinetic_to_elastic": _finite(res.kinetic_to_elastic), "converged": res.converged,
         "status": status.label,
@@ -111,15 +112,16 @@ def anisotropy_summary(in_axis: dict, records: list[dict], keep: bool) -> dict |
     return out
 
 
-def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, nu_ij: float | None) -> dict:
-    """The off-axis curve, its Hankinson reference, relative error, NRMSE and orthotropic fit."""
-    angles = list(spec.tests.off_axis_deg)
-    curve = [_mean(_select(records, keep, test="off_axis", angle_deg=float(a))) for a in angles]
-    off = {"angles_deg": angles, "E": [c[0] for c in curve], "E_std": [c[1] for c in curve],
+def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, plane: str, nu: float | None) -> dict:
+    """The off-axis curve of a material plane, its Hankinson reference, relative error, NRMSE and
+    orthotropic fit (``nu``: the plane's in-axis Poisson ratio nu_ab)."""
+    angles = spec.tests.planes()[plane]
+    at = lambda level, a: _select(records, keep, level, test="off_axis", plane=plane, angle_deg=float(a))  # noqa: E731
+    curve = [_mean(at("test", a)) for a in angles]
+    off = {"plane": plane, "angles_deg": angles, "E": [c[0] for c in curve], "E_std": [c[1] for c in curve],
            "E_hankinson": None, "relative_error": None, "nrmse": None}
     if spec.tests.small_strain is not None:
-        off["E_small_strain"] = [_mean(_select(records, keep, "small", test="off_axis", angle_deg=float(a)))[0]
-                                 for a in angles]
+        off["E_small_strain"] = [_mean(at("small", a))[0] for a in angles]
     e = off["E"]
     if not (0 in angles and 90 in angles):
         off["nrmse_reason"] = "the Hankinson reference needs 0 and 90 deg among the angles"
@@ -135,8 +137,19 @@ def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, nu_ij: fl
         off["nrmse_reason"] = "eq. 12 needs angles strictly between 0 and 90 deg and a non-constant curve"
         return off
     off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e) - th) ** 2)))
-    off["orthotropic_fit"] = orthotropic_fit(angles, e, nu_ij or 0.0)
+    off["orthotropic_fit"] = orthotropic_fit(angles, e, nu or 0.0)
     return off
+
+
+def shear_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
+    """G [Pa] of every direct shear test's plane: mean, std and replicates of the certified runs."""
+    out = {}
+    for plane in spec.tests.shear:
+        g, sd, values = _mean(_select(records, keep, test="shear", plane=plane))
+        out[plane] = {"G": g, "G_std": sd, "G_replicates": values}
+        if g is None:
+            out[plane]["G_reason"] = "no shear test of this plane gave a certified reading"
+    return out
 
 
 def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
@@ -175,9 +188,18 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     }
     if set(spec.tests.in_axis) == set(AXES):
         out["anisotropy"] = anisotropy_summary(out["in_axis"], records, keep)
-    if spec.tests.off_axis_deg:
-        nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y")
-        out["off_axis"] = off_axis_summary(spec, records, keep, nu)
+    planes = spec.tests.planes()
+    if planes:
+        out["off_axis_planes"] = {}
+        for plane in planes:
+            a, b = (AXES["ijk".index(c)] for c in plane)
+            nu = out["in_axis"].get(a, {}).get("poisson", {}).get(b)
+            out["off_axis_planes"][plane] = off_axis_summary(spec, records, keep, plane, nu)
+        if "ij" in planes:
+            out["off_axis"] = out["off_axis_planes"]["ij"]
+    if spec.tests.shear:
+        out["shear"] = shear_summary(spec, records, keep)
+    out.update(constants_summary(out, records, keep))
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,

@@ -1,0 +1,93 @@
+"""The nine orthotropic constants of a specimen, its compliance and two consistency figures (method.md §7).
+
+From the in-axis tests (E_a and the Poisson ratios ``nu_ab = -eps_b / eps_a``
+under a load along ``a``, the material axes i, j, k being the world X, Y, Z at
+0 deg) and the direct shear tests (``G_ab``, ``kernels/shear.py``):
+
+- ``constants``: E_i, E_j, E_k, G_ij, G_ik, G_jk, nu_ij, nu_ik, nu_jk and the
+  reverse ratios nu_ji, nu_ki, nu_kj [Pa or 1], with ``constants_std`` (over
+  replicates);
+- ``compliance``: the 6 x 6 compliance S [1/Pa] in Voigt order (i, j, k, jk, ik,
+  ij) as measured, column a the strains per unit stress along a:
+  ``S_aa = 1 / E_a``, ``S_ba = -nu_ab / E_a``, ``S_44 = 1 / G_jk``,
+  ``S_55 = 1 / G_ik``, ``S_66 = 1 / G_ij``. It is not symmetric unless the
+  tests are exact;
+- ``reciprocity``: ``|nu_ab / E_a - nu_ba / E_b| / mean`` per plane:
+  Maxwell-Betti makes it zero for a linear elastic body, so at small strain it
+  measures the tests' error (plates, finite specimen, relaxation);
+- ``positive_definite``: whether the symmetric part of S is, as the
+  compliance of a stable elastic solid must be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .analysis import mean_std
+
+MATERIAL = "ijk"
+AXIS_OF = {"i": "x", "j": "y", "k": "z"}
+VOIGT_SHEAR = ("jk", "ik", "ij")
+NU_KEYS = ("ij", "ik", "jk", "ji", "ki", "kj")
+
+
+def compliance_matrix(e: dict, nu: dict, g: dict) -> np.ndarray:
+    """S (6, 6) [1/Pa] from moduli ``e`` {"i", "j", "k"}, ratios ``nu`` {"ab"} and shear moduli ``g`` {"ab"}."""
+    s = np.zeros((6, 6))
+    for col, a in enumerate(MATERIAL):
+        for row, b in enumerate(MATERIAL):
+            s[row, col] = 1.0 / e[a] if a == b else -nu[a + b] / e[a]
+    for k, plane in enumerate(VOIGT_SHEAR):
+        s[3 + k, 3 + k] = 1.0 / g[plane]
+    return s
+
+
+def reciprocity(e: dict, nu: dict) -> dict:
+    """Relative asymmetry ``|nu_ab / E_a - nu_ba / E_b| / mean`` of each plane ab."""
+    out = {}
+    for plane in ("ij", "ik", "jk"):
+        a, b = plane
+        x, y = nu[a + b] / e[a], nu[b + a] / e[b]
+        mean = 0.5 * (abs(x) + abs(y))
+        out[plane] = abs(x - y) / mean if mean > 0 else None
+    return out
+
+
+def positive_definite(s: np.ndarray) -> bool:
+    """Whether the symmetric part of ``s`` has only positive eigenvalues."""
+    return bool(np.all(np.linalg.eigvalsh(0.5 * (s + s.T)) > 0.0))
+
+
+def _ratio_values(records: list[dict], a: str, b: str, keep: bool) -> list[float]:
+    """nu_ab of every certified in-axis run along a (material axes)."""
+    axis, lateral = AXIS_OF[a], AXIS_OF[b]
+    return [r["poisson"][lateral] for r in records
+            if r["test"] == "in_axis" and r["axis"] == axis and r["strain_level"] == "test"
+            and r["E"] is not None and (r["converged"] or keep) and r["poisson"][lateral] is not None]
+
+
+def constants_summary(result: dict, records: list[dict], keep: bool) -> dict:
+    """``constants``, ``constants_std`` and, once all nine are measured, ``compliance``,
+    ``reciprocity`` and ``positive_definite`` (module docstring); {} without the three in-axis tests."""
+    in_axis, shear = result.get("in_axis", {}), result.get("shear", {})
+    if not all(AXIS_OF[a] in in_axis for a in MATERIAL):
+        return {}
+    c, sd = {}, {}
+    for a in MATERIAL:
+        c[f"E_{a}"], sd[f"E_{a}"] = in_axis[AXIS_OF[a]]["E"], in_axis[AXIS_OF[a]]["E_std"]
+    for plane in ("ij", "ik", "jk"):
+        entry = shear.get(plane, {})
+        c[f"G_{plane}"], sd[f"G_{plane}"] = entry.get("G"), entry.get("G_std")
+    for key in NU_KEYS:
+        values = _ratio_values(records, key[0], key[1], keep)
+        c[f"nu_{key}"], sd[f"nu_{key}"] = mean_std(values) if values else (None, None)
+    out = {"constants": c, "constants_std": sd}
+    if any(v is None for v in c.values()):
+        out["compliance_reason"] = "the compliance needs all nine constants: in-axis x, y, z and shear ij, ik, jk"
+        return out
+    e = {a: c[f"E_{a}"] for a in MATERIAL}
+    nu = {k: c[f"nu_{k}"] for k in NU_KEYS}
+    g = {p: c[f"G_{p}"] for p in ("ij", "ik", "jk")}
+    s = compliance_matrix(e, nu, g)
+    out.update(compliance=s.tolist(), reciprocity=reciprocity(e, nu), positive_definite=positive_definite(s))
+    return out
