@@ -1,7 +1,12 @@
-"""The study result of contract.md (``GET /v1/jobs/{id}/result``, ``orthodem run --out``)."""
+"""The study result of contract.md (``GET /v1/jobs/{id}/result``, ``orthodem run --out``).
+
+Numbers are finite or null: a figure the data leave undefined is null (with a
+reason beside it where the study knows one, and a line in ``warnings``).
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
@@ -19,25 +24,29 @@ class SpecimenRecord(_Open):
     coordination: float
 
 
+Number = float | None
+"""A figure [SI units]; null where it is undefined."""
+
+
 class AxisModulus(_Open):
-    E: float
-    E_std: float
-    E_replicates: list[float]
+    E: Number
+    E_std: Number
+    E_replicates: list[Number]
 
 
 class Anisotropy(_Open):
-    Ei_Ej: float
-    Ei_Ek: float
-    Ej_Ek: float
+    Ei_Ej: Number
+    Ei_Ek: Number
+    Ej_Ek: Number
 
 
 class OffAxis(_Open):
     angles_deg: list[float]
-    E: list[float]
-    E_std: list[float]
-    E_hankinson: list[float] | None = None
-    relative_error: list[float] | None = None
-    nrmse: float | None = None
+    E: list[Number]
+    E_std: list[Number]
+    E_hankinson: list[Number] | None = None
+    relative_error: list[Number] | None = None
+    nrmse: Number = None
 
 
 class RunRecord(_Open):
@@ -45,19 +54,19 @@ class RunRecord(_Open):
     axis: Literal["x", "y", "z"]
     angle_deg: float | None
     replicate: int
-    E: float
-    force: float
-    strain: float
+    E: Number
+    force: Number
+    strain: Number
     steps: int
-    kinetic_to_elastic: float
+    kinetic_to_elastic: Number
     converged: bool
 
 
 class Timing(_Open):
-    wall_s: float
+    wall_s: Number
     device: str
     steps: int
-    bond_steps_per_s: float
+    bond_steps_per_s: Number
 
 
 class StudyResult(_Open):
@@ -68,18 +77,35 @@ class StudyResult(_Open):
     off_axis: OffAxis | None = None
     runs: list[RunRecord]
     timing: Timing
+    warnings: list[str] = []
 
 
 class CalibrationEntry(_Open):
-    bond_young_modulus: dict[str, float]
-    achieved: dict[str, float]
+    bond_young_modulus: dict[str, Number]
+    achieved: dict[str, Number]
 
 
 class CalibrationResult(_Open):
     """The calibration answer of contract.md (``GET /v1/jobs/{id}/result`` of a calibration job)."""
 
     reachable: bool
-    bond_young_modulus: dict[str, float]
-    achieved: dict[str, float]
+    bond_young_modulus: dict[str, Number]
+    achieved: dict[str, Number]
     iterations: list[CalibrationEntry]
     message: str
+    warnings: list[str] = []
+
+
+def strip_non_finite(obj, path: str = ""):
+    """``obj`` (JSON-like: dicts, lists, numbers) with every NaN or infinity replaced by None,
+    and the dotted paths where it was (``off_axis.nrmse``, ``runs.3.E``)."""
+    if isinstance(obj, float):
+        return (obj, []) if math.isfinite(obj) else (None, [path])
+    if isinstance(obj, (dict, list, tuple)):
+        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
+        out, where = {}, []
+        for key, value in items:
+            out[key], w = strip_non_finite(value, f"{path}.{key}" if path else str(key))
+            where += w
+        return (out if isinstance(obj, dict) else list(out.values())), where
+    return obj, []

@@ -36,25 +36,31 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _num(x: float | None, scale: float = 1.0) -> float:
+    """A result number for printing (null, an undefined figure, prints as nan)."""
+    return float("nan") if x is None else x / scale
+
+
 def format_summary(result: dict) -> str:
     """A short human-readable table of a result."""
     lines = []
     for axis, v in result.get("in_axis", {}).items():
-        lines.append(f"E_{axis} = {v['E'] / 1e6:10.4f} MPa  (std {v['E_std'] / 1e6:.4f})")
+        lines.append(f"E_{axis} = {_num(v['E'], 1e6):10.4f} MPa  (std {_num(v['E_std'], 1e6):.4f})")
     if result.get("anisotropy"):
-        a = result["anisotropy"]
+        a = {k: _num(v) for k, v in result["anisotropy"].items() if k != "std"}
         lines.append(f"E_i/E_j = {a['Ei_Ej']:.3f}   E_i/E_k = {a['Ei_Ek']:.3f}   E_j/E_k = {a['Ej_Ek']:.3f}")
     off = result.get("off_axis")
     if off:
         lines.append("angle   E [MPa]   E_hankinson [MPa]   rel. error")
         for k, a in enumerate(off["angles_deg"]):
-            th = off["E_hankinson"][k] / 1e6 if off["E_hankinson"] else float("nan")
-            re = off["relative_error"][k] if off["relative_error"] else float("nan")
-            lines.append(f"{a:5.1f}  {off['E'][k] / 1e6:9.4f}   {th:9.4f}           {re:+.4f}")
+            th = _num(off["E_hankinson"][k], 1e6) if off["E_hankinson"] else float("nan")
+            re = _num(off["relative_error"][k]) if off["relative_error"] else float("nan")
+            lines.append(f"{a:5.1f}  {_num(off['E'][k], 1e6):9.4f}   {th:9.4f}           {re:+.4f}")
         if off.get("nrmse") is not None:
             lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
     t = result["timing"]
-    lines.append(f"{t['wall_s']:.1f} s on {t['device']}, {t['bond_steps_per_s']:.3g} bond-steps/s")
+    lines.append(f"{_num(t['wall_s']):.1f} s on {t['device']}, {_num(t['bond_steps_per_s']):.3g} bond-steps/s")
+    lines += [f"warning: {w}" for w in result.get("warnings", [])]
     return "\n".join(lines)
 
 
@@ -84,8 +90,8 @@ def format_set_summary(results: list[dict]) -> str:
     """One line per study: in-axis moduli, anisotropy, NRMSE."""
     lines = [f"{'study':34s} {'E_x':>9s} {'E_y':>9s} {'E_z':>9s} [MPa]  {'Ei/Ej':>7s} {'Ei/Ek':>7s}  NRMSE"]
     for r in results:
-        e = [r["in_axis"].get(a, {}).get("E", float("nan")) / 1e6 for a in "xyz"]
-        an = r.get("anisotropy") or {}
+        e = [_num(r["in_axis"].get(a, {}).get("E"), 1e6) for a in "xyz"]
+        an = {k: _num(v) for k, v in (r.get("anisotropy") or {}).items() if k != "std"}
         nr = (r.get("off_axis") or {}).get("nrmse")
         lines.append(f"{r['spec']['name'][:34]:34s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}        "
                      f"{an.get('Ei_Ej', float('nan')):7.3f} {an.get('Ei_Ek', float('nan')):7.3f}  "

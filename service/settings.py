@@ -13,19 +13,27 @@ class Settings(BaseSettings):
     """Service settings (environment prefix ``ORTHODEM_``).
 
     data_dir: SQLite queue, results and HDF5 files; max_elements: the largest
-    specimen accepted; api_tokens: comma-separated bearer tokens (empty: no
+    specimen accepted; max_job_elements: the most elements a job's runs may hold in
+    all (elements x runs: replicates x tests; a calibration iteration runs 4 points);
+    max_body_bytes: the largest request body (413 beyond); api_tokens: comma-separated bearer tokens (empty: no
     auth, and the server binds to 127.0.0.1); lease_s: a running job's lease,
     renewed by its worker's heartbeat every heartbeat_s; a job whose lease
     expires goes back to the queue, up to max_attempts runs; executor: "local"
     (runs in the worker process) or "ray" (runs as Ray tasks, service/ray_executor.py)
     on the cluster at ray_address (empty: a local Ray instance), in batches of at
-    most ray_batch_elements elements; device: the runs' device instead of the spec's.
+    most ray_batch_elements elements; device: the runs' device instead of the spec's;
+    reap_every_s: how often the API puts jobs of lost workers back to the queue;
+    backoff_max_s: the longest a worker waits between tries while the database or
+    the disk refuses writes (it starts at poll_s and doubles); min_free_bytes: free
+    space under data_dir below which /healthz reports the disk full.
     """
 
     model_config = SettingsConfigDict(env_prefix="ORTHODEM_")
 
     data_dir: Path = Path("./orthodem-data")
     max_elements: int = 2_000_000
+    max_job_elements: int = 20_000_000
+    max_body_bytes: int = 1_000_000
     api_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     lease_s: float = 30.0
     heartbeat_s: float = 2.0
@@ -38,6 +46,9 @@ class Settings(BaseSettings):
     port: int = 8000
     workers: int = 1
     device: str | None = None
+    reap_every_s: float = 5.0
+    backoff_max_s: float = 60.0
+    min_free_bytes: int = 20_000_000
 
     @field_validator("api_tokens", mode="before")
     @classmethod

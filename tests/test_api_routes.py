@@ -8,7 +8,7 @@ from orthodem.service.api.app import create_app
 from orthodem.service.jobs.worker import Worker
 from orthodem.service.settings import Settings
 
-STUDY = {"name": "tiny", "specimen": {"arrangement": "regular", "size": 3 * 2 * R},
+STUDY = {"name": "tiny", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
          "tests": {"in_axis": ["x"], "off_axis_deg": [], "strain": 0.01}, "solver": {"device": "cpu"}}
 
 
@@ -57,9 +57,9 @@ def test_submit_spec_idempotency_and_the_result_model(client, settings):
     assert client.get(f"/v1/jobs/{job_id}").json()["status"] == "succeeded"
     result = client.get(f"/v1/jobs/{job_id}/result").json()
     assert set(result) >= {"spec", "specimens", "in_axis", "runs", "timing"}
-    assert result["specimens"][0]["elements"] == 27
+    assert result["specimens"][0]["elements"] == 64
     elements = client.get(f"/v1/jobs/{job_id}/runs/0/elements").json()
-    assert len(elements["position"]) == len(elements["displacement"]) == 27
+    assert len(elements["position"]) == len(elements["displacement"]) == 64
     assert client.get(f"/v1/jobs/{job_id}/runs/5/elements").status_code == 404
 
 

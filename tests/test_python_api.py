@@ -47,8 +47,8 @@ def test_sweep_specimen_and_calibrate():
     answer = orthodem.sweep([SMALL, dict(SMALL, name="api 2")], progress=False)
     assert [s.result["spec"]["name"] for s in answer.studies] == ["api", "api 2"]
     assert answer.result["timing"]["runs"] == 4 and len(answer.table()) == 4
-    built = orthodem.specimen({"specimen": {"arrangement": "regular", "size": 3 * 2 * R}})
-    assert built.result["elements"] == 27 and built.result["bonds"] == 54
+    built = orthodem.specimen({"specimen": {"arrangement": "regular", "size": 4 * 2 * R}})
+    assert built.result["elements"] == 64 and built.result["bonds"] == 144
     cal = orthodem.calibrate({"specimen": {"arrangement": "regular", "size": 4 * 2 * R},
                               "bonds": {"target": {"E_i": 5e7, "E_j": 5e6, "E_k": 1e6}},
                               "solver": {"device": "cpu", "time_step": "power"}}, progress=False)

@@ -80,7 +80,7 @@ def test_specimen_command_writes_the_contract_layout(tmp_path):
 
 @pytest.mark.parametrize("patch, field", [
     ({"specimen": {"element_radius": -1.0}}, "specimen.element_radius must be > 0"),
-    ({"specimen": {"radius_spread": 1.0}}, "specimen.radius_spread must be < 1"),
+    ({"specimen": {"radius_spread": 0.9}}, "specimen.radius_spread must be <= 0.8"),
     ({"specimen": {"volume_fraction": 0.8}}, "specimen.volume_fraction must be <= 0.74"),
     ({"specimen": {"volume_fraction": 0.0}}, "specimen.volume_fraction must be > 0"),
     ({"bonds": {"law": "cubic"}}, "bonds.law"),
@@ -160,3 +160,26 @@ def test_orthotropic_fit_recovers_the_shear_modulus():
     fit = orthotropic_fit(np.arange(0, 91, 10), exact, nu)
     assert fit["G"] == pytest.approx(g, rel=1e-10)
     assert fit["rmse"] < 1e-6 * e_j
+
+
+def test_off_axis_without_inner_angles_is_strict_json_with_reasons(tmp_path):
+    """Issue 14, item 1: 0 and 90 deg alone leave eq. (12) and the orthotropic fit undefined:
+    null with a reason, and the result file is strict JSON (it held NaN)."""
+    spec = dict(SMALL_REGULAR, specimen={"arrangement": "regular", "size": 4 * 2 * R, "element_radius": R},
+                tests={"in_axis": ["x"], "off_axis_deg": [0, 90]}, solver={"device": "cpu", "time_step": "power"})
+    out = tmp_path / "r.json"
+    assert main(["run", _write(tmp_path, spec), "--out", str(out), "--quiet"]) == 0
+    result = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in the result"))
+    off = result["off_axis"]
+    assert off["nrmse"] is None and off["nrmse_reason"] == "needs inner angles strictly between 0 and 90 deg"
+    assert off["orthotropic_fit"]["G"] is None and "inner angles" in off["orthotropic_fit"]["reason"]
+    assert off["E_hankinson"] == pytest.approx(off["E"])       # eq. 11 meets both ends
+    assert result["warnings"] == []
+
+
+def test_non_finite_numbers_become_null_and_are_named():
+    from orthodem.schemas.result import strip_non_finite
+
+    clean, where = strip_non_finite({"a": [1.0, float("nan")], "b": {"c": float("inf"), "d": "x"}, "e": 2})
+    assert clean == {"a": [1.0, None], "b": {"c": None, "d": "x"}, "e": 2}
+    assert where == ["a.1", "b.c"]

@@ -57,7 +57,7 @@ class Worker:
                 write_calibration(self.settings, job.id, answer)
                 message = "reachable" if answer["reachable"] else answer["message"][:200]
             else:
-                spec = parse_spec(spec_data, max_elements=self.settings.max_elements)
+                spec = parse_spec(spec_data, self.settings.max_elements, self.settings.max_job_elements)
                 outcome = self.executor.study(spec, progress, stop.is_set)
                 write_result(self.settings, job.id, outcome)
                 failed = [r for r in outcome.result["runs"] if not r["converged"]]

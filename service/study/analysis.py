@@ -1,4 +1,8 @@
-"""What a study reports from its measured moduli (method.md §7, eqs. 11–13)."""
+"""What a study reports from its measured moduli (method.md §7, eqs. 11–13).
+
+A figure that is undefined for the data (no inner angles, a zero spread, a
+missing modulus) is ``None``, never NaN or infinity: the result is JSON.
+"""
 
 from __future__ import annotations
 
@@ -17,32 +21,48 @@ def relative_error(measured, reference) -> np.ndarray:
     return (measured - reference) / reference
 
 
-def nrmse(alpha_deg, measured, reference) -> float:
+def nrmse_undefined(alpha_deg, measured) -> str | None:
+    """Why eq. (12) is undefined for these angles [deg] and moduli [Pa], or None when it is defined."""
+    a, e = np.asarray(alpha_deg, float), np.asarray(measured, float)
+    if not np.any((a > 0) & (a < 90)):
+        return "needs inner angles strictly between 0 and 90 deg"
+    if float(e.max() - e.min()) == 0.0:
+        return "the measured moduli do not vary over the angles (max E = min E)"
+    return None
+
+
+def nrmse(alpha_deg, measured, reference) -> float | None:
     """Eq. (12) exactly as printed in the paper:
     ``sqrt(sum (E - E_th)^2) / (n (max E - min E))`` over the angles strictly
     between 0 and 90 degrees (``n`` of them), ``max E - min E`` taken over all
     measured angles. (Not the usual RMSE / range: the paper's own Table 6 cannot
-    be recomputed from it; rankings, not values, compare.)
+    be recomputed from it; rankings, not values, compare.) None where
+    ``nrmse_undefined`` gives a reason.
     """
+    if nrmse_undefined(alpha_deg, measured) is not None:
+        return None
     a = np.asarray(alpha_deg, float)
     e, th = np.asarray(measured, float), np.asarray(reference, float)
     inner = (a > 0) & (a < 90)
-    n = int(inner.sum())
-    spread = float(e.max() - e.min())
-    if n == 0 or spread == 0.0:
-        return float("nan")
-    return float(np.sqrt(np.sum((e[inner] - th[inner]) ** 2)) / (n * spread))
+    return float(np.sqrt(np.sum((e[inner] - th[inner]) ** 2)) / (int(inner.sum()) * float(e.max() - e.min())))
 
 
-def mean_std(values) -> tuple[float, float]:
-    """Mean and sample standard deviation (ddof = 1; 0 for a single value)."""
-    v = np.asarray(values, dtype=float)
+def mean_std(values) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation (ddof = 1; 0 for a single value) of the values that
+    are defined (not None); (None, None) when none is."""
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    if v.size == 0:
+        return None, None
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
 
 
-def anisotropy(e_i: float, e_j: float, e_k: float) -> dict[str, float]:
-    """Degrees of anisotropy ``E_i/E_j``, ``E_i/E_k``, ``E_j/E_k``."""
-    return {"Ei_Ej": e_i / e_j, "Ei_Ek": e_i / e_k, "Ej_Ek": e_j / e_k}
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return a / b if a is not None and b else None
+
+
+def anisotropy(e_i: float | None, e_j: float | None, e_k: float | None) -> dict[str, float | None]:
+    """Degrees of anisotropy ``E_i/E_j``, ``E_i/E_k``, ``E_j/E_k`` (None where a modulus is missing or 0)."""
+    return {"Ei_Ej": _ratio(e_i, e_j), "Ei_Ek": _ratio(e_i, e_k), "Ej_Ek": _ratio(e_j, e_k)}
 
 
 def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
@@ -53,7 +73,9 @@ def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
     with ``E_i = E(0)``, ``E_j = E(90)`` the measured ends and ``nu_ij`` the
     measured Poisson ratio; the one unknown coefficient of ``sin^2 cos^2`` is
     fitted linearly in compliance over the inner angles. Returns G [Pa], nu,
-    E_fit (at every angle) and rmse [Pa] of E_fit against the measurement.
+    E_fit (at every angle) and rmse [Pa] of E_fit against the measurement;
+    G, E_fit and rmse are None without inner angles, G also where the fitted
+    shear compliance is not positive.
     """
     a = np.deg2rad(np.asarray(alpha_deg, float))
     e = np.asarray(measured, float)
@@ -63,8 +85,9 @@ def orthotropic_fit(alpha_deg, measured, nu_ij: float = 0.0) -> dict:
     mixed = s2 * c2
     inner = mixed > 1e-12
     if not inner.any():
-        return {"G": float("nan"), "nu": nu_ij, "E_fit": e.tolist(), "rmse": float("nan")}
+        return {"G": None, "nu": float(nu_ij), "E_fit": None, "rmse": None}
     coef = float(np.sum(mixed[inner] * (1.0 / e[inner] - base[inner])) / np.sum(mixed[inner] ** 2))
     e_fit = 1.0 / (base + coef * mixed)
-    g = 1.0 / (coef + 2.0 * nu_ij / e_i)
-    return {"G": float(g), "nu": float(nu_ij), "E_fit": e_fit.tolist(), "rmse": float(np.sqrt(np.mean((e_fit - e) ** 2)))}
+    shear_compliance = coef + 2.0 * nu_ij / e_i
+    g = 1.0 / shear_compliance if shear_compliance > 0 else None
+    return {"G": g, "nu": float(nu_ij), "E_fit": e_fit.tolist(), "rmse": float(np.sqrt(np.mean((e_fit - e) ** 2)))}

@@ -19,10 +19,11 @@ def _atomic(path: str | os.PathLike):
 
 
 def write_json(path, obj) -> None:
-    """Write JSON atomically (temporary file + rename)."""
+    """Write strict JSON atomically (temporary file + rename); NaN or infinity raise ValueError."""
     final, tmp = _atomic(path)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp.write_text(json.dumps(obj, indent=1))
+    text = json.dumps(obj, indent=1, allow_nan=False)
+    tmp.write_text(text)
     tmp.replace(final)
 
 
@@ -61,7 +62,7 @@ def write_study_h5(path, outcome) -> None:
     spec = StudySpec.model_validate(outcome.result["spec"])
     final, tmp = _atomic(path)
     with h5py.File(tmp, "w") as f:
-        f.attrs["result"] = json.dumps(outcome.result)
+        f.attrs["result"] = json.dumps(outcome.result, allow_nan=False)
         f.attrs["spec"] = spec.model_dump_json()
         for s in outcome.specimens:
             _write_specimen_group(f.create_group(f"specimens/{s.replicate}"), s, spec)

@@ -1,13 +1,22 @@
-"""The contract's result dict of a study from its per-run results (method.md §7)."""
+"""The contract's result dict of a study from its per-run results (method.md §7).
+
+A figure the data leave undefined is ``null`` with a reason beside it
+(``nrmse_reason``, ...); a converged run whose reading is not a modulus
+(``readings.py``) has ``E: null``, ``converged: false`` and the reason as its
+status. A last pass replaces any non-finite number by ``null`` and says where
+in ``warnings``, so the result is always strict JSON.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from orthodem.kernels.types import Status, WorldResult
+from orthodem.schemas.result import strip_non_finite
 from orthodem.schemas.spec import StudySpec
 
-from .analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
+from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
+from .readings import reading_problem
 from .specimens import AXES, Run
 
 
@@ -16,12 +25,13 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     """The contract's result dict from per-run results."""
     records = []
     for run, res in zip(runs, results):
+        problem = reading_problem(run.world, res) if res.converged else None
+        poisson = {AXES[(AXES.index(run.axis) + 1 + k) % 3]: None if problem else res.poisson[k] for k in range(2)}
         records.append({
             "test": run.test, "axis": run.axis, "angle_deg": run.angle_deg, "replicate": run.replicate,
-            "E": res.E, "force": res.force, "strain": res.strain, "steps": res.steps,
-            "kinetic_to_elastic": res.kinetic_to_elastic, "converged": res.converged,
-            "status": Status(res.status).label,
-            "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: res.poisson[k] for k in range(2)},
+            "E": None if problem else res.E, "force": res.force, "strain": res.strain, "steps": res.steps,
+            "kinetic_to_elastic": res.kinetic_to_elastic, "converged": res.converged and problem is None,
+            "status": problem or Status(res.status).label, "poisson": poisson,
             "dt": res.dt, "rotation_deg": res.rotation_deg, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
         })
     out: dict = {
@@ -46,34 +56,69 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
         out["anisotropy"] = anisotropy(*(out["in_axis"][a]["E"] for a in AXES))
         if len(ratios) > 1:
             out["anisotropy"]["std"] = {k: mean_std([r[k] for r in ratios])[1] for k in ratios[0]}
-    angles = spec.tests.off_axis_deg
-    if angles:
-        e_mean, e_std, per_rep = [], [], []
-        for a in angles:
-            values = [r["E"] for r in records if r["test"] == "off_axis" and r["angle_deg"] == a]
-            m, s = mean_std(values)
-            e_mean.append(m)
-            e_std.append(s)
-        off = {"angles_deg": list(angles), "E": e_mean, "E_std": e_std,
-               "E_hankinson": None, "relative_error": None, "nrmse": None}
-        if 0 in angles and 90 in angles:
-            th = hankinson(angles, e_mean[angles.index(0)], e_mean[angles.index(90)])
-            off["E_hankinson"] = th.tolist()
-            off["relative_error"] = relative_error(e_mean, th).tolist()
-            off["nrmse"] = nrmse(angles, e_mean, th)
-            for rep in range(len(specimens)):
-                e_rep = [next(r["E"] for r in records if r["test"] == "off_axis" and r["angle_deg"] == a
-                              and r["replicate"] == rep) for a in angles]
-                th_rep = hankinson(angles, e_rep[angles.index(0)], e_rep[angles.index(90)])
-                per_rep.append(nrmse(angles, e_rep, th_rep))
-            if len(per_rep) > 1:
-                off["nrmse_replicates"] = per_rep
-            nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y", 0.0)
-            off["orthotropic_fit"] = orthotropic_fit(angles, e_mean, nu)
-            off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e_mean) - th) ** 2)))
-        out["off_axis"] = off
+    if spec.tests.off_axis_deg:
+        nu = out["in_axis"].get("x", {}).get("poisson", {}).get("y") or 0.0
+        out["off_axis"] = off_axis(spec.tests.off_axis_deg, records, len(specimens), nu)
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
-    return out
+    return finished(out, [f"runs.{k} ({_label(r)}): {r['status']}" for k, r in enumerate(records) if r["E"] is None])
+
+
+def _label(record: dict) -> str:
+    angle = "" if record["angle_deg"] is None else f" {record['angle_deg']:g} deg"
+    return f"{record['test']} {record['axis']}{angle}"
+
+
+def _defined(angles, values) -> tuple[list[float], list[float]]:
+    """The angles [deg] and moduli [Pa] where a modulus was read."""
+    pairs = [(a, e) for a, e in zip(angles, values) if e is not None]
+    return [a for a, _ in pairs], [e for _, e in pairs]
+
+
+def _hankinson_nrmse(angles, values) -> float | None:
+    """Eq. (12) of one off-axis curve against its own Hankinson reference (None where undefined)."""
+    a, e = _defined(angles, values)
+    if 0 not in a or 90 not in a:
+        return None
+    return nrmse(a, e, hankinson(a, e[a.index(0)], e[a.index(90)]))
+
+
+def off_axis(angles: list[float], records: list[dict], replicates: int, nu: float) -> dict:
+    """The ``off_axis`` block: mean curve, Hankinson reference (eq. 11), relative error (eq. 13),
+    NRMSE (eq. 12) and orthotropic fit, each null with a reason where the data leave it undefined."""
+    runs = [r for r in records if r["test"] == "off_axis"]
+    stats = [mean_std([r["E"] for r in runs if r["angle_deg"] == a]) for a in angles]
+    e_mean = [m for m, _ in stats]
+    off = {"angles_deg": list(angles), "E": e_mean, "E_std": [s for _, s in stats],
+           "E_hankinson": None, "relative_error": None, "nrmse": None}
+    a_d, e_d = _defined(angles, e_mean)
+    if 0 not in a_d or 90 not in a_d:
+        off["nrmse_reason"] = off["hankinson_reason"] = "needs a modulus at 0 and at 90 deg among the angles"
+        return off
+    th = hankinson(angles, e_d[a_d.index(0)], e_d[a_d.index(90)])
+    th_d = hankinson(a_d, e_d[a_d.index(0)], e_d[a_d.index(90)])
+    off["E_hankinson"] = th.tolist()
+    off["relative_error"] = [None if e is None else float(relative_error([e], [t])[0]) for e, t in zip(e_mean, th)]
+    off["nrmse"] = nrmse(a_d, e_d, th_d)
+    if off["nrmse"] is None:
+        off["nrmse_reason"] = nrmse_undefined(a_d, e_d)
+    if replicates > 1:
+        off["nrmse_replicates"] = [_hankinson_nrmse(angles, [next(r["E"] for r in runs if r["angle_deg"] == a
+                                                                  and r["replicate"] == rep) for a in angles])
+                                   for rep in range(replicates)]
+    fit = orthotropic_fit(a_d, e_d, nu)
+    if fit["G"] is None:
+        fit["reason"] = ("needs inner angles strictly between 0 and 90 deg" if fit["E_fit"] is None
+                         else "the fitted shear compliance is not positive")
+    off["orthotropic_fit"] = fit
+    off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e_d) - th_d) ** 2)))
+    return off
+
+
+def finished(result: dict, warnings: list[str]) -> dict:
+    """The result with ``warnings`` and every non-finite number replaced by null (said in ``warnings``)."""
+    clean, where = strip_non_finite(result)
+    clean["warnings"] = warnings + [f"{path} was not a finite number: reported as null" for path in where]
+    return clean

@@ -52,7 +52,7 @@ def submit(
     """Queue a study, or a calibration (``"kind": "calibration"``) (202).
     The same ``Idempotency-Key`` returns the same job."""
     try:
-        check_element_limit(spec.study() if isinstance(spec, CalibrationSpec) else spec, settings.max_elements)
+        check_element_limit(spec, settings.max_elements, settings.max_job_elements)
     except SpecError as exc:
         raise HTTPException(422, exc.messages) from None
     job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)

@@ -195,6 +195,11 @@ function layout(title, xtitle, ytitle, extra = {}) {
           margin: {t: 40, r: 20, b: 50, l: 60}, ...extra};
 }
 
+// result numbers are null where a figure is undefined (the result's warnings say why)
+const mpa = (e) => (e === null || e === undefined ? null : e / MPA);
+const fmt = (x, digits) => (x === null || x === undefined ? "—" : x.toPrecision(digits));
+const esc = (t) => String(t).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"})[c]);
+
 async function showResult(id) {
   const r = await api(`/v1/jobs/${id}/result`);
   if (!r.ok) return;
@@ -210,11 +215,11 @@ async function showResult(id) {
 
   const rows = [];
   for (const [axis, v] of Object.entries(res.in_axis || {})) {
-    rows.push(`<tr><th>E_${axis}</th><td class="value" data-key="E_${axis}" data-value="${v.E}">${(v.E / MPA).toPrecision(6)} MPa</td><td>± ${(v.E_std / MPA).toPrecision(3)}</td></tr>`);
+    rows.push(`<tr><th>E_${axis}</th><td class="value" data-key="E_${axis}" data-value="${v.E}">${fmt(mpa(v.E), 6)} MPa</td><td>± ${fmt(mpa(v.E_std), 3)}</td></tr>`);
   }
   if (res.anisotropy) {
     for (const k of ["Ei_Ej", "Ei_Ek", "Ej_Ek"]) {
-      rows.push(`<tr><th>${k.replace("_", "/")}</th><td class="value" data-key="${k}" data-value="${res.anisotropy[k]}">${res.anisotropy[k].toPrecision(5)}</td><td></td></tr>`);
+      rows.push(`<tr><th>${k.replace("_", "/")}</th><td class="value" data-key="${k}" data-value="${res.anisotropy[k]}">${fmt(res.anisotropy[k], 5)}</td><td></td></tr>`);
     }
   }
   if (res.off_axis && res.off_axis.nrmse !== null && res.off_axis.nrmse !== undefined) {
@@ -224,33 +229,34 @@ async function showResult(id) {
   const hasFit = fit && Number.isFinite(fit.G);
   if (hasFit) {
     rows.push(`<tr><th>G_ij (orthotropic fit)</th><td class="value" data-key="G" data-value="${fit.G}">${(fit.G / MPA).toPrecision(4)} MPa</td>` +
-      `<td>rmse ${(fit.rmse / MPA).toPrecision(3)} MPa (Hankinson ${(res.off_axis.hankinson_rmse / MPA).toPrecision(3)})</td></tr>`);
+      `<td>rmse ${fmt(mpa(fit.rmse), 3)} MPa (Hankinson ${fmt(mpa(res.off_axis.hankinson_rmse), 3)})</td></tr>`);
   }
-  rows.push(`<tr><th>timing</th><td>${res.timing.wall_s.toFixed(1)} s on ${res.timing.device}</td><td>${res.timing.bond_steps_per_s.toPrecision(3)} bond-steps/s</td></tr>`);
+  rows.push(`<tr><th>timing</th><td>${fmt(res.timing.wall_s, 3)} s on ${res.timing.device}</td><td>${fmt(res.timing.bond_steps_per_s, 3)} bond-steps/s</td></tr>`);
+  for (const w of res.warnings || []) rows.push(`<tr><th>warning</th><td colspan="2">${esc(w)}</td></tr>`);
   $("#summary tbody").innerHTML = rows.join("");
 
   const axes = Object.keys(res.in_axis || {});
   if (axes.length) {
-    Plotly.newPlot("plot-inaxis", [{type: "bar", x: axes.map((a) => "E_" + a), y: axes.map((a) => res.in_axis[a].E / MPA),
-      error_y: {type: "data", array: axes.map((a) => res.in_axis[a].E_std / MPA), visible: true}, name: "measured"}],
+    Plotly.newPlot("plot-inaxis", [{type: "bar", x: axes.map((a) => "E_" + a), y: axes.map((a) => mpa(res.in_axis[a].E)),
+      error_y: {type: "data", array: axes.map((a) => mpa(res.in_axis[a].E_std)), visible: true}, name: "measured"}],
       layout("In-axis moduli", "axis", "E [MPa]"), PLOT_CONFIG);
   } else { Plotly.purge("plot-inaxis"); }
   const off = res.off_axis;
   if (off) {
     const a = off.angles_deg;
-    const traces = [{x: a, y: off.E.map((e) => e / MPA), error_y: {type: "data", array: off.E_std.map((e) => e / MPA), visible: true},
+    const traces = [{x: a, y: off.E.map(mpa), error_y: {type: "data", array: off.E_std.map(mpa), visible: true},
                      mode: "lines+markers", name: "measured"}];
-    if (off.E_hankinson) traces.push({x: a, y: off.E_hankinson.map((e) => e / MPA), mode: "lines", name: "Hankinson (eq. 11)", line: {dash: "dash"}});
-    if (hasFit) traces.push({x: a, y: fit.E_fit.map((e) => e / MPA), mode: "lines", name: "orthotropic fit", line: {dash: "dot"}});
+    if (off.E_hankinson) traces.push({x: a, y: off.E_hankinson.map(mpa), mode: "lines", name: "Hankinson (eq. 11)", line: {dash: "dash"}});
+    if (hasFit) traces.push({x: a, y: fit.E_fit.map(mpa), mode: "lines", name: "orthotropic fit", line: {dash: "dot"}});
     Plotly.newPlot("plot-offaxis", traces, layout("Off-axis modulus", "angle α [°]", "E [MPa]"), PLOT_CONFIG);
     if (off.relative_error) {
-      Plotly.newPlot("plot-relerr", [{x: a, y: off.relative_error.map((v) => 100 * v), type: "bar", name: "relative error"}],
+      Plotly.newPlot("plot-relerr", [{x: a, y: off.relative_error.map((v) => (v === null ? null : 100 * v)), type: "bar", name: "relative error"}],
         layout("Relative error to Hankinson (eq. 13)", "angle α [°]", "relative error [%]"), PLOT_CONFIG);
     } else { Plotly.purge("plot-relerr"); }
-    const m = mirrored(a, off.E.map((e) => e / MPA));
+    const m = mirrored(a, off.E.map(mpa));
     const polar = [{type: "scatterpolar", theta: m.theta, r: m.r, mode: "lines+markers", name: "measured"}];
-    if (off.E_hankinson) { const h = mirrored(a, off.E_hankinson.map((e) => e / MPA)); polar.push({type: "scatterpolar", theta: h.theta, r: h.r, mode: "lines", name: "Hankinson", line: {dash: "dash"}}); }
-    if (hasFit) { const g = mirrored(a, fit.E_fit.map((e) => e / MPA)); polar.push({type: "scatterpolar", theta: g.theta, r: g.r, mode: "lines", name: "orthotropic fit", line: {dash: "dot"}}); }
+    if (off.E_hankinson) { const h = mirrored(a, off.E_hankinson.map(mpa)); polar.push({type: "scatterpolar", theta: h.theta, r: h.r, mode: "lines", name: "Hankinson", line: {dash: "dash"}}); }
+    if (hasFit) { const g = mirrored(a, fit.E_fit.map(mpa)); polar.push({type: "scatterpolar", theta: g.theta, r: g.r, mode: "lines", name: "orthotropic fit", line: {dash: "dot"}}); }
     Plotly.newPlot("plot-polar", polar, {title: {text: "E(α) [MPa], polar"}, margin: {t: 40, r: 30, b: 30, l: 30}}, PLOT_CONFIG);
   } else { ["plot-offaxis", "plot-relerr", "plot-polar"].forEach((p) => Plotly.purge(p)); }
 }
@@ -295,11 +301,11 @@ async function showCalibration(id) {
   $("#calibration-name").textContent = (jobs.get(id) || {}).name || id;
   const e = a.bond_young_modulus;
   $("#calibration-verdict").textContent = (a.reachable ? "reachable: " : "NOT reachable: ") +
-    `E_bi = ${(e.i / MPA).toPrecision(5)} MPa, E_bj = ${(e.j / MPA).toPrecision(5)} MPa, E_bk = ${(e.k / MPA).toPrecision(5)} MPa` +
+    `E_bi = ${fmt(mpa(e.i), 5)} MPa, E_bj = ${fmt(mpa(e.j), 5)} MPa, E_bk = ${fmt(mpa(e.k), 5)} MPa` +
     (a.message ? ". " + a.message : "");
   $("#calibration-table tbody").innerHTML = a.iterations.map((it, k) => `<tr><td>${k + 1}</td>` +
-    ["i", "j", "k"].map((x) => `<td>${(it.bond_young_modulus[x] / MPA).toPrecision(5)}</td>`).join("") +
-    ["E_i", "E_j", "E_k"].map((x) => `<td>${(it.achieved[x] / MPA).toPrecision(5)}</td>`).join("") + "</tr>").join("");
+    ["i", "j", "k"].map((x) => `<td>${fmt(mpa(it.bond_young_modulus[x]), 5)}</td>`).join("") +
+    ["E_i", "E_j", "E_k"].map((x) => `<td>${fmt(mpa(it.achieved[x]), 5)}</td>`).join("") + "</tr>").join("");
 }
 
 // -------------------------------------------------------------------- compare
@@ -311,7 +317,7 @@ $("#compare-btn").addEventListener("click", async () => {
     const res = await r.json();
     const name = (jobs.get(id) || {}).name || id;
     if (!res.off_axis) continue;
-    const e = res.off_axis.E.map((v) => v / MPA);
+    const e = res.off_axis.E.map(mpa);
     curves.push({x: res.off_axis.angles_deg, y: e, mode: "lines+markers", name});
     const m = mirrored(res.off_axis.angles_deg, e);
     polars.push({type: "scatterpolar", theta: m.theta, r: m.r, mode: "lines", name});
