@@ -119,3 +119,13 @@ def test_a_lattice_too_small_to_read_is_not_reported_as_a_converged_modulus():
     assert result["in_axis"]["x"]["E"] is None and not result["in_axis"]["x"]["converged"]
     assert any("runs.0 (in_axis x)" in w and "strain regression" in w for w in result["warnings"])
     assert result["off_axis"]["E_hankinson"] is None and "0 and at 90 deg" in result["off_axis"]["hankinson_reason"]
+
+
+def test_a_ramp_beyond_the_step_limit_is_refused_before_any_run():
+    """Bound time step, contrast 1e6, safety 0.1, 20 periods: about 1e10 ramp steps, which the kernels'
+    int32 step counters cannot hold; refused by the driver's preflight with the fields to change."""
+    spec = parse_spec(merged({"specimen": {"size": 8 * 2 * R}, "tests": {"in_axis": ["y"]},
+                              "bonds": {"young_modulus": {"i": 1e12, "j": 1e6, "k": 1e6}},
+                              "solver": {"time_step": "bound", "safety": 0.1, "load_periods": 20}}))
+    with pytest.raises(SpecError, match=r"run in_axis y of 'study' would need about .* steps .* solver.time_step 'power'"):
+        run_study(spec)

@@ -16,6 +16,7 @@ from typing import Callable
 from orthodem.kernels.types import SolverOptions, WorldResult
 from orthodem.schemas.spec import SpecError, StudySpec
 
+from .preflight import check_budgets
 from .runner import LocalRunner
 from .specimens import Run, SpecimenData, plan_packed, plan_regular
 from .summary import summarize
@@ -100,6 +101,9 @@ def run_studies(
     groups: dict[SolverOptions, list[int]] = {}
     for k, spec in enumerate(specs):
         groups.setdefault(solver_options(spec), []).append(k)
+    for options, members in groups.items():
+        check_budgets([run.world for k in members for run in plans[k][1]], options,
+                      [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
     finished = 0
     for options, members in groups.items():
         worlds = [run.world for k in members for run in plans[k][1]]
