@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel
 
 
 class ErrorBody(BaseModel):
-    """Every error answer: ``{"detail": ...}``, a message or (422) a list of ``field rule`` messages."""
+    """Every error answer: ``{"detail": ..., "code": ...}``: a message for people and a stable code
+    for programs (``service/api/errors.py`` lists them)."""
 
-    detail: str | list[str]
-    code: str | None = None
+    detail: str
+    code: str
+
+
+class ValidationErrorBody(BaseModel):
+    """The 422 answer: one ``field rule`` message per invalid field (``specimen.size must be > 0``)."""
+
+    detail: list[str]
+    code: Literal["invalid_request"] = "invalid_request"
 
 
 class Health(BaseModel):
@@ -26,8 +36,13 @@ class RunElements(BaseModel):
 
 
 ERRORS = {
-    404: {"model": ErrorBody, "description": "unknown job (or another owner's)"},
-    409: {"model": ErrorBody, "description": "the job has no result (yet)"},
-    422: {"model": ErrorBody, "description": "invalid spec or parameter: one message per field"},
+    404: {"model": ErrorBody, "description": "unknown job (or another owner's): code not_found"},
+    409: {"model": ErrorBody, "description": "the job has no result (yet): code not_ready"},
+    413: {"model": ErrorBody, "description": "the body is larger than ORTHODEM_MAX_BODY_BYTES: code body_too_large"},
+    422: {"model": ValidationErrorBody, "description": "invalid spec or parameter: one message per field"},
+    500: {"model": ErrorBody, "description": "a stored result that does not read back (result_corrupt) or an "
+                                             "unexpected error (internal_error)"},
+    503: {"model": ErrorBody, "description": "the storage refuses writes: database_read_only, disk_full, "
+                                             "storage_read_only, database_unavailable"},
 }
 """The error answers of the job routes, for the OpenAPI document."""

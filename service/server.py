@@ -2,13 +2,24 @@
 
 ``serve`` runs the API (uvicorn) in this process and ``--workers`` worker
 processes beside it (each ``orthodem worker`` on the same data directory),
-restarting any worker that dies; the queue's lease and reaper put the job of a
-dead worker back to ``queued``. Warp's CPU backend runs one thread per
-process, so on a 2-core machine two workers double throughput.
+restarting any worker that dies, after a pause that doubles while workers keep
+dying young (up to ``backoff_max_s``); the queue's lease and reaper put the
+job of a dead worker back to ``queued``. Warp's CPU backend runs one thread
+per process, so on a 2-core machine two workers double throughput.
+
+Stopping: SIGTERM or SIGINT to ``serve`` stops uvicorn, then sends SIGTERM to
+every worker, which stops its running job and puts it back to ``queued``, and
+waits for them (``STOP_WAIT_S``, then SIGKILL). uvicorn re-raises the signal
+it caught once it has shut down; with the default SIGTERM disposition that
+killed ``serve`` before it could stop its workers, so ``serve`` handles
+SIGTERM itself. A worker started by ``serve`` also stops when ``serve`` is
+gone (killed with -9), instead of running on re-parented.
 """
 
 from __future__ import annotations
 
+import argparse
+import logging
 import os
 import signal
 import subprocess
@@ -18,6 +29,13 @@ import time
 
 from orthodem.service.settings import Settings
 
+STOP_WAIT_S = 15.0
+"""How long ``serve`` waits for its workers to put their jobs back before it kills them."""
+YOUNG_S = 10.0
+"""A worker that exits sooner than this after its start counts as a crash loop (restart backs off)."""
+
+log = logging.getLogger("orthodem.server")
+
 
 def _settings(args) -> Settings:
     overrides = {}
@@ -26,24 +44,85 @@ def _settings(args) -> Settings:
     return Settings(**overrides)
 
 
+def _logging() -> None:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def _watch_parent(pid: int, stop: threading.Event) -> None:
+    """Set ``stop`` once the process ``pid`` (this worker's ``serve``) is gone."""
+    while not stop.wait(1.0):
+        if os.getppid() != pid:
+            log.warning("serve (pid %d) is gone: stopping", pid)
+            stop.set()
+
+
 def cmd_worker(args) -> int:
     from orthodem.service.jobs.worker import Worker
 
+    _logging()
     settings = _settings(args)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     worker = Worker(settings)
-    print(f"orthodem worker {worker.id} on {settings.data_dir}", flush=True)
+    signal.signal(signal.SIGTERM, lambda *_: worker.shutdown.set())
+    if getattr(args, "parent", None):
+        threading.Thread(target=_watch_parent, args=(args.parent, worker.shutdown), daemon=True).start()
+    log.info("orthodem worker %s on %s", worker.id, settings.data_dir)
     try:
-        worker.serve_forever(stop)
+        worker.serve_forever()
     except KeyboardInterrupt:
         pass
+    log.info("orthodem worker %s stopped", worker.id)
     return 0
 
 
-def _spawn_worker(settings: Settings) -> subprocess.Popen:
-    env = dict(os.environ, ORTHODEM_DATA_DIR=str(settings.data_dir))
-    return subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker"], env=env)
+class Workers:
+    """The worker processes of ``serve``: started, restarted with backoff, stopped."""
+
+    def __init__(self, settings: Settings, n: int):
+        self.settings, self.stopping = settings, threading.Event()
+        self.procs: list[subprocess.Popen] = []
+        self.started: list[float] = []
+        self.delay = settings.poll_s
+        for _ in range(n):
+            self.procs.append(self._spawn())
+            self.started.append(time.monotonic())
+
+    def _spawn(self) -> subprocess.Popen:
+        env = dict(os.environ, ORTHODEM_DATA_DIR=str(self.settings.data_dir))
+        return subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker", "--parent", str(os.getpid())],
+                                env=env)
+
+    def supervise(self) -> None:
+        """Restart dead workers; a crash loop (workers dying young) doubles the pause between restarts."""
+        while not self.stopping.wait(1.0):
+            for k, proc in enumerate(self.procs):
+                if proc.poll() is None or self.stopping.is_set():
+                    continue
+                young = time.monotonic() - self.started[k] < YOUNG_S
+                self.delay = min(self.settings.backoff_max_s, 2 * self.delay) if young else self.settings.poll_s
+                log.warning("worker %d exited (%s)%s; starting another in %.1f s", proc.pid, proc.returncode,
+                            " soon after its start" if young else "", self.delay)
+                if self.stopping.wait(self.delay):
+                    return
+                self.procs[k], self.started[k] = self._spawn(), time.monotonic()
+
+    def stop(self) -> None:
+        """SIGTERM to every worker (each puts its job back to the queue), SIGKILL after STOP_WAIT_S."""
+        self.stopping.set()
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.terminate()
+        deadline = time.monotonic() + STOP_WAIT_S
+        for proc in self.procs:
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("worker %d did not stop in %.0f s: killed", proc.pid, STOP_WAIT_S)
+                proc.kill()
+                proc.wait()
+
+
+def _terminated(signum, frame):
+    raise SystemExit(0)
 
 
 def cmd_serve(args) -> int:
@@ -51,36 +130,24 @@ def cmd_serve(args) -> int:
 
     from orthodem.service.api.app import create_app
 
+    _logging()
     settings = _settings(args)
     host = args.host or settings.host
     if host not in ("127.0.0.1", "localhost", "::1") and not settings.api_tokens:
         print("error: binding beyond localhost needs ORTHODEM_API_TOKENS", file=sys.stderr)
         return 2
     settings.data_dir.mkdir(parents=True, exist_ok=True)
-    n_workers = settings.workers if args.workers is None else args.workers
-    workers = [_spawn_worker(settings) for _ in range(n_workers)]
-    stopping = threading.Event()
-
-    def supervise():
-        while not stopping.wait(1.0):
-            for k, proc in enumerate(workers):
-                if proc.poll() is not None and not stopping.is_set():
-                    print(f"worker {proc.pid} exited ({proc.returncode}); starting another", flush=True)
-                    workers[k] = _spawn_worker(settings)
-
-    threading.Thread(target=supervise, daemon=True).start()
+    signal.signal(signal.SIGTERM, _terminated)    # before any worker exists: see the module docstring
+    workers = Workers(settings, settings.workers if args.workers is None else args.workers)
     try:
-        uvicorn.run(create_app(settings), host=host, port=args.port or settings.port, log_level="warning")
+        threading.Thread(target=workers.supervise, daemon=True).start()
+        uvicorn.run(create_app(settings), host=host, port=args.port or settings.port, log_level="warning",
+                    timeout_graceful_shutdown=5)
+    except KeyboardInterrupt:
+        pass
     finally:
-        stopping.set()
-        for proc in workers:
-            proc.terminate()
-        deadline = time.time() + 10
-        for proc in workers:
-            try:
-                proc.wait(max(0.1, deadline - time.time()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        workers.stop()
+        log.info("orthodem serve stopped")
     return 0
 
 
@@ -93,4 +160,5 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_serve)
     p = sub.add_parser("worker", help="a worker alone, against the same data directory")
     p.add_argument("--data-dir", help="overrides ORTHODEM_DATA_DIR")
+    p.add_argument("--parent", type=int, help=argparse.SUPPRESS)   # serve's pid: stop when it is gone
     p.set_defaults(func=cmd_worker)

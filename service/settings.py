@@ -36,7 +36,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = 1_000_000
     api_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     lease_s: float = 30.0
-    heartbeat_s: float = 2.0
+    heartbeat_s: float = 1.0
     max_attempts: int = 3
     poll_s: float = 0.5
     executor: Literal["local", "ray"] = "local"

@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from orthodem.service.jobs.queue import Queue
+from orthodem.service.jobs.queue import IdempotencyConflict, Queue
 
 
 class Clock:
@@ -27,12 +27,16 @@ def queue(tmp_path, clock):
 
 def test_submit_list_newest_first_and_idempotency(queue):
     a, created_a = queue.submit({"n": 1}, "a")
-    b, _ = queue.submit({"n": 2}, "b", idempotency_key="k")
-    again, created = queue.submit({"n": 3}, "c", idempotency_key="k")
+    b, _ = queue.submit({"n": 2, "m": [1, 2]}, "b", idempotency_key="k")
+    again, created = queue.submit({"m": [1, 2], "n": 2}, "b", idempotency_key="k")   # the same spec, keys reordered
     assert created_a and not created and again.id == b.id
-    jobs, count = queue.list()
+    with pytest.raises(IdempotencyConflict) as err:
+        queue.submit({"n": 3}, "c", idempotency_key="k")                              # the key with another spec
+    assert err.value.job.id == b.id
+    assert queue.submit({"n": 3}, "c", idempotency_key="k", owner="other")[1]          # keys are per owner
+    jobs, count = queue.list(owner="")
     assert count == 2 and [j.name for j in jobs] == ["b", "a"]
-    assert queue.spec(b.id) == {"n": 2}
+    assert queue.spec(b.id) == {"n": 2, "m": [1, 2]}
 
 
 def test_claim_is_atomic_across_threads(queue):
@@ -105,3 +109,44 @@ def test_owners_see_only_their_jobs(queue):
     assert queue.get(mine.id, owner="b") is None
     assert [j.name for j in queue.list(owner="a")[0]] == ["mine"]
     assert queue.cancel(mine.id, owner="b") is None
+
+
+def test_release_puts_a_running_job_back_without_counting_the_attempt(queue):
+    job, _ = queue.submit({}, "j")
+    queue.claim("w")
+    assert not queue.release(job.id, "other", 1, "not mine")
+    assert queue.release(job.id, "w", 1, "queued again: worker stopped")
+    j = queue.get(job.id)
+    assert (j.status, j.attempts, j.message) == ("queued", 0, "queued again: worker stopped")
+    again, _ = queue.claim("w2")
+    assert again.id == job.id and again.attempts == 1
+
+
+def test_release_of_a_job_whose_cancel_was_asked_cancels_it(queue):
+    job, _ = queue.submit({}, "j")
+    queue.claim("w")
+    queue.cancel(job.id)
+    assert queue.release(job.id, "w", 1, "queued again: worker stopped")
+    assert queue.get(job.id).status == "cancelled" and queue.claim("w2") is None
+
+
+def test_an_older_database_gains_the_new_columns(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "old.sqlite3"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE jobs (id TEXT PRIMARY KEY, owner TEXT NOT NULL DEFAULT '', idempotency_key TEXT,"
+               " name TEXT NOT NULL, kind TEXT NOT NULL DEFAULT 'study', spec TEXT NOT NULL, status TEXT NOT NULL,"
+               " progress REAL NOT NULL DEFAULT 0, message TEXT NOT NULL DEFAULT '', created_at TEXT NOT NULL,"
+               " created_ns INTEGER NOT NULL, started_at TEXT, finished_at TEXT, error TEXT,"
+               " attempts INTEGER NOT NULL DEFAULT 0, worker TEXT, lease_until REAL,"
+               " cancel_requested INTEGER NOT NULL DEFAULT 0)")
+    db.execute("INSERT INTO jobs (id, idempotency_key, name, spec, status, created_at, created_ns)"
+               " VALUES ('old', 'k', 'o', '{\"n\": 1}', 'queued', 'now', 1)")
+    db.commit()
+    db.close()
+    q = Queue(path)
+    assert q.submit({"n": 1}, "o", idempotency_key="k")[0].id == "old"       # the digest of the stored spec
+    with pytest.raises(IdempotencyConflict):
+        q.submit({"n": 2}, "o", idempotency_key="k")
+    q.check_writable()

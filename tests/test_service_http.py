@@ -119,7 +119,7 @@ def test_submit_poll_fetch_result_and_h5(server, tmp_path):
 def test_not_found_not_ready_and_idempotency(server):
     with httpx.Client(base_url=server.url, timeout=30) as c:
         assert c.get("/v1/jobs/nope").status_code == 404
-        assert c.get("/v1/jobs/nope").json() == {"detail": "job not found"}
+        assert c.get("/v1/jobs/nope").json() == {"detail": "job not found", "code": "not_found"}
         a = c.post("/v1/jobs", json=long_study("idem"), headers={"Idempotency-Key": "k-1"}).json()
         b = c.post("/v1/jobs", json=long_study("idem"), headers={"Idempotency-Key": "k-1"}).json()
         assert a["id"] == b["id"]

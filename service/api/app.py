@@ -1,34 +1,59 @@
-"""The FastAPI application (contract.md, HTTP API)."""
+"""The FastAPI application (contract.md, HTTP API).
+
+Errors are JSON with a stable code (``errors.py``); bodies are limited to
+``max_body_bytes`` (``limits.py``); a background task reaps the jobs of lost
+workers every ``reap_every_s``, so a job whose worker died goes back to the
+queue even when no worker runs beside the API (``serve --workers 0``).
+"""
 
 from __future__ import annotations
 
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-from starlette.exceptions import HTTPException as StarletteHTTPException
+import asyncio
+import logging
+from contextlib import asynccontextmanager
 
-from orthodem.schemas.spec import error_messages
+from fastapi import FastAPI
+
+from orthodem.service.api import errors
+from orthodem.service.api.limits import BodyLimit
 from orthodem.service.api.routes import dashboard, health, jobs
 from orthodem.service.jobs.queue import Queue
 from orthodem.service.settings import Settings
 
+log = logging.getLogger("orthodem.api")
+
+
+async def reap_forever(queue: Queue, every_s: float) -> None:
+    """Put the running jobs whose lease expired back to the queue, every ``every_s`` seconds."""
+    while True:
+        try:
+            reaped = await asyncio.to_thread(queue.reap)
+            if reaped:
+                log.warning("reaped %d job(s) of lost workers", reaped)
+        except Exception as exc:  # the database may refuse writes for a while: /healthz says so
+            log.warning("reaper: %s", exc)
+        await asyncio.sleep(every_s)
+
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
-    app = FastAPI(title="orthodem", version="0.1.0",
+    queue = Queue(settings.db_path, settings.lease_s, settings.max_attempts)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        reaper = asyncio.create_task(reap_forever(queue, settings.reap_every_s))
+        try:
+            yield
+        finally:
+            reaper.cancel()
+
+    app = FastAPI(title="orthodem", version="0.1.0", lifespan=lifespan,
                   description="Orthotropic elastic solids with beam-bonded discrete elements: "
                               "submit studies, follow them, fetch effective-modulus curves.")
     app.state.settings = settings
-    app.state.queue = Queue(settings.db_path, settings.lease_s, settings.max_attempts)
-
-    @app.exception_handler(RequestValidationError)
-    async def invalid(request: Request, exc: RequestValidationError):
-        return JSONResponse({"detail": error_messages(exc)}, status_code=422)
-
-    @app.exception_handler(StarletteHTTPException)
-    async def http_error(request: Request, exc: StarletteHTTPException):
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=getattr(exc, "headers", None))
-
+    app.state.queue = queue
+    errors.install(app)
+    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.include_router(health.router)
     app.include_router(jobs.router)
     app.include_router(dashboard.router)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import hashlib
+import hmac
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, Request, status
 
+from orthodem.service.api.errors import ApiError
 from orthodem.service.jobs.queue import Queue
 from orthodem.service.settings import Settings
 
@@ -19,6 +21,17 @@ def get_queue(request: Request) -> Queue:
     return request.app.state.queue
 
 
+def known_token(token: str, tokens: list[str]) -> bool:
+    """Whether ``token`` is one of ``tokens``, in time independent of where (or whether) it matches:
+    ``hmac.compare_digest`` of SHA-256 digests (equal lengths: no length leak either) against
+    every configured token, without an early exit."""
+    given = hashlib.sha256(token.encode()).digest()
+    found = False
+    for candidate in tokens:
+        found |= hmac.compare_digest(given, hashlib.sha256(candidate.encode()).digest())
+    return found
+
+
 def get_owner(request: Request, settings: Annotated[Settings, Depends(get_settings)]) -> str | None:
     """The caller: None without auth (everyone sees every job), else a hash of the bearer
     token, from the ``Authorization`` header or, for EventSource and links, ``?access_token=``."""
@@ -28,9 +41,9 @@ def get_owner(request: Request, settings: Annotated[Settings, Depends(get_settin
     scheme, _, token = auth.partition(" ")
     if not auth:  # EventSource and download links cannot send headers
         scheme, token = "bearer", request.query_params.get("access_token", "")
-    if scheme.lower() != "bearer" or token not in settings.api_tokens:
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid bearer token is required",
-                            headers={"WWW-Authenticate": "Bearer"})
+    if not known_token(token, settings.api_tokens) or scheme.lower() != "bearer":
+        raise ApiError(status.HTTP_401_UNAUTHORIZED, "a valid bearer token is required", "unauthorized",
+                       headers={"WWW-Authenticate": "Bearer"})
     return hashlib.sha256(token.encode()).hexdigest()[:16]
 
 

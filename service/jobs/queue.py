@@ -10,12 +10,20 @@ by the claiming worker and attempt), so a late worker can never overwrite a
 job that was reaped, cancelled or finished meanwhile:
 
     queued  -> running (claim) | cancelled (cancel)
-    running -> succeeded | failed | cancelled (its worker) | queued | failed (reaper)
+    running -> succeeded | failed | cancelled (its worker) | queued (its worker, shutting down: release)
+             | queued | failed (reaper)
+
+An ``Idempotency-Key`` is stored with the SHA-256 of the normalised spec it
+came with; the same key with another spec is refused (``IdempotencyConflict``).
+``check_writable`` commits a write to a one-row ``health`` table: what
+``/healthz`` asks before it answers that the queue works.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sqlite3
 import time
 import uuid
@@ -48,7 +56,23 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idempotency_key) WHERE idempotency_key IS NOT NULL;
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_ns);
+CREATE TABLE IF NOT EXISTS health (id INTEGER PRIMARY KEY CHECK (id = 1), checked_at TEXT NOT NULL);
 """
+MIGRATIONS = {"spec_sha256": "ALTER TABLE jobs ADD COLUMN spec_sha256 TEXT"}
+"""Columns added since the first schema, added to an older database when it is opened."""
+
+
+class IdempotencyConflict(Exception):
+    """An ``Idempotency-Key`` reused with a different spec; ``job`` is the key's job."""
+
+    def __init__(self, job: Job):
+        super().__init__(f"the Idempotency-Key was first used for job {job.id} with another spec")
+        self.job = job
+
+
+def spec_digest(spec: dict) -> str:
+    """SHA-256 of a normalised spec (keys sorted), what an idempotency key is bound to."""
+    return hashlib.sha256(json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def now_iso() -> str:
@@ -62,20 +86,47 @@ class Queue:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.lease_s, self.max_attempts, self.clock = lease_s, max_attempts, clock
+        try:
+            self._create()
+        except sqlite3.OperationalError as exc:  # an existing database that refuses writes still reads
+            if "readonly" not in str(exc).lower():
+                raise
+
+    def _create(self) -> None:
+        """The schema, and the columns of MIGRATIONS an older database lacks."""
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(SCHEMA)
+            columns = {row["name"] for row in db.execute("PRAGMA table_info(jobs)")}
+            for column, statement in MIGRATIONS.items():
+                if column not in columns:
+                    db.execute(statement)
 
     @contextmanager
     def _connect(self):
-        db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
-        db.row_factory = sqlite3.Row
-        db.execute("PRAGMA busy_timeout=30000")
-        db.execute("PRAGMA synchronous=NORMAL")
+        try:
+            db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+            db.row_factory = sqlite3.Row
+            db.execute("PRAGMA busy_timeout=30000")
+            db.execute("PRAGMA synchronous=NORMAL")
+        except sqlite3.OperationalError as exc:
+            raise self._explained(exc) from exc
         try:
             yield db
         finally:
             db.close()
+
+    def _explained(self, exc: sqlite3.OperationalError) -> sqlite3.OperationalError:
+        """SQLite says "unable to open database file" when a WAL database's directory is read-only
+        (it cannot create the shared-memory file): say that instead."""
+        try:
+            read_only = bool(os.statvfs(self.path.parent).f_flag & os.ST_RDONLY)
+        except OSError:
+            return exc
+        if read_only:
+            return sqlite3.OperationalError(f"attempt to write a readonly database ({exc}: the data "
+                                            f"directory's file system is read-only)")
+        return exc
 
     @contextmanager
     def _write(self):
@@ -98,18 +149,22 @@ class Queue:
     # ------------------------------------------------------------------ API side
     def submit(self, spec: dict, name: str, owner: str = "", idempotency_key: str | None = None,
                kind: str = "study") -> tuple[Job, bool]:
-        """Queue a job; returns (job, created). A known idempotency key returns its job."""
+        """Queue a job; returns (job, created). A known idempotency key returns its job if it came
+        with the same spec, and raises IdempotencyConflict if not."""
+        digest = spec_digest(spec)
         with self._write() as db:
             if idempotency_key is not None:
                 row = db.execute("SELECT * FROM jobs WHERE owner=? AND idempotency_key=?",
                                  (owner, idempotency_key)).fetchone()
                 if row is not None:
+                    if (row["spec_sha256"] or spec_digest(json.loads(row["spec"]))) != digest:
+                        raise IdempotencyConflict(self._job(row))
                     return self._job(row), False
             job_id = uuid.uuid4().hex
             db.execute(
-                "INSERT INTO jobs (id, owner, idempotency_key, name, kind, spec, status, created_at, created_ns)"
-                " VALUES (?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
-                (job_id, owner, idempotency_key, name, kind, json.dumps(spec), now_iso(), time.time_ns()))
+                "INSERT INTO jobs (id, owner, idempotency_key, name, kind, spec, spec_sha256, status, created_at,"
+                " created_ns) VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
+                (job_id, owner, idempotency_key, name, kind, json.dumps(spec), digest, now_iso(), time.time_ns()))
             row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         return self._job(row), True
 
@@ -157,6 +212,11 @@ class Queue:
         with self._connect() as db:
             return db.execute("SELECT 1").fetchone()[0] == 1
 
+    def check_writable(self) -> None:
+        """Commit one small write (the ``health`` row); raises what the database raises when it cannot."""
+        with self._write() as db:
+            db.execute("INSERT OR REPLACE INTO health (id, checked_at) VALUES (1, ?)", (now_iso(),))
+
     # --------------------------------------------------------------- worker side
     def claim(self, worker: str) -> tuple[Job, dict] | None:
         """Atomically take the oldest queued job: (job, spec), or None."""
@@ -201,6 +261,20 @@ class Queue:
                 " progress=CASE WHEN ?='succeeded' THEN 1.0 ELSE progress END"
                 " WHERE id=? AND status='running' AND worker=? AND attempts=?",
                 (status, error, message, now_iso(), status, job_id, worker, attempt))
+            return cur.rowcount == 1
+
+    def release(self, job_id: str, worker: str, attempt: int, message: str) -> bool:
+        """Put this worker's running job back to ``queued`` (the worker is stopping, or its storage
+        failed): the run does not count as an attempt; a job whose cancel was asked meanwhile is
+        cancelled instead. False if it was not its job any more."""
+        with self._write() as db:
+            cur = db.execute(
+                "UPDATE jobs SET worker=NULL, lease_until=NULL, attempts=attempts-1, progress=0,"
+                " status=CASE WHEN cancel_requested=1 THEN 'cancelled' ELSE 'queued' END,"
+                " finished_at=CASE WHEN cancel_requested=1 THEN ? ELSE NULL END,"
+                " message=CASE WHEN cancel_requested=1 THEN 'cancelled' ELSE ? END"
+                " WHERE id=? AND status='running' AND worker=? AND attempts=?",
+                (now_iso(), message, job_id, worker, attempt))
             return cur.rowcount == 1
 
     def reap(self) -> int:

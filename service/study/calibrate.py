@@ -82,7 +82,7 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
     report = progress or (lambda f, m: None)
     if spec.specimen.arrangement == "regular":
         e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.radius_ratio))
-        specimens = plan_regular(spec)[0]
+        specimens = plan_regular(spec, cancelled)[0]
         achieved = _measure(spec, specimens, [e_b], runner, cancelled)[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
         report(1.0, "done")

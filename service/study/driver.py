@@ -90,7 +90,7 @@ def run_studies(
     plans = []
     for k, spec in enumerate(specs):
         if spec.specimen.arrangement == "regular":
-            plans.append(plan_regular(spec))
+            plans.append(plan_regular(spec, cancelled))
         else:
             plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
                                      cancelled, packings))

@@ -60,6 +60,8 @@ class LocalRunner:
         results: list[WorldResult | None] = [None] * len(worlds)
         done = 0.0
         for group in groups:
+            if cancelled is not None and cancelled():
+                raise InterruptedError("cancelled before a batch")
             share = sum(len(worlds[k].radius) for k in group) / total
             batch = Batch([worlds[k] for k in group], options, device=self.device)
             for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),

@@ -83,8 +83,15 @@ def world_of(spec: StudySpec, position, radius, bonds: BondModel, axis: int, fra
                  strain=spec.tests.strain, damping=spec.solver.damping, frame=frame)
 
 
-def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
-    """The lattice of a regular spec and its runs: in-axis on the n^3 lattice, off-axis on rotated cuts."""
+def poll(cancelled) -> None:
+    """Stop building (InterruptedError) once ``cancelled()`` says so."""
+    if cancelled is not None and cancelled():
+        raise InterruptedError("cancelled while building specimens")
+
+
+def plan_regular(spec: StudySpec, cancelled=None) -> tuple[list[SpecimenData], list[Run]]:
+    """The lattice of a regular spec and its runs: in-axis on the n^3 lattice, off-axis on rotated cuts;
+    ``cancelled()`` is polled after each specimen built."""
     sp = spec.specimen
     lat = cubic_lattice(sp.lattice_n(), sp.element_radius)
     young = regular_bond_moduli(spec, lat.bond_axis)
@@ -93,6 +100,7 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
     runs = [Run("in_axis", a, None, 0, world_of(spec, lat.position, lat.radius, bonds, AXES.index(a), lat.frame))
             for a in spec.tests.in_axis]
     for angle in spec.tests.off_axis_deg:
+        poll(cancelled)
         cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut)
         cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs),
                            regular_bond_moduli(spec, cut.bond_axis))
@@ -118,6 +126,7 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     if pk is None:
         pk = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
                            sp.coordination, sp.seed + replicate, device=device, cancelled=cancelled)
+        poll(cancelled)   # the bonding after the compaction does not poll
         if packings is not None:
             packings[key] = pk
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
@@ -143,6 +152,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
     cache = packings if packings is not None else {}
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
+        poll(cancelled)
         s = packed_specimen(spec, rep, device, cancelled, cache)
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
@@ -155,6 +165,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         for a in spec.tests.in_axis:
             runs.append(Run("in_axis", a, None, rep, world_of(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))))
         for angle in spec.tests.off_axis_deg:
+            poll(cancelled)
             young = packed_bond_moduli(spec, s.position, s.bond_pairs, angle)
             runs.append(Run("off_axis", "x", float(angle), rep,
                             world_of(spec, s.position, s.radius, bond_model(spec, geometry, young), 0, rotation_z(angle))))

@@ -6,18 +6,23 @@ import asyncio
 import json
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Body, Header, HTTPException, Query, Request, Response, status
-from fastapi.responses import FileResponse
+from contextlib import contextmanager
+
+from fastapi import APIRouter, Body, Header, Query, Request, Response, status
+from fastapi.responses import FileResponse, JSONResponse
+from pydantic import ValidationError
 from sse_starlette.sse import EventSourceResponse
 
-from orthodem.schemas.http import ERRORS, RunElements
+from orthodem.schemas.http import ERRORS, ErrorBody, RunElements
 from orthodem.schemas.job import TERMINAL, Job, JobList
-from orthodem.schemas.result import CalibrationResult, StudyResult
+from orthodem.schemas.result import CalibrationResult, StudyResult, strip_non_finite
 from orthodem.schemas.spec import CalibrationSpec, JobSpec, SpecError, StudySpec, check_element_limit
 from orthodem.service.api.deps import OwnerDep, QueueDep, SettingsDep
+from orthodem.service.api.errors import ApiError, ResultCorrupt
+from orthodem.service.jobs.queue import IdempotencyConflict
 from orthodem.service.jobs.results import result_paths
 
-router = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses={422: ERRORS[422]})
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses={k: ERRORS[k] for k in (422, 500, 503)})
 
 EXAMPLE_SPEC = {
     "name": "regular lattice, in-axis, 7^3",
@@ -36,12 +41,15 @@ EXAMPLE_CALIBRATION = {
 
 def _found(job: Job | None) -> Job:
     if job is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+        raise ApiError(status.HTTP_404_NOT_FOUND, "job not found", "not_found")
     return job
 
 
-@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=Job,
-             responses={200: {"model": Job, "description": "the job of a known Idempotency-Key"}})
+@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=Job, responses={
+    200: {"model": Job, "description": "the job of a known Idempotency-Key (sent with the same spec)"},
+    409: {"model": ErrorBody, "description": "the Idempotency-Key was used with another spec: "
+                                             "code idempotency_key_reused"},
+    413: ERRORS[413]})
 def submit(
     spec: Annotated[JobSpec, Body(openapi_examples={
         "regular": {"summary": "small regular lattice", "value": EXAMPLE_SPEC},
@@ -50,12 +58,15 @@ def submit(
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ) -> Job:
     """Queue a study, or a calibration (``"kind": "calibration"``) (202).
-    The same ``Idempotency-Key`` returns the same job."""
+    The same ``Idempotency-Key`` with the same spec returns the same job (200); with another spec, 409."""
     try:
         check_element_limit(spec, settings.max_elements, settings.max_job_elements)
     except SpecError as exc:
-        raise HTTPException(422, exc.messages) from None
-    job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)
+        raise ApiError(422, exc.messages, "invalid_request") from None
+    try:
+        job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)
+    except IdempotencyConflict as exc:
+        raise ApiError(409, f"{exc}: send a new Idempotency-Key for a new spec", "idempotency_key_reused") from None
     if not created:
         response.status_code = status.HTTP_200_OK
     return job
@@ -80,36 +91,72 @@ def get_job(job_id: str, queue: QueueDep, owner: OwnerDep) -> Job:
 def _finished(job_id: str, queue, owner, settings, which: int):
     job = _found(queue.get(job_id, owner))
     if job.status != "succeeded":
-        raise HTTPException(status.HTTP_409_CONFLICT, f"job is {job.status}, the result exists once it has succeeded")
+        raise ApiError(status.HTTP_409_CONFLICT, f"job is {job.status}, the result exists once it has succeeded",
+                       "not_ready")
     path = result_paths(settings, job_id)[which]
     if not path.exists():
-        raise HTTPException(status.HTTP_409_CONFLICT, "result file missing")
+        if job.kind == "calibration" and which == 1:
+            raise ApiError(status.HTTP_409_CONFLICT, "a calibration has no HDF5 file", "not_ready")
+        raise ResultCorrupt(f"the result file of succeeded job {job_id} is missing")
     return path
+
+
+@contextmanager
+def _h5(path):
+    """The study HDF5 file opened for reading; ResultCorrupt if it does not open as one."""
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ResultCorrupt(f"the HDF5 result {path.name} does not open: {exc}") from None
+    with f:
+        if "result" not in f.attrs:
+            raise ResultCorrupt(f"the HDF5 result {path.name} has no result attribute")
+        yield f
+
+
+def read_result(path, model) -> dict:
+    """A stored result JSON, validated by ``model``; non-finite numbers (results written before they
+    were refused) become null with a warning; ResultCorrupt if it does not read back."""
+    try:
+        data = json.loads(path.read_text())
+        data, where = strip_non_finite(data)
+        if where:
+            data["warnings"] = [*data.get("warnings", []), *(f"{w} was not a finite number: reported as null"
+                                                              for w in where)]
+        model.model_validate(data)
+    except (ValueError, ValidationError, AttributeError) as exc:   # JSON, UTF-8, or the model
+        raise ResultCorrupt(f"the result {path.name} does not read back: {str(exc)[:200]}") from None
+    return data
 
 
 @router.get("/{job_id}/result", response_model=StudyResult | CalibrationResult,
             responses={404: ERRORS[404], 409: ERRORS[409]})
-def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> StudyResult | CalibrationResult:
+def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
     """The study result (or the calibration answer) of a job; 409 while the job has not succeeded."""
     job = _found(queue.get(job_id, owner))
-    data = json.loads(_finished(job_id, queue, owner, settings, 0).read_text())
-    return (CalibrationResult if job.kind == "calibration" else StudyResult).model_validate(data)
+    model = CalibrationResult if job.kind == "calibration" else StudyResult
+    return JSONResponse(read_result(_finished(job_id, queue, owner, settings, 0), model))
 
 
 @router.get("/{job_id}/result.h5", response_class=FileResponse, responses={
     200: {"content": {"application/x-hdf5": {}}, "description": "the whole study (contract.md, Files)"},
     404: ERRORS[404], 409: ERRORS[409]})
 def get_result_h5(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
-    """The whole study as HDF5."""
+    """The whole study as HDF5 (checked to open as one before it is sent: 500 result_corrupt if not)."""
     path = _finished(job_id, queue, owner, settings, 1)
+    with _h5(path):
+        pass
     return FileResponse(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
 
 
 @router.get("/{job_id}/spec", response_model=StudySpec | CalibrationSpec, responses={404: ERRORS[404]})
-def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep) -> StudySpec | CalibrationSpec:
-    """The normalised spec the job was submitted with (to re-run it)."""
-    job = _found(queue.get(job_id, owner))
-    return (CalibrationSpec if job.kind == "calibration" else StudySpec).model_validate(queue.spec(job_id))
+def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep):
+    """The normalised spec the job was submitted with (to re-run it), as stored (a spec accepted
+    under earlier limits is returned as it was)."""
+    _found(queue.get(job_id, owner))
+    return JSONResponse(queue.spec(job_id))
 
 
 @router.get("/{job_id}/specimen.vtu", response_class=Response, responses={
@@ -121,10 +168,13 @@ def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: Se
     from orthodem.service.study.files import specimen_vtk_bytes
 
     path = _finished(job_id, queue, owner, settings, 1)
+    with _h5(path) as f:
+        if f"specimens/{replicate}" not in f:
+            raise ApiError(status.HTTP_404_NOT_FOUND, f"no replicate {replicate}", "not_found")
     try:
         data = specimen_vtk_bytes(path, replicate)
-    except KeyError:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no replicate {replicate}") from None
+    except (OSError, KeyError) as exc:
+        raise ResultCorrupt(f"specimen {replicate} of {path.name} does not read back: {exc}") from None
     return Response(data, media_type="application/xml",
                     headers={"Content-Disposition": f'attachment; filename="{job_id}_{replicate}.vtu"'})
 
@@ -136,16 +186,18 @@ MAX_VIEW_ELEMENTS = 20_000
             responses={404: ERRORS[404], 409: ERRORS[409]})
 def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> RunElements:
     """Initial positions [m] and final displacements [m] of a run's elements (for the 3D view)."""
-    import h5py
-
     path = _finished(job_id, queue, owner, settings, 1)
-    with h5py.File(path) as f:
+    with _h5(path) as f:
         if f"runs/{index}" not in f:
-            raise HTTPException(status.HTTP_404_NOT_FOUND, f"no run {index}")
-        final = f[f"runs/{index}/final_position"][:]
-        initial = f[f"runs/{index}/initial_position"][:]
+            raise ApiError(status.HTTP_404_NOT_FOUND, f"no run {index}", "not_found")
+        try:
+            final = f[f"runs/{index}/final_position"][:]
+            initial = f[f"runs/{index}/initial_position"][:]
+        except (OSError, KeyError) as exc:
+            raise ResultCorrupt(f"run {index} of {path.name} does not read back: {exc}") from None
     if len(final) > MAX_VIEW_ELEMENTS:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}")
+        raise ApiError(status.HTTP_409_CONFLICT, f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}",
+                       "too_many_elements")
     return RunElements(position=initial.tolist(), displacement=(final - initial).tolist())
 
 
