@@ -3,6 +3,7 @@ processes) on a temporary data directory."""
 
 import json
 import os
+import re
 import signal
 import socket
 import sqlite3
@@ -42,15 +43,17 @@ def free_port() -> int:
 class Server:
     def __init__(self, data_dir, workers=1, **env):
         self.data_dir, self.workers, self.port = data_dir, workers, free_port()
-        self.env = dict(os.environ, ORTHODEM_DATA_DIR=str(data_dir), ORTHODEM_LEASE_S="3",
-                        ORTHODEM_HEARTBEAT_S="0.5", ORTHODEM_POLL_S="0.2", **env)
+        self.env = {**os.environ, "ORTHODEM_DATA_DIR": str(data_dir), "ORTHODEM_LEASE_S": "3",
+                    "ORTHODEM_HEARTBEAT_S": "0.5", "ORTHODEM_POLL_S": "0.2", **env}
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc = None
+        self.log = data_dir.parent / f"{data_dir.name}.log"   # beside the data directory, which may turn read-only
 
     def start(self):
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "orthodem.service.cli", "serve", "--port", str(self.port), "--workers", str(self.workers)],
-            env=self.env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with open(self.log, "ab") as log:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "orthodem.service.cli", "serve", "--port", str(self.port),
+                 "--workers", str(self.workers)], env=self.env, start_new_session=True, stdout=log, stderr=log)
         deadline = time.time() + 60
         while time.time() < deadline:
             try:
@@ -66,10 +69,11 @@ class Server:
         self.proc.wait()
 
     def stop(self):
+        """SIGTERM to ``serve`` alone (it stops its workers); SIGKILL to the group if it does not."""
         if self.proc and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
+            os.kill(self.proc.pid, signal.SIGTERM)
             try:
-                self.proc.wait(15)
+                self.proc.wait(30)
             except subprocess.TimeoutExpired:
                 self.kill()
 
@@ -240,3 +244,123 @@ def test_calibration_job(server):
         assert answer["reachable"] is True
         assert answer["bond_young_modulus"]["i"] == pytest.approx(5e7 * 4 / np.pi)
         assert answer["achieved"]["E_i"] == pytest.approx(5e7, rel=0.01)
+
+
+# ------------------------------------------------------------------ issue 14: signals, faults, limits
+from orthodem.service.jobs.queue import Queue  # noqa: E402
+from tests.faults import read_only, tmpfs  # noqa: E402
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped by its re-parented init) is gone too
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_sigterm_stops_the_workers_and_requeues_the_running_job(tmp_path):
+    s = Server(tmp_path / "term").start()
+    with httpx.Client(base_url=s.url, timeout=30) as c:
+        job = c.post("/v1/jobs", json=long_study("term")).json()
+        wait_for(c, job["id"], {"running"}, pred=lambda j: j["progress"] > 0.05)
+    worker = s.worker_pid(job["id"])
+    t0 = time.time()
+    os.kill(s.proc.pid, signal.SIGTERM)               # serve alone, as docker/systemd/Kubernetes do
+    assert s.proc.wait(30) == 0
+    stopped = time.time() - t0
+    assert not alive(worker), "a worker outlived serve"
+    back = Queue(tmp_path / "term" / "queue.sqlite3").get(job["id"])
+    assert (back.status, back.attempts) == ("queued", 0) and back.message == "queued again: worker stopped"
+    assert stopped < 10, stopped
+    s2 = Server(tmp_path / "term").start()            # the job is not lost: the next serve runs it
+    try:
+        with httpx.Client(base_url=s2.url, timeout=30) as c:
+            done = wait_for(c, job["id"], {"succeeded", "failed"}, timeout=300)
+            assert done["status"] == "succeeded" and done["attempts"] == 1
+    finally:
+        s2.stop()
+
+
+def test_workers_stop_when_serve_is_killed(tmp_path):
+    s = Server(tmp_path / "orphan").start()
+    with httpx.Client(base_url=s.url, timeout=30) as c:
+        job = c.post("/v1/jobs", json=long_study("orphan")).json()
+        wait_for(c, job["id"], {"running"}, pred=lambda j: j["progress"] > 0.05)
+    worker = s.worker_pid(job["id"])
+    os.kill(s.proc.pid, signal.SIGKILL)               # serve only: its worker is re-parented
+    s.proc.wait()
+    deadline = time.time() + 10
+    while alive(worker) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not alive(worker), "the worker kept running without its serve"
+    assert Queue(tmp_path / "orphan" / "queue.sqlite3").get(job["id"]).status == "queued"
+
+
+def test_the_api_alone_reaps_the_job_of_a_killed_worker(tmp_path):
+    """``serve --workers 0`` and a separate worker killed with -9: the API puts its job back."""
+    s = Server(tmp_path / "reap", workers=0, ORTHODEM_REAP_EVERY_S="0.5").start()
+    worker = subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker"], env=s.env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with httpx.Client(base_url=s.url, timeout=30) as c:
+            job = c.post("/v1/jobs", json=long_study("reap")).json()
+            wait_for(c, job["id"], {"running"}, pred=lambda j: j["progress"] > 0.05)
+            worker.kill()
+            worker.wait()
+            back = wait_for(c, job["id"], {"queued"}, timeout=15)
+            assert back["message"] == "worker lost, queued again" and back["attempts"] == 1
+            c.delete(f"/v1/jobs/{job['id']}")
+    finally:
+        worker.kill()
+        s.stop()
+
+
+def test_a_large_body_is_413_json_over_http(server):
+    big = json.dumps({"tests": {"off_axis_deg": [45.0] * 400_000}})       # 2.4 MB, the issue's 42 MB in small
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        before = c.get("/v1/jobs").json()["count"]
+        r = c.post("/v1/jobs", content=big, headers={"content-type": "application/json"})
+        assert r.status_code == 413 and r.json()["code"] == "body_too_large"
+        assert c.get("/v1/jobs").json()["count"] == before
+
+
+def test_cancel_while_packing_stops_within_5_s_and_frees_the_worker(server):
+    packed = {"name": "big packing", "specimen": {"arrangement": "packed", "size": 0.012, "replicates": 1},
+              "tests": {"in_axis": ["x"], "off_axis_deg": []}, "solver": {"device": "cpu"}}
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        job = c.post("/v1/jobs", json=packed).json()            # about 20,000 elements: 15-30 s of packing
+        wait_for(c, job["id"], {"running"}, pred=lambda j: j["message"] == "building specimens")
+        time.sleep(1.0)
+        t0 = time.time()
+        c.delete(f"/v1/jobs/{job['id']}")
+        wait_for(c, job["id"], {"cancelled"}, timeout=10)
+        latency = time.time() - t0
+        assert latency < 5.0, latency
+        nxt = c.post("/v1/jobs", json=small_study("after the cancel")).json()   # the worker is free again
+        done = wait_for(c, nxt["id"], {"succeeded", "failed"}, timeout=15)
+        assert done["status"] == "succeeded"
+
+
+def test_a_read_only_database_is_unhealthy_and_workers_back_off_without_crashing(tmp_path):
+    with tmpfs(tmp_path / "ro") as data:
+        s = Server(data, ORTHODEM_MIN_FREE_BYTES="1", ORTHODEM_POLL_S="0.2", ORTHODEM_BACKOFF_MAX_S="1.6").start()
+        try:
+            with httpx.Client(base_url=s.url, timeout=30) as c:
+                read_only(data)
+                health = c.get("/healthz")
+                assert health.status_code == 503 and health.json()["code"] == "database_read_only"
+                time.sleep(5)
+                log = s.log.read_text()
+                waits = [float(w) for w in re.findall(r"database_read_only\]; trying again in ([\d.]+) s", log)]
+                assert waits[:4] == [0.2, 0.4, 0.8, 1.6] and "exited" not in log, log[-3000:]
+                read_only(data, False)
+                assert c.get("/healthz").status_code == 200
+                job = c.post("/v1/jobs", json=small_study("after")).json()
+                assert wait_for(c, job["id"], {"succeeded", "failed"}, timeout=30)["status"] == "succeeded"
+        finally:
+            s.stop()
