@@ -128,3 +128,24 @@ def test_a_worker_backs_off_while_the_database_is_read_only_and_says_why(tmp_pat
     assert waits[:5] == [0.1, 0.2, 0.4, 0.8, 0.8], caplog.text     # doubling from poll_s, capped
     assert "[database_read_only]" in caplog.text and "takes writes again" in caplog.text
     assert len(waits) < 10                                          # not a tight loop: 4 s, a handful of tries
+
+
+def test_serve_restarts_a_crash_looping_worker_with_a_doubling_pause(tmp_path, monkeypatch, caplog):
+    """Workers that die at once (as when their storage is gone) are restarted after 0.4, 0.8, 1.6 s...
+    (doubling from poll_s, capped at backoff_max_s), not once a second."""
+    import subprocess
+    import sys
+
+    from orthodem.service import server
+
+    monkeypatch.setattr(server.Workers, "_spawn", lambda self: subprocess.Popen([sys.executable, "-c", "exit(3)"]))
+    workers = server.Workers(Settings(data_dir=tmp_path, poll_s=0.2, backoff_max_s=1.6), 1)
+    loop = threading.Thread(target=workers.supervise)
+    with caplog.at_level(logging.WARNING, logger="orthodem.server"):
+        loop.start()
+        time.sleep(9)
+        workers.stop()
+        loop.join(5)
+    pauses = [float(p) for p in re.findall(r"exited \(3\) soon after its start; starting another in ([\d.]+) s", caplog.text)]
+    assert pauses[:4] == [0.4, 0.8, 1.6, 1.6], caplog.text
+    assert len(pauses) <= 6                                       # 9 s: a handful of restarts, not nine

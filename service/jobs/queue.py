@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import sqlite3
 import time
@@ -32,6 +33,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from orthodem.schemas.job import TERMINAL, Job
+
+log = logging.getLogger("orthodem.queue")
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -88,9 +91,8 @@ class Queue:
         self.lease_s, self.max_attempts, self.clock = lease_s, max_attempts, clock
         try:
             self._create()
-        except sqlite3.OperationalError as exc:  # an existing database that refuses writes still reads
-            if "readonly" not in str(exc).lower():
-                raise
+        except sqlite3.OperationalError as exc:  # read-only, full or unreachable storage: every call will
+            log.warning("queue %s: %s", self.path, exc)  # say so (a 503, a worker's backoff), not a crash loop
 
     def _create(self) -> None:
         """The schema, and the columns of MIGRATIONS an older database lacks."""

@@ -24,10 +24,7 @@ def write_result(settings: Settings, job_id: str, outcome) -> None:
 
 
 def write_calibration(settings: Settings, job_id: str, answer: dict) -> None:
-    """A calibration's answer as JSON (a non-finite number is null, said in ``warnings``)."""
-    from orthodem.schemas.result import strip_non_finite
+    """A calibration's answer as JSON."""
     from orthodem.service.study.files import write_json
 
-    clean, where = strip_non_finite(answer)
-    clean["warnings"] = [*answer.get("warnings", []), *(f"{p} was not a finite number: reported as null" for p in where)]
-    write_json(result_paths(settings, job_id)[0], clean)
+    write_json(result_paths(settings, job_id)[0], answer)

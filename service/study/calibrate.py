@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from orthodem.kernels.laws import in_axis_bond_moduli
+from orthodem.schemas.result import strip_non_finite
 from orthodem.schemas.spec import StudySpec, parse_calibration
 from orthodem.service.study.driver import resolve_device, solver_options
 from orthodem.service.study.runner import LocalRunner
@@ -72,10 +73,18 @@ def _entry(e_b, achieved) -> dict:
 def calibrate(data: dict, device: str | None = None, progress: Callable[[float, str], None] | None = None,
               cancelled: Callable[[], bool] | None = None, max_iterations: int = 8,
               max_elements: int | None = None, runner=None) -> dict:
-    """The contract's calibration answer for the target file ``data``.
+    """The contract's calibration answer for the target file ``data``, strict JSON: a number that is
+    not finite (a run that diverged) is null, and ``warnings`` says where.
 
     device: where specimens are packed and, without ``runner``, where the runs run;
     runner: what steps the batches (default ``LocalRunner(device)``; executors pass theirs)."""
+    answer = _calibrate(data, device, progress, cancelled, max_iterations, max_elements, runner)
+    clean, where = strip_non_finite(answer)
+    clean["warnings"] = [f"{path} was not a finite number: reported as null" for path in where]
+    return clean
+
+
+def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max_elements, runner) -> dict:
     spec, target, tol = parse_target(data, max_elements)
     device = resolve_device(device or spec.solver.device)
     runner = runner or LocalRunner(device)

@@ -41,6 +41,9 @@ def resolve_device(name: str) -> str:
         return "cuda" if wp.is_cuda_available() else "cpu"
     if name.startswith("cuda") and not wp.is_cuda_available():
         raise SpecError([f"solver.device {name!r} asked for, but no CUDA device is available"])
+    if name.startswith("cuda:") and int(name[5:]) >= wp.get_cuda_device_count():
+        raise SpecError([f"solver.device {name!r} asked for, but this machine has {wp.get_cuda_device_count()} "
+                         f"CUDA device(s), cuda:0 to cuda:{wp.get_cuda_device_count() - 1}"])
     return name
 
 
