@@ -109,3 +109,12 @@ def strip_non_finite(obj, path: str = ""):
             where += w
         return (out if isinstance(obj, dict) else list(out.values())), where
     return obj, []
+
+
+def with_finite_numbers(result: dict, warnings: list[str] = ()) -> dict:
+    """``result`` with every NaN or infinity replaced by None, and ``warnings``: its own, then
+    ``warnings``, then one line per number replaced (where it was)."""
+    clean, where = strip_non_finite(result)
+    clean["warnings"] = [*result.get("warnings", []), *warnings,
+                         *(f"{path} was not a finite number: reported as null" for path in where)]
+    return clean

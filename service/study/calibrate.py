@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from orthodem.kernels.laws import in_axis_bond_moduli
-from orthodem.schemas.result import strip_non_finite
+from orthodem.schemas.result import with_finite_numbers
 from orthodem.schemas.spec import StudySpec, parse_calibration
 from orthodem.service.study.driver import resolve_device, solver_options
 from orthodem.service.study.runner import LocalRunner
@@ -78,10 +78,7 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
 
     device: where specimens are packed and, without ``runner``, where the runs run;
     runner: what steps the batches (default ``LocalRunner(device)``; executors pass theirs)."""
-    answer = _calibrate(data, device, progress, cancelled, max_iterations, max_elements, runner)
-    clean, where = strip_non_finite(answer)
-    clean["warnings"] = [f"{path} was not a finite number: reported as null" for path in where]
-    return clean
+    return with_finite_numbers(_calibrate(data, device, progress, cancelled, max_iterations, max_elements, runner))
 
 
 def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max_elements, runner) -> dict:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from orthodem.kernels.types import Status, WorldResult
-from orthodem.schemas.result import strip_non_finite
+from orthodem.schemas.result import with_finite_numbers
 from orthodem.schemas.spec import StudySpec
 
 from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
@@ -63,7 +63,8 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
-    return finished(out, [f"runs.{k} ({_label(r)}): {r['status']}" for k, r in enumerate(records) if r["E"] is None])
+    return with_finite_numbers(out, [f"runs.{k} ({_label(r)}): {r['status']}" for k, r in enumerate(records)
+                                     if r["E"] is None])
 
 
 def _label(record: dict) -> str:
@@ -115,10 +116,3 @@ def off_axis(angles: list[float], records: list[dict], replicates: int, nu: floa
     off["orthotropic_fit"] = fit
     off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e_d) - th_d) ** 2)))
     return off
-
-
-def finished(result: dict, warnings: list[str]) -> dict:
-    """The result with ``warnings`` and every non-finite number replaced by null (said in ``warnings``)."""
-    clean, where = strip_non_finite(result)
-    clean["warnings"] = warnings + [f"{path} was not a finite number: reported as null" for path in where]
-    return clean

@@ -15,7 +15,7 @@ from sse_starlette.sse import EventSourceResponse
 
 from orthodem.schemas.http import ERRORS, ErrorBody, RunElements
 from orthodem.schemas.job import TERMINAL, Job, JobList
-from orthodem.schemas.result import CalibrationResult, StudyResult, strip_non_finite
+from orthodem.schemas.result import CalibrationResult, StudyResult, with_finite_numbers
 from orthodem.schemas.spec import CalibrationSpec, JobSpec, SpecError, StudySpec, check_element_limit
 from orthodem.service.api.deps import OwnerDep, QueueDep, SettingsDep
 from orthodem.service.api.errors import ApiError, ResultCorrupt
@@ -120,11 +120,7 @@ def read_result(path, model) -> dict:
     """A stored result JSON, validated by ``model``; non-finite numbers (results written before they
     were refused) become null with a warning; ResultCorrupt if it does not read back."""
     try:
-        data = json.loads(path.read_text())
-        data, where = strip_non_finite(data)
-        if where:
-            data["warnings"] = [*data.get("warnings", []), *(f"{w} was not a finite number: reported as null"
-                                                              for w in where)]
+        data = with_finite_numbers(json.loads(path.read_text()))
         model.model_validate(data)
     except (ValueError, ValidationError, AttributeError) as exc:   # JSON, UTF-8, or the model
         raise ResultCorrupt(f"the result {path.name} does not read back: {str(exc)[:200]}") from None
