@@ -131,7 +131,7 @@ MAX_ANGLES = 91
 
 
 class Tests(_Strict):
-    in_axis: Annotated[list[Axis], Field(max_length=3)] = ["x", "y", "z"]
+    in_axis: Annotated[list[Axis], Field(max_length=12, description="load axes (repeats are dropped)")] = ["x", "y", "z"]
     off_axis_deg: Annotated[list[Annotated[float, Field(ge=0, le=90)]], Field(max_length=MAX_ANGLES)] = \
         list(PAPER_ANGLES)
     strain: positive(1e-6, "the least strain float64 was measured to read within 1e-3 (float32: 1e-3)",

@@ -42,7 +42,7 @@ def merged(patch: dict, base: dict = TINY) -> dict:
     ({"bonds": {"young_modulus": {"i": 1e13, "j": 1e6, "k": 1e6}}}, "bonds.young_modulus: the largest over the smallest must be <= 1e+06"),
     ({"bonds": {"radius_ratio": 0.01}}, "bonds.radius_ratio must be >= 0.1"),
     ({"bonds": {"model": "timoshenko", "shear_coefficient": 1e-9}}, "bonds.shear_coefficient must be >= 0.1"),
-    ({"tests": {"in_axis": ["x", "y", "z", "x"]}}, "tests.in_axis must have at most 3 items"),
+    ({"tests": {"in_axis": ["x", "y", "z"] * 5}}, "tests.in_axis must have at most 12 items"),
     ({"tests": {"off_axis_deg": [k / 10 for k in range(200)]}}, "tests.off_axis_deg must have at most 91 items"),
     ({"tests": {"strain": 1e-9}}, "tests.strain must be >= 1e-06"),
     ({"tests": {"strain": 1e-4}, "solver": {"precision": "float32"}}, "tests.strain must be >= 0.001 with solver.precision float32"),
