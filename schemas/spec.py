@@ -38,9 +38,10 @@ def positive(least: float, why: str, **field):
     return Annotated[float, Field(gt=0, json_schema_extra=extra, **field), AfterValidator(at_least)]
 
 
-MIN_PER_SIDE = 4
-"""Element diameters per side of the smallest specimen: the strain regression (eqs. 9-10) needs
-two layers of elements out of plate contact (3 per side left one and read E = 0)."""
+MIN_PER_SIDE = {"regular": 4, "packed": 3}
+"""Element diameters per side of the smallest specimen. Regular: the strain regression (eqs. 9-10)
+needs two layers of elements out of plate contact (3 per side left one and read E = 0). Packed: 3
+diameters read a converged, positive E for every seed tried, 2 read E < 0."""
 
 
 class Specimen(_Strict):
@@ -63,10 +64,12 @@ class Specimen(_Strict):
 
     @model_validator(mode="after")
     def _fits(self) -> "Specimen":
-        if self.per_side() < MIN_PER_SIDE:
-            raise ValueError(f"specimen.size must hold at least {MIN_PER_SIDE} elements per side (size >= "
-                             f"{2 * MIN_PER_SIDE} element_radius): the strain regression needs two layers of "
-                             f"elements out of plate contact")
+        least = MIN_PER_SIDE[self.arrangement]
+        if self.per_side() < least:
+            why = ("the strain regression needs two layers of elements out of plate contact"
+                   if self.arrangement == "regular" else "a packing 4 radii wide read E < 0")
+            raise ValueError(f"specimen.size must hold at least {least} elements per side for a {self.arrangement} "
+                             f"specimen (size >= {2 * least} element_radius): {why}")
         return self
 
     def per_side(self) -> float:

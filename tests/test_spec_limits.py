@@ -29,8 +29,8 @@ def merged(patch: dict, base: dict = TINY) -> dict:
 
 
 @pytest.mark.parametrize("patch, message", [
-    ({"specimen": {"size": 3 * 2 * R}}, "specimen.size must hold at least 4 elements per side"),
-    ({"specimen": {"arrangement": "packed", "size": 6 * R}}, "specimen.size must hold at least 4 elements per side"),
+    ({"specimen": {"size": 3 * 2 * R}}, "specimen.size must hold at least 4 elements per side for a regular"),
+    ({"specimen": {"arrangement": "packed", "size": 5 * R}}, "specimen.size must hold at least 3 elements per side for a packed"),
     ({"specimen": {"element_radius": 1e-7, "size": 1e-6}}, "specimen.element_radius must be >= 1e-06"),
     ({"specimen": {"density": 1e-3}}, "specimen.density must be >= 0.01"),
     ({"specimen": {"density": 1e10}}, "specimen.density must be <= 1e+09"),
