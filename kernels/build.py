@@ -298,6 +298,11 @@ def _data(m: BatchModel, records: int) -> BatchData:
     )
 
 
+MAX_DRAG_STEP = 0.25
+"""Cap of the mass-damping rate times the step: measured with the rotation projection, an explicit
+drag with c dt above about 0.3 grows without bound (a 4^3 lattice at mass damping 0.5, c dt 0.36);
+it bites only tiny specimens (paper size: c dt = 0.04 per unit of damping ratio)."""
+
 MAX_WINDOW = 64
 """Most checks in the window of ``e_change`` (one first-mode period)."""
 
@@ -342,6 +347,9 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
         # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
         m.dt /= math.sqrt(1.0 + options.local_damping)
     m.world_dt.assign(m.dt.astype(m.p.np_dtype))
+    drag = m.world_drag.numpy().astype(np.float64)
+    if np.any(drag * m.dt > MAX_DRAG_STEP):
+        m.world_drag.assign(np.minimum(drag, MAX_DRAG_STEP / m.dt).astype(m.p.np_dtype))
     _step_counts(m, options)
     records = int(m.n_max.max() // options.check_every + 2)
     d.world_history = wp.zeros((m.n_world, records, len(HISTORY_FIELDS)), dtype=wp.float64, device=m.device)

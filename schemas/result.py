@@ -1,7 +1,12 @@
-"""The study result of contract.md (``GET /v1/jobs/{id}/result``, ``orthodem run --out``)."""
+"""The study result of contract.md (``GET /v1/jobs/{id}/result``, ``orthodem run --out``).
+
+Numbers are finite or null: a figure the data leave undefined is null (with a
+reason beside it where the study knows one, and a line in ``warnings``).
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
@@ -25,27 +30,29 @@ class SpecimenRecord(_Open):
     fabric: Fabric | None = None
 
 
-class AxisModulus(_Open):
-    """Mean modulus [Pa] of an axis over the certified runs (None, with ``E_reason``, when none is)."""
+Number = float | None
+"""A figure [SI units]; null where it is undefined."""
 
-    E: float | None
-    E_std: float | None
-    E_replicates: list[float]
+
+class AxisModulus(_Open):
+    E: Number
+    E_std: Number
+    E_replicates: list[Number]
 
 
 class Anisotropy(_Open):
-    Ei_Ej: float
-    Ei_Ek: float
-    Ej_Ek: float
+    Ei_Ej: Number
+    Ei_Ek: Number
+    Ej_Ek: Number
 
 
 class OffAxis(_Open):
     angles_deg: list[float]
-    E: list[float | None]
-    E_std: list[float | None]
-    E_hankinson: list[float] | None = None
-    relative_error: list[float] | None = None
-    nrmse: float | None = None
+    E: list[Number]
+    E_std: list[Number]
+    E_hankinson: list[Number] | None = None
+    relative_error: list[Number] | None = None
+    nrmse: Number = None
 
 
 class Certificate(_Open):
@@ -63,20 +70,20 @@ class RunRecord(_Open):
     axis: Literal["x", "y", "z"]
     angle_deg: float | None
     replicate: int
-    E: float | None
-    force: float | None
-    strain: float | None
+    E: Number
+    force: Number
+    strain: Number
     steps: int
-    kinetic_to_elastic: float | None
+    kinetic_to_elastic: Number
     converged: bool
     certificate: Certificate | None = None
 
 
 class Timing(_Open):
-    wall_s: float
+    wall_s: Number
     device: str
     steps: int
-    bond_steps_per_s: float
+    bond_steps_per_s: Number
 
 
 class StudyResult(_Open):
@@ -88,18 +95,44 @@ class StudyResult(_Open):
     off_axis: OffAxis | None = None
     runs: list[RunRecord]
     timing: Timing
+    warnings: list[str] = []
 
 
 class CalibrationEntry(_Open):
-    bond_young_modulus: dict[str, float]
-    achieved: dict[str, float]
+    bond_young_modulus: dict[str, Number]
+    achieved: dict[str, Number]
 
 
 class CalibrationResult(_Open):
     """The calibration answer of contract.md (``GET /v1/jobs/{id}/result`` of a calibration job)."""
 
     reachable: bool
-    bond_young_modulus: dict[str, float]
-    achieved: dict[str, float]
+    bond_young_modulus: dict[str, Number]
+    achieved: dict[str, Number]
     iterations: list[CalibrationEntry]
     message: str
+    warnings: list[str] = []
+
+
+def strip_non_finite(obj, path: str = ""):
+    """``obj`` (JSON-like: dicts, lists, numbers) with every NaN or infinity replaced by None,
+    and the dotted paths where it was (``off_axis.nrmse``, ``runs.3.E``)."""
+    if isinstance(obj, float):
+        return (obj, []) if math.isfinite(obj) else (None, [path])
+    if isinstance(obj, (dict, list, tuple)):
+        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
+        out, where = {}, []
+        for key, value in items:
+            out[key], w = strip_non_finite(value, f"{path}.{key}" if path else str(key))
+            where += w
+        return (out if isinstance(obj, dict) else list(out.values())), where
+    return obj, []
+
+
+def with_finite_numbers(result: dict, warnings: list[str] = ()) -> dict:
+    """``result`` with every NaN or infinity replaced by None, and ``warnings``: its own, then
+    ``warnings``, then one line per number replaced (where it was)."""
+    clean, where = strip_non_finite(result)
+    clean["warnings"] = [*result.get("warnings", []), *warnings,
+                         *(f"{path} was not a finite number: reported as null" for path in where)]
+    return clean

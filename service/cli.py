@@ -47,6 +47,11 @@ def _mpa(x) -> str:
     return f"{x / 1e6:10.4f}" if x is not None else "         -"
 
 
+def _num(x: float | None, scale: float = 1.0) -> float:
+    """A result number for printing (null, an undefined figure, prints as nan)."""
+    return float("nan") if x is None else x / scale
+
+
 def format_summary(result: dict) -> str:
     """A short human-readable table of a result: moduli at the test strain and at the small strain."""
     lines = []
@@ -55,7 +60,7 @@ def format_summary(result: dict) -> str:
         small = f"   at small strain {_mpa(v['E_small_strain'])} MPa" if "E_small_strain" in v else ""
         lines.append(f"E_{axis} = {_mpa(v['E'])} MPa  {std}{small}")
     if result.get("anisotropy"):
-        a = result["anisotropy"]
+        a = {k: _num(v) for k, v in result["anisotropy"].items() if k != "std"}
         lines.append(f"E_i/E_j = {a['Ei_Ej']:.3f}   E_i/E_k = {a['Ei_Ek']:.3f}   E_j/E_k = {a['Ej_Ek']:.3f}")
     off = result.get("off_axis")
     if off:
@@ -68,7 +73,8 @@ def format_summary(result: dict) -> str:
         if off.get("nrmse") is not None:
             lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
     t = result["timing"]
-    lines.append(f"{t['wall_s']:.1f} s on {t['device']}, {t['bond_steps_per_s']:.3g} bond-steps/s")
+    lines.append(f"{_num(t['wall_s']):.1f} s on {t['device']}, {_num(t['bond_steps_per_s']):.3g} bond-steps/s")
+    lines += [f"warning: {w}" for w in result.get("warnings", [])]
     return "\n".join(lines)
 
 
@@ -96,8 +102,8 @@ def format_set_summary(results: list[dict]) -> str:
     """One line per study: in-axis moduli, anisotropy, NRMSE."""
     lines = [f"{'study':34s} {'E_x':>9s} {'E_y':>9s} {'E_z':>9s} [MPa]  {'Ei/Ej':>7s} {'Ei/Ek':>7s}  NRMSE"]
     for r in results:
-        e = [(r["in_axis"].get(a, {}).get("E") or float("nan")) / 1e6 for a in "xyz"]
-        an = r.get("anisotropy") or {}
+        e = [_num(r["in_axis"].get(a, {}).get("E"), 1e6) for a in "xyz"]
+        an = {k: _num(v) for k, v in (r.get("anisotropy") or {}).items() if k != "std"}
         nr = (r.get("off_axis") or {}).get("nrmse")
         lines.append(f"{r['spec']['name'][:34]:34s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}        "
                      f"{an.get('Ei_Ej', float('nan')):7.3f} {an.get('Ei_Ek', float('nan')):7.3f}  "

@@ -18,6 +18,7 @@ from orthodem.kernels.types import SolverOptions, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
+from .preflight import check_budgets
 from .runner import LocalRunner
 from .specimens import Run, SpecimenData, plan_packed, plan_regular
 from .summary import summarize
@@ -42,6 +43,9 @@ def resolve_device(name: str) -> str:
         return "cuda" if wp.is_cuda_available() else "cpu"
     if name.startswith("cuda") and not wp.is_cuda_available():
         raise SpecError([f"solver.device {name!r} asked for, but no CUDA device is available"])
+    if name.startswith("cuda:") and int(name[5:]) >= wp.get_cuda_device_count():
+        raise SpecError([f"solver.device {name!r} asked for, but this machine has {wp.get_cuda_device_count()} "
+                         f"CUDA device(s), cuda:0 to cuda:{wp.get_cuda_device_count() - 1}"])
     return name
 
 
@@ -89,7 +93,7 @@ def run_studies(
     plans = []
     for k, spec in enumerate(specs):
         if spec.specimen.arrangement == "regular":
-            plans.append(plan_regular(spec))
+            plans.append(plan_regular(spec, cancelled))
         else:
             plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
                                      cancelled, packings))
@@ -100,6 +104,9 @@ def run_studies(
     groups: dict[SolverOptions, list[int]] = {}
     for k, spec in enumerate(specs):
         groups.setdefault(solver_options(spec), []).append(k)
+    for options, members in groups.items():
+        check_budgets([run.world for k in members for run in plans[k][1]], options,
+                      [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
     finished = 0
     for options, members in groups.items():
         worlds = [run.world for k in members for run in plans[k][1]]

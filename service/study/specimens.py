@@ -153,8 +153,15 @@ def world_of(spec: StudySpec, position, radius, bonds: BondModel, axis: int, fra
                  strain=spec.tests.strain, damping=spec.solver.damping, frame=frame)
 
 
-def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
-    """The lattice of a regular spec and its runs: in-axis on the n^3 lattice, off-axis on rotated cuts."""
+def poll(cancelled) -> None:
+    """Stop building (InterruptedError) once ``cancelled()`` says so."""
+    if cancelled is not None and cancelled():
+        raise InterruptedError("cancelled while building specimens")
+
+
+def plan_regular(spec: StudySpec, cancelled=None) -> tuple[list[SpecimenData], list[Run]]:
+    """The lattice of a regular spec and its runs: in-axis on the n^3 lattice, off-axis on rotated cuts;
+    ``cancelled()`` is polled after each specimen built."""
     sp = spec.specimen
     lat = cubic_lattice(sp.lattice_n(), sp.element_radius)
     young = regular_bond_moduli(spec, lat.bond_axis)
@@ -166,6 +173,7 @@ def plan_regular(spec: StudySpec) -> tuple[list[SpecimenData], list[Run]]:
              for p in spec.tests.shear]
     for plane, angles in spec.tests.planes().items():
         for angle in angles:
+            poll(cancelled)
             cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut, plane=PLANES[plane])
             cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
                                    regular_bond_moduli(spec, cut.bond_axis))
@@ -201,6 +209,7 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
                                                  seed, device=device, cancelled=cancelled)
         position, radius = cache[compaction]
         cache[key] = bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device, bias)
+        poll(cancelled)  # the bonding after the compaction does not poll
     pk = cache[key]
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
                           packed_bond_moduli(spec, pk.position, pk.bond_pairs), np.eye(3))
@@ -234,6 +243,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
     cache = packings if packings is not None else {}
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
+        poll(cancelled)
         s = packed_specimen(spec, rep, device, cancelled, cache)
         if progress is not None:
             progress((rep + 1) / spec.specimen.replicates)
@@ -246,6 +256,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         for plane, angles in spec.tests.planes().items():
             a, b = PLANES[plane]
             for angle in angles:
+                poll(cancelled)
                 frame = plane_rotation(a, b, angle)
                 young = packed_bond_moduli(spec, s.position, s.bond_pairs, frame)
                 bonds_at = bond_model(spec, packed_geometry(spec, s, frame, cache), young)

@@ -19,9 +19,10 @@ import math
 import numpy as np
 
 from orthodem.kernels.types import Status, WorldResult
+from orthodem.schemas.result import with_finite_numbers
 from orthodem.schemas.spec import StudySpec
 
-from .analysis import anisotropy, hankinson, mean_std, nrmse, orthotropic_fit, relative_error
+from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
 from .constants import constants_summary
 from .specimens import AXES, Run
 
@@ -123,8 +124,8 @@ def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, plane: st
     if spec.tests.small_strain is not None:
         off["E_small_strain"] = [_mean(at("small", a))[0] for a in angles]
     e = off["E"]
-    if not (0 in angles and 90 in angles):
-        off["nrmse_reason"] = "the Hankinson reference needs 0 and 90 deg among the angles"
+    if not (0 in angles and 90 in angles) or e[angles.index(0)] is None or e[angles.index(90)] is None:
+        off["hankinson_reason"] = off["nrmse_reason"] = "the Hankinson reference needs a certified E at 0 and at 90 deg"
         return off
     if any(v is None for v in e):
         off["nrmse_reason"] = "an angle has no certified reading"
@@ -134,8 +135,7 @@ def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, plane: st
     off["relative_error"] = relative_error(e, th).tolist()
     off["nrmse"] = nrmse(angles, e, th)
     if off["nrmse"] is None:
-        off["nrmse_reason"] = "eq. 12 needs angles strictly between 0 and 90 deg and a non-constant curve"
-        return off
+        off["nrmse_reason"] = nrmse_undefined(angles, e)
     off["hankinson_rmse"] = float(np.sqrt(np.mean((np.asarray(e) - th) ** 2)))
     off["orthotropic_fit"] = orthotropic_fit(angles, e, nu or 0.0)
     return off
@@ -204,4 +204,4 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
-    return out
+    return with_finite_numbers(out)
