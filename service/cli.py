@@ -80,9 +80,9 @@ def format_summary(result: dict) -> str:
 
 def cmd_sweep(args) -> int:
     from orthodem.service.python_api import sweep
-    from orthodem.service.study.sweep import FAST_SOLVER, paper_sweep
+    from orthodem.service.study.sweep import paper_sweep
 
-    overrides = dict(FAST_SOLVER) if args.fast else {}
+    overrides = {"preset": args.preset} if args.preset else {}
     overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v})
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
@@ -163,8 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
-    p.add_argument("--fast", action="store_true", help="the fast relaxation for every study (FAST_SOLVER: "
-                   "time_step power, local_damping 0.5, tolerance 1e-6)")
+    p.add_argument("--preset", choices=["converged", "paper"], help="solver.preset of every study (default: "
+                   "each study's own; the studies' other solver fields still apply)")
     p.add_argument("--device", help="solver.device of every study")
     p.add_argument("--out", help="results JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -190,7 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=200, help="steps per kernel timing")
     p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
     p.add_argument("--precision", default="float64", choices=["float32", "float64"])
-    p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the fast relaxation)")
+    p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the default solver)")
+    p.add_argument("--certificate", action="store_true", help="default and paper preset against a tight read at "
+                   "paper size (X/Y/Z, 30/45/60 deg; --sweep-replicates packings per law)")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
     p.add_argument("--json", help="write the figures as JSON")

@@ -11,14 +11,27 @@ lattice, 26,460 bonds each, loaded along X):
   device's peak (CUDA: memory clock x bus width from the driver; both: a
   plain device-to-device copy measured here, the bandwidth a kernel can reach
   in practice);
-- ``answer``: wall time [s] of the complete in-axis X compression test of all
-  K worlds (modules already compiled) with the default solver, with
-  ``time_step="power"`` and with the fast relaxation (``FAST_SOLVER``), their
-  steps and E over the closed form.
+- ``answer``: wall time [s] to a certified answer of the complete in-axis X
+  compression test of all K worlds (modules already compiled) with the
+  default solver (preset ``converged``) and with the paper's literal method
+  (preset ``paper``), their steps and E over the closed form.
 
 ``--sweep`` adds the time-to-answer of the paper's full sweep
-(``service/sweep.py``: about 1,250 runs) with the fast relaxation;
+(``service/study/sweep.py``: about 1,250 runs) with the default solver;
 ``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU.
+
+``--certificate`` measures the numerical devices at paper size (issue 13):
+the regular lattice (X, Y, Z and cuts at 30/45/60 deg) and ``--sweep-replicates``
+packings of each law (X, Y, Z, 30/45/60 deg), each run with the default
+solver, with a tight read (kinetic/elastic energy 1e-9, residual 1e-6, change
+of E 1e-7) and with the paper preset, each at the test strain (5 %) and at
+the small strain (0.1 %): the largest |E/E_tight - 1| of the default and of
+the paper preset at each strain level, their steps and wall times. A run
+whose tight read is below half its default read is counted as bifurcated, not
+as a deviation: held far past its certificate, a perfect lattice compressed
+5 % along its stiff chains leaves the unstable fundamental path by shear
+microbuckling (its axial stress E_x eps exceeds its shear modulus; README,
+"Known limits"), a branch the default and the paper read do not reach.
 
 Timings synchronise the device before and after; the first launch of each
 kernel (compilation, module load) is outside the timed region.
@@ -38,7 +51,6 @@ from orthodem.kernels.bonds import build_bonds
 from orthodem.kernels.lattice import cubic_lattice
 from orthodem.kernels.types import SolverOptions, World
 from orthodem.paper import PAPER_BOND_MODULI, PAPER_RADIUS
-from orthodem.service.study.sweep import FAST_SOLVER
 
 PAPER_E = np.array(PAPER_BOND_MODULI)
 
@@ -132,23 +144,24 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
         "full_step_bandwidth": bytes_step * steps / t_step,
     }
     if answer:
-        for label, extra in (("", {}), ("power_", {"time_step": "power"}), ("fast_", FAST_SOLVER)):
+        for label, preset in (("", "converged"), ("paper_", "paper")):
             t0 = time.perf_counter()
-            fresh = Batch(paper_worlds(k, n), SolverOptions(precision=precision, **extra), device=device)
+            fresh = Batch(paper_worlds(k, n), SolverOptions.preset(preset, precision=precision), device=device)
             res = fresh.run()
             wp.synchronize_device(device)
             out[f"answer_{label}s"] = time.perf_counter() - t0
             out[f"answer_{label}steps"] = max(r.steps for r in res)
             out[f"answer_{label}E_over_exact"] = float(np.mean([r.E for r in res]) / (PAPER_E[0] * np.pi / 4))
+            out[f"answer_{label}converged"] = sum(bool(r.converged) for r in res)
     return out
 
 
 def measure_sweep(device: str, replicates: int, size: float) -> dict:
-    """Wall time of the paper's full sweep as one set, with the fast relaxation (``FAST_SOLVER``)."""
+    """Wall time of the paper's full sweep as one set, with the default solver."""
     from orthodem.service.study.driver import run_studies
     from orthodem.service.study.sweep import paper_sweep
 
-    specs = paper_sweep(replicates, size, {"device": device, **FAST_SOLVER})
+    specs = paper_sweep(replicates, size, {"device": device})
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
@@ -172,6 +185,10 @@ def main(args) -> int:
             row.update(copy_bandwidth=copy, peak_bandwidth=peak)
             rows.append(row)
             print(format_row(row), flush=True)
+        if getattr(args, "certificate", False):
+            row = measure_certificate(device, args.sweep_replicates, args.sweep_size)
+            rows.append(row)
+            print(format_certificate(row), flush=True)
         if args.sweep:
             row = measure_sweep(device, args.sweep_replicates, args.sweep_size)
             rows.append(row)
@@ -193,8 +210,73 @@ def format_row(r: dict) -> str:
          f"full step {r['full_step_bond_steps_per_s']:.3e} bond-steps/s ({r['step_ms']:.3f} ms/step, "
          f"{r['full_step_bandwidth'] / 1e9:.0f} GB/s)")
     if "answer_s" in r:
-        s += (f"   answer {r['answer_s']:.2f} s ({r['answer_steps']} steps, E/exact {r['answer_E_over_exact']:.5f})"
-              f", power step {r['answer_power_s']:.2f} s ({r['answer_power_steps']} steps, "
-              f"E/exact {r['answer_power_E_over_exact']:.5f}), fast {r['answer_fast_s']:.2f} s "
-              f"({r['answer_fast_steps']} steps, E/exact {r['answer_fast_E_over_exact']:.5f})")
+        s += (f"\n        certified answer: default {r['answer_s']:.2f} s ({r['answer_steps']} steps, "
+              f"E/exact {r['answer_E_over_exact']:.6f}, {r['answer_converged']}/{r['worlds']} certified), "
+              f"paper preset {r['answer_paper_s']:.2f} s ({r['answer_paper_steps']} steps, "
+              f"E/exact {r['answer_paper_E_over_exact']:.6f}, {r['answer_paper_converged']}/{r['worlds']} read)")
     return s
+
+
+TIGHT = {"tolerance": 1e-9, "residual_tol": 1e-6, "e_change_tol": 1e-7}
+"""The tight read of ``--certificate``: the default's devices, read far past its certificate."""
+
+
+def certificate_specs(replicates: int, size: float) -> list:
+    """The ``--certificate`` set: the regular lattice and each law's packings, X/Y/Z and 30/45/60 deg."""
+    from orthodem.paper import LAWS
+    from orthodem.schemas.spec import parse_spec
+
+    tests = {"in_axis": ["x", "y", "z"], "off_axis_deg": [30, 45, 60], "small_strain": 0.001}
+    specs = [{"name": "regular", "specimen": {"arrangement": "regular", "size": size}, "tests": tests}]
+    specs += [{"name": f"packed {law}", "specimen": {"arrangement": "packed", "size": size, "replicates": replicates},
+               "bonds": {"law": law}, "tests": tests} for law in LAWS]
+    return [parse_spec(s) for s in specs]
+
+
+def measure_certificate(device: str, replicates: int, size: float) -> dict:
+    """Default and paper preset against the tight read on the ``--certificate`` set."""
+    from orthodem.service.study.driver import run_studies
+
+    specs = certificate_specs(replicates, size)
+    out: dict = {"device": device, "certificate_size": size, "certificate_replicates": replicates}
+    moduli = {}
+    for label, solver in (("tight", TIGHT), ("default", {}), ("paper", {"preset": "paper"})):
+        run_specs = [s.model_copy(update={"solver": s.solver.model_validate({**solver, "device": device})})
+                     for s in specs]
+        t0 = time.perf_counter()
+        outcomes = run_studies(run_specs, device=device)
+        runs = [(s.name, r) for s, o in zip(run_specs, outcomes) for r in o.result["runs"]]
+        out[f"{label}_s"] = time.perf_counter() - t0
+        out[f"{label}_steps"] = int(sum(r["steps"] for _, r in runs))
+        out[f"{label}_max_steps"] = int(max(r["steps"] for _, r in runs))
+        out[f"{label}_certified"] = int(sum(r["converged"] for _, r in runs))
+        out["runs"] = len(runs)
+        moduli[label] = {(name, r["strain_level"], r["test"], r["axis"], r["angle_deg"], r["replicate"]): r["E"]
+                         for name, r in runs}
+    tight = moduli["tight"]
+    for label in ("default", "paper"):
+        for level in ("test", "small"):
+            keys = [k for k in tight if k[1] == level and tight[k] and moduli[label].get(k)]
+            split = [k for k in keys if tight[k] < 0.5 * moduli[label][k]]
+            dev = [(abs(moduli[label][k] / tight[k] - 1.0), k) for k in keys if k not in split]
+            worst = max(dev)
+            out[f"{label}_{level}_max_dev"] = worst[0]
+            out[f"{label}_{level}_worst_run"] = " ".join(str(x) for x in worst[1] if x is not None)
+            out[f"{label}_{level}_mean_dev"] = float(np.mean([d for d, _ in dev]))
+            out[f"{label}_{level}_bifurcated"] = [" ".join(str(x) for x in k if x is not None) for k in split]
+    return out
+
+
+def format_certificate(r: dict) -> str:
+    lines = [f"{r['device']:>6}  numerical devices, {r['runs']} runs (size {r['certificate_size']} m, "
+             f"{r['certificate_replicates']} packings per law) against the tight read "
+             f"({r['tight_steps']} steps, {r['tight_s']:.1f} s, {r['tight_certified']} certified)"]
+    for label in ("default", "paper"):
+        lines.append(f"        {label:8s} {r[f'{label}_steps']} steps (at most {r[f'{label}_max_steps']} per run), "
+                     f"{r[f'{label}_s']:.1f} s, {r[f'{label}_certified']} of {r['runs']} certified")
+        for level in ("test", "small"):
+            split = r[f"{label}_{level}_bifurcated"]
+            lines.append(f"          at the {level} strain: max |E/E_tight - 1| {100 * r[f'{label}_{level}_max_dev']:.3f} % "
+                         f"({r[f'{label}_{level}_worst_run']}), mean {100 * r[f'{label}_{level}_mean_dev']:.3f} %"
+                         + (f"; bifurcated in the tight read: {', '.join(split)}" if split else ""))
+    return "\n".join(lines)

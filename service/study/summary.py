@@ -152,6 +152,10 @@ def shear_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
     return out
 
 
+NONLINEAR_WARN = 0.02
+"""Relative gap between the test-strain and small-strain reads of a run above which a study warns."""
+
+
 def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
     """What a user must know about the numbers: uncertified runs, bodily turns."""
     out = []
@@ -169,6 +173,17 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
                    f"({worst['test']} {worst['axis']} {worst['angle_deg'] or ''}); above "
                    f"{rotation_threshold(worst['plate_strain']):.2g} deg the turn moves the strain reading by more "
                    f"than 0.1 %: solver.rotation 'suppressed' removes this mechanism of the set-up")
+    small = {(r["test"], r["axis"], r["angle_deg"], r["plane"], r["replicate"]): r["E"]
+             for r in records if r["strain_level"] == "small" and r["converged"] and r["E"]}
+    apart = [(abs(r["E"] / e - 1.0), r) for r in records if r["strain_level"] == "test" and r["converged"] and r["E"]
+             and (e := small.get((r["test"], r["axis"], r["angle_deg"], r["plane"], r["replicate"])))]
+    apart = [(d, r) for d, r in apart if d > NONLINEAR_WARN]
+    if apart:
+        d, r = max(apart, key=lambda x: x[0])
+        out.append(f"{len(apart)} run(s) read more than {100 * NONLINEAR_WARN:g} % apart at tests.strain and at "
+                   f"tests.small_strain, up to {100 * d:.3g} % ({r['test']} {r['axis']} {r['angle_deg'] or ''}): the "
+                   f"test is not linear at {r['plate_strain']:g} strain (geometric nonlinearity, or a lattice "
+                   f"buckling past its shear modulus); the small-strain moduli are the material's linear constants")
     return out
 
 

@@ -24,11 +24,6 @@ from __future__ import annotations
 from orthodem.paper import LAWS, PAPER_ANGLES
 from orthodem.schemas.spec import SpecError, StudySpec, parse_spec
 
-# the fast relaxation (README, "Faster relaxation"): tight step estimate, local damping,
-# read converged. Local damping lets a specimen creep with little kinetic energy: at the
-# method's KE/E < 1e-4 paper-size packings were up to 1.2 % off a tightly converged
-# reference (H100, 54 runs), at 1e-6 within 0.32 % for 1.6x the steps.
-FAST_SOLVER = {"time_step": "power", "local_damping": 0.5, "tolerance": 1e-6}
 SWEEP_E_BI = (5e6, 25e6, 50e6, 75e6, 100e6, 125e6)
 
 
