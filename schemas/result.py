@@ -66,7 +66,7 @@ class Certificate(_Open):
 
 
 class RunRecord(_Open):
-    test: Literal["in_axis", "off_axis"]
+    test: Literal["in_axis", "off_axis", "shear"]
     axis: Literal["x", "y", "z"]
     angle_deg: float | None
     replicate: int

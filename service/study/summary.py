@@ -55,7 +55,8 @@ def run_record(run: Run, res: WorldResult) -> dict:
                         "e_change": _finite(res.e_change)},
         "rotation_deg": res.rotation_deg, "rigid_rotation_deg": [math.degrees(r) for r in res.rotation],
         "constraint_couple": list(res.couple), "rigid_work_share": res.rigid_work_share,
-        "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: _finite(res.poisson[k]) for k in range(2)},
+        "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: None if run.test == "shear" else _finite(res.poisson[k])
+                    for k in range(2)},
         "dt": res.dt, "elements": len(run.world.radius), "bonds": len(run.world.bonds.len0),
     }
 
