@@ -19,17 +19,21 @@ router = APIRouter(include_in_schema=False)
 
 
 
-def _preset(label, arrangement, law="on_off", size=PAPER_SIZE, replicates=10, angles=list(PAPER_ANGLES), solver=None):
+def _preset(label, arrangement, law="on_off", size=PAPER_SIZE, replicates=10, angles=list(PAPER_ANGLES), solver=None,
+            tests=None):
     return {"label": label, "spec": {
         "name": label, "specimen": {"arrangement": arrangement, "size": size, "element_radius": PAPER_RADIUS,
                                     "replicates": replicates, "seed": 1},
         "bonds": {"young_modulus": dict(zip("ijk", PAPER_BOND_MODULI)), "law": law},
-        "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": angles},
+        "tests": tests or {"in_axis": ["x", "y", "z"], "off_axis_deg": angles},
         "solver": {"device": "auto", **(solver or {})}}}
 
 
 PRESETS = {
     "quick": _preset("quick regular 6³ (seconds)", "regular", size=6 * 2 * PAPER_RADIUS, replicates=1, angles=[]),
+    # a 2 mm packing (4 diameters a side, 2 replicates) at a small strain: 12 runs of ~100 elements
+    "constants": _preset("nine constants (small packing, seconds)", "packed", size=0.002, replicates=2,
+                         tests={"constants": True, "strain": 0.002}),
     "regular": _preset("paper: regular", "regular", replicates=1),
     **{law: _preset(f"paper: packed, {law}", "packed", law)
        for law in LAWS},
