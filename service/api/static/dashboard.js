@@ -447,7 +447,8 @@ function polarTrace(angles, c) {
 function plotPlanes(planes) {
   const box = $("#plane-plots");
   box.querySelectorAll(".js-plotly-plot").forEach((el) => Plotly.purge(el));
-  box.innerHTML = Object.keys(planes).map((p) => `<div id="plot-offaxis-${p}" class="plot"></div><div id="plot-polar-${p}" class="plot"></div>`).join("");
+  box.innerHTML = Object.keys(planes).map(escapeHtml)
+    .map((p) => `<div id="plot-offaxis-${p}" class="plot"></div><div id="plot-polar-${p}" class="plot"></div>`).join("");
   for (const [p, o] of Object.entries(planes)) {
     const curves = planeCurves(o), a = o.angles_deg;
     const towards = `α from ${p[0]} towards ${p[1]}`;
