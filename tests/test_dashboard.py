@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from orthodem.paper import PAPER_RADIUS
-from orthodem.schemas.result import RunRecord
 from orthodem.service.jobs.results import result_paths
 from orthodem.service.settings import Settings
 from tests.test_service_http import Server
@@ -26,9 +25,6 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is n
 ARTIFACTS = Path(os.environ.get("ORTHODEM_TEST_ARTIFACTS", "test-artifacts"))
 R = PAPER_RADIUS
 DASH = "—"
-# GET /result validates with schemas/result.py, whose RunRecord.test does not list "shear" yet: a study with
-# shear tests answers 500 result_corrupt until it does (reported; the test below runs and must fail until then)
-SHEAR_RESULTS_READ_BACK = "shear" in str(RunRecord.model_fields["test"].annotation)
 
 
 @pytest.fixture(scope="module")
@@ -270,19 +266,12 @@ def test_unconverged_runs_are_flagged(page, server):
     page.screenshot(path=str(ARTIFACTS / "dashboard-warnings.png"), full_page=True)
 
 
-@pytest.mark.xfail(not SHEAR_RESULTS_READ_BACK, strict=True, raises=AssertionError,
-                   reason="schemas/result.py RunRecord.test lacks 'shear': the result of a shear study answers 500")
 def test_nine_constants(page, server):
     """The nine-constants preset: the constants ± std, the reverse Poisson ratios and reciprocity,
     positive definiteness, the 36 compliance cells and the direct shear moduli, against the JSON."""
     page.click("button[data-preset=constants]")
     assert page.locator("input[name=constants]").is_checked()
     row, job_id = submit(page, "nine constants")
-    if not SHEAR_RESULTS_READ_BACK:     # until then the page says why it shows nothing
-        row.locator("button.view").click()
-        page.locator("#result-error", has_text="does not read back").wait_for(timeout=20_000)
-        page.console_errors.clear()     # the 500 of the result
-        raise AssertionError("the result of a study with shear tests does not read back (schemas/result.py)")
     result = view(page, server, row, job_id)
 
     c, sd = result["constants"], result["constants_std"]
