@@ -17,6 +17,7 @@ batch's cost follows its running worlds.
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import numpy as np
@@ -57,6 +58,9 @@ class Batch:
         self.worlds = worlds
         self.options = options
         self.model, self.data = build_batch(worlds, options, wp.get_device(device), dt)
+        self.timing = dict(self.model.timing)
+        """Wall times [s] of the phases: ``host_build``, ``upload``, ``step_estimate`` (``build_batch``),
+        ``stepping`` and ``read_back`` (``run``)."""
 
     @property
     def dt(self) -> np.ndarray:
@@ -104,6 +108,7 @@ class Batch:
         stops the run with ``InterruptedError``.
         """
         m, d = self.model, self.data
+        t0 = time.perf_counter()
         graph = _ChunkGraph(m, d) if m.device.is_cuda and self.options.cuda_graph else None
         expected = np.minimum(m.n_max, (1.3 * m.n_load + 2 * self.options.check_every)).astype(float)
         try:
@@ -122,7 +127,10 @@ class Batch:
                     raise InterruptedError("run cancelled")
         finally:
             d.live = LaunchSize(m.n_world, m.n_elem, m.n_bond)
-        return self.results()
+        t1 = time.perf_counter()
+        out = self.results()
+        self.timing.update(stepping=t1 - t0, read_back=time.perf_counter() - t1)
+        return out
 
     def results(self) -> list[WorldResult]:
         """The outcome of every world, as it stands."""

@@ -16,6 +16,8 @@ volume.
 from __future__ import annotations
 
 import math
+import time
+import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -48,31 +50,97 @@ NO_PLATE = 1.0e30
 """Plate coordinate [m] of a world without plates (never reached)."""
 
 
+class _Memo:
+    """Values computed from arrays, kept while those arrays live (keyed by their identity).
+
+    A study's worlds share their specimen's arrays (positions, radii, bonds): every
+    load case of a packing reads the same geometry, so the set-up of a batch does the
+    array work once per specimen, not once per world. The arrays are never changed
+    after they are built (``World`` holds them read-only by convention)."""
+
+    def __init__(self):
+        self._values: dict = {}
+
+    def get(self, arrays: tuple, extra, compute):
+        key = (tuple(id(a) for a in arrays), extra)
+        hit = self._values.get(key)
+        if hit is not None and all(ref() is a for ref, a in zip(hit[0], arrays)):
+            return hit[1]
+        value = compute()
+        if len(self._values) > 4096:  # forget the values of arrays gone
+            self._values = {k: v for k, v in self._values.items() if all(ref() is not None for ref in v[0])}
+        self._values[key] = (tuple(weakref.ref(a) for a in arrays), value)
+        return value
+
+
+_MEMO = _Memo()
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """What a test's set-up reads of a specimen's geometry, once per specimen.
+
+    lo, hi: (3,) bounds of the spheres [m]; mass, inertia: (N,) [kg], [kg m^2];
+    com: (3,) centre of mass [m]; inv_j: (3, 3) inverse rotational inertia about
+    it [1/(kg m^2)]; rho: mass over the bounding box volume [kg/m^3]."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    com: np.ndarray
+    inv_j: np.ndarray
+    rho: float
+
+
+def geometry(position: np.ndarray, radius: np.ndarray, density: float) -> Geometry:
+    """The ``Geometry`` of spheres at ``position`` (N, 3) [m] of ``radius`` (N,) [m] (memoised)."""
+
+    def compute() -> Geometry:
+        lo, hi = bounds(position, radius)
+        mass, inertia = element_mass(radius, density)
+        com, j = rotational_inertia(position, mass, inertia)
+        return Geometry(lo, hi, mass, inertia, com, np.linalg.inv(j), float(mass.sum() / np.prod(hi - lo)))
+
+    return _MEMO.get((position, radius), float(density), compute)
+
+
+def bounds(position: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Low and high corners (3,) [m] of the spheres' bounding box (memoised)."""
+    return _MEMO.get((position, radius), "bounds", lambda: ((position - radius[:, None]).min(axis=0),
+                                                            (position + radius[:, None]).max(axis=0)))
+
+
 def cross_section(position: np.ndarray, radius: np.ndarray, axis: int) -> tuple[float, float, float, float]:
     """Extent along ``axis`` of the sphere bounds, its low and high ends [m],
     and the section [m^2] normal to ``axis``."""
-    lo = (position - radius[:, None]).min(axis=0)
-    hi = (position + radius[:, None]).max(axis=0)
+    lo, hi = bounds(position, radius)
     ext = hi - lo
     others = [a for a in range(3) if a != axis]
     return float(ext[axis]), float(lo[axis]), float(hi[axis]), float(ext[others[0]] * ext[others[1]])
 
 
+def axis_moduli(world: World, volume: float) -> np.ndarray:
+    """Affine (Voigt) moduli [Pa] (3,) along the three material axes ``m_a``:
+    ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V`` (memoised per bond set and frame)."""
+    b = world.bonds
+
+    def compute() -> np.ndarray:
+        c2 = (b.direction @ world.frame) ** 2          # (B, 3) squared direction cosines
+        return (b.stiff[:, 0] * b.len0**2) @ (c2 * c2)
+
+    return _MEMO.get((b.stiff, b.len0, b.direction), np.asarray(world.frame, float).tobytes(), compute) / volume
+
+
 def modulus_estimate(world: World, volume: float) -> float:
     """A priori estimate [Pa] of the modulus along the load, for the ramp length only.
 
-    Affine (Voigt) moduli along the three material axes ``m_a``,
-    ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V``, mixed harmonically along the load
+    The affine moduli of ``axis_moduli`` mixed harmonically along the load
     direction ``e``: ``1 / E = sum_a (e . m_a)^2 / E_a``. Exact for the in-axis
     regular lattice, Hankinson-like off-axis.
     """
-    b = world.bonds
-    e = np.zeros(3)
-    e[world.axis] = 1.0
-    weights = b.stiff[:, 0] * b.len0**2 / volume
-    c2 = (b.direction @ world.frame) ** 2          # (B, 3) squared direction cosines
-    moduli = weights @ (c2 * c2)                   # E_a along each material axis
-    along = (e @ world.frame) ** 2
+    moduli = axis_moduli(world, volume)
+    along = np.asarray(world.frame, float)[world.axis] ** 2
     used = along > 1e-12
     if np.any(moduli[used] <= 0.0):
         return 0.0
@@ -83,8 +151,7 @@ def first_period(world: World, area: float, length: float) -> float:
     """Period [s] of the first axial mode between plates, ``2 L / sqrt(E_est / rho)``."""
     volume = area * length
     e_est = modulus_estimate(world, volume)
-    mass, _ = element_mass(world.radius, world.density)
-    rho = mass.sum() / volume
+    rho = geometry(world.position, world.radius, world.density).mass.sum() / volume
     if e_est <= 0.0:
         raise ValueError("a world needs bonds with a component along its load axis")
     return 2.0 * length / math.sqrt(e_est / rho)
@@ -97,22 +164,35 @@ def duration_key(world: World) -> float:
     if not world.plates:
         return 0.0
     length, _, _, area = cross_section(world.position, world.radius, world.axis)
-    mass, _ = element_mass(world.radius, world.density)
-    return first_period(world, area, length) * math.sqrt(float(world.bonds.stiff[:, 0].max()) / float(mass.min()))
+    m_min = _MEMO.get((world.radius,), ("m_min", float(world.density)),
+                      lambda: float(element_mass(world.radius, world.density)[0].min()))
+    k_max = _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
+    return first_period(world, area, length) * math.sqrt(k_max / m_min)
+
+
+def _csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """One world's CSR list (local bond numbers, ``b`` / ``-(b + 1)``) and its element counts (memoised)."""
+
+    def compute():
+        ends = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int16 if n < 2**15 else np.int32)
+        b = np.arange(len(pairs), dtype=np.int32)
+        return np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")], np.bincount(ends, minlength=n)
+
+    return _MEMO.get((pairs,), n, compute)
 
 
 def bond_csr(worlds: list[World], elem_offset: np.ndarray, bond_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """CSR list of each element's bonds: row starts (N + 1,) and entries (2 B,), entry
-    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end;
-    built world by world (a world's elements and bonds are contiguous), its j ends first."""
-    lists, counts = [], np.zeros(int(elem_offset[-1]), dtype=np.int64)
-    for w, world in enumerate(worlds):
-        local, n_w = world.bonds.pairs, len(world.radius)
-        b = np.arange(bond_offset[w], bond_offset[w + 1])
-        ends = np.concatenate([local[:, 1], local[:, 0]]).astype(np.int16 if n_w < 2**15 else np.int32)
-        lists.append(np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")])
-        counts[elem_offset[w]: elem_offset[w + 1]] = np.bincount(ends, minlength=n_w)
-    return np.concatenate([[0], np.cumsum(counts)]), np.concatenate(lists)
+    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end; each
+    element's j ends first. One template per bond list (``_csr_template``), shifted by
+    each world's first bond in one array operation."""
+    templates = [_csr_template(w.bonds.pairs, len(w.radius)) for w in worlds]
+    entries = np.concatenate([t[0] for t in templates], dtype=np.int32)
+    counts = np.concatenate([t[1] for t in templates])
+    shift = np.repeat(bond_offset[:-1].astype(np.int32), 2 * np.diff(bond_offset))
+    np.negative(shift, out=shift, where=entries < 0)  # -(b + 1) - offset for an i end
+    entries += shift
+    return np.concatenate([[0], np.cumsum(counts)]), entries
 
 
 @dataclass
@@ -120,8 +200,8 @@ class WorldSetup:
     """Host arrays of the tests' set-up, (W,) unless noted: Gershgorin step [s] (``time_step="bound"``),
     section [m^2], plate travel [m], penalty [N/m], first period [s], mass drag [1/s], load direction and
     regression origin (W, 3), centre of mass (W, 3) [m], inverse rotational inertia (W, 3, 3)
-    [1/(kg m^2)], flags (``FLAG_*``), the shear plane's second axis, the volume per element [m^3], and
-    per element the gaps to the two plates (N, 2) [m], the shear test's roles (N,) and drive (N, 3) [m]."""
+    [1/(kg m^2)], flags (``FLAG_*``), the shear plane's second axis, the volume per element [m^3], the
+    sphere bounds (W, 3) each [m], and the shear tests' roles and drives by world (``shear.py``)."""
 
     dt: np.ndarray
     area: np.ndarray
@@ -136,9 +216,9 @@ class WorldSetup:
     flags: np.ndarray
     axis_b: np.ndarray
     cell_volume: np.ndarray
-    gap0: list = field(default_factory=list)
-    role: list = field(default_factory=list)
-    drive: list = field(default_factory=list)
+    lo: np.ndarray
+    hi: np.ndarray
+    shear: dict = field(default_factory=dict)
 
 
 def rotational_inertia(position: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,17 +231,6 @@ def rotational_inertia(position: np.ndarray, mass: np.ndarray, inertia: np.ndarr
     return com, j
 
 
-def _plates(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
-    """The plate set-up of world ``w``: gaps, travel, first period, drag and flags."""
-    length, lo, hi, _ = cross_section(world.position, world.radius, world.axis)
-    x = world.position[:, world.axis]
-    s.gap0.append(np.stack([x - world.radius - lo, hi - x - world.radius], axis=1))
-    s.travel[w] = world.strain * length
-    s.period[w] = first_period(world, s.area[w], length)
-    s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
-    s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
-
-
 def _shear(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
     """The set-up of world ``w``'s shear test (``shear.py``): roles, drive, ramp, section, flags.
 
@@ -169,7 +238,7 @@ def _shear(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
     wave is slower than a compression wave; the relaxation after the ramp removes what is left)."""
     a, b = world.axis, world.shear_axis
     role, drive = shear_roles(world.position, world.radius, a, b)
-    s.role[-1], s.drive[-1] = role, drive * world.strain
+    s.shear[w] = (role, drive * world.strain)
     s.travel[w] = 1.0
     s.area[w] = shear_area(world.position, world.radius, a, b)
     periods = []
@@ -177,43 +246,66 @@ def _shear(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
         length, _, _, area = cross_section(world.position, world.radius, axis)
         periods.append(first_period(replace(world, axis=axis), area, length))
     s.period[w] = 2.0 * max(periods)
-    s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w])
     s.flags[w] = FLAG_SHEAR
 
 
 def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> WorldSetup:
-    """The set-up of every world's test (plates or shear drive, section, ramp period, step bound)."""
+    """The set-up of every world's test (plates or shear drive, section, ramp period, step bound).
+
+    The array work is done once per specimen (``geometry``, ``axis_moduli``, memoised); per
+    world only scalars are set."""
     W = len(worlds)
     s = WorldSetup(*(np.zeros(W) for _ in range(6)), np.zeros((W, 3)), np.zeros((W, 3)), np.zeros((W, 3)),
-                   np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), np.zeros(W, dtype=np.int32), np.zeros(W))
+                   np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), np.zeros(W, dtype=np.int32), np.zeros(W),
+                   np.zeros((W, 3)), np.zeros((W, 3)))
     for w, world in enumerate(worlds):
         if world.test not in TESTS:
             raise ValueError(f"test must be one of {TESTS}, not {world.test!r}")
+        g = geometry(world.position, world.radius, world.density)
         shear = world.test == "shear"
         penalty = world.plates and opt.contact == "penalty" and not shear
-        s.k_contact[w] = opt.contact_stiffness * float(world.bonds.stiff[:, 0].max()) if penalty else 0.0
+        k_max = _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
+        s.k_contact[w] = opt.contact_stiffness * k_max if penalty else 0.0
         if bound_step:
-            s.dt[w] = stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w], opt.safety)
-        s.area[w] = cross_section(world.position, world.radius, world.axis)[3]
+            s.dt[w] = _MEMO.get((world.radius, world.bonds.stiff), (float(world.density), s.k_contact[w], opt.safety),
+                                lambda: stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w],
+                                                         opt.safety))
+        ext = g.hi - g.lo
+        s.lo[w], s.hi[w] = g.lo, g.hi
+        s.area[w] = np.prod(np.delete(ext, world.axis))
         s.direction[w, world.axis] = 1.0
-        s.center[w] = 0.5 * ((world.position - world.radius[:, None]).min(0)
-                             + (world.position + world.radius[:, None]).max(0))
-        mass, inertia = element_mass(world.radius, world.density)
-        s.com[w], j = rotational_inertia(world.position, mass, inertia)
-        s.inv_j[w] = np.linalg.inv(j)
-        n = len(world.radius)
+        s.center[w] = 0.5 * (g.lo + g.hi)
+        s.com[w], s.inv_j[w] = g.com, g.inv_j
         s.axis_b[w] = world.shear_axis if shear else (world.axis + 1) % 3
-        s.cell_volume[w] = float(np.prod((world.position + world.radius[:, None]).max(0)
-                                         - (world.position - world.radius[:, None]).min(0))) / n
-        s.role.append(np.zeros(n, dtype=np.int32))
-        s.drive.append(np.zeros((n, 3)))
+        s.cell_volume[w] = float(np.prod(ext)) / len(world.radius)
         if shear:
             _shear(world, opt, s, w)
-        if world.plates and not shear:
-            _plates(world, opt, s, w)
-        else:
-            s.gap0.append(np.full((n, 2), NO_PLATE))
+        elif world.plates:
+            s.travel[w] = world.strain * ext[world.axis]
+            s.period[w] = first_period(world, s.area[w], ext[world.axis])
+            s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
+        s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w]) if s.period[w] > 0 else 0.0
     return s
+
+
+def element_arrays(worlds: list[World], s: WorldSetup, elem_offset: np.ndarray, position: np.ndarray,
+                   radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per element of the batch, in one array operation over all worlds: the gaps to the fixed and
+    moving plate (N, 2) [m] (``NO_PLATE`` where a world has none), the shear roles (N,) and drives
+    (N, 3) [m]; ``position`` (N, 3) and ``radius`` (N,) of the whole batch."""
+    n = np.diff(elem_offset)
+    world = np.repeat(np.arange(len(worlds)), n)
+    axis = np.array([w.axis for w in worlds])
+    plated = (s.flags & FLAG_PLATES) != 0
+    x = position[np.arange(len(radius)), axis[world]]
+    lo, hi = s.lo[np.arange(len(worlds)), axis][world], s.hi[np.arange(len(worlds)), axis][world]
+    gap0 = np.stack([x - radius - lo, hi - x - radius], axis=1)
+    gap0[~plated[world]] = NO_PLATE
+    role, drive = np.zeros(len(radius), dtype=np.int32), np.zeros((len(radius), 3))
+    for w, (r, d) in s.shear.items():
+        sl = slice(elem_offset[w], elem_offset[w + 1])
+        role[sl], drive[sl] = r, d
+    return gap0, role, drive
 
 
 class _Upload:
@@ -232,47 +324,66 @@ class _Upload:
         return self.arr(np.asarray(a, dtype=self.p.np_dtype), dtype or self.p.scalar)
 
 
-def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup) -> tuple[BatchModel, np.ndarray]:
-    """The model arrays of a batch (time step and step counts still to be set) and the element masses [kg]."""
-    p = precision(opt.precision)
-    up = _Upload(p, device)
+def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
+    """The batch's element and bond arrays on the host, concatenated over all worlds in the state's
+    precision (one copy each), with their offsets and the element masses [kg]."""
+    dtype = precision(opt.precision).np_dtype
     n_elem = np.array([len(w.radius) for w in worlds])
     n_bond = np.array([len(w.bonds.len0) for w in worlds])
     elem_offset = np.concatenate([[0], np.cumsum(n_elem)])
     bond_offset = np.concatenate([[0], np.cumsum(n_bond)])
     W = len(worlds)
-    mass, inertia = (np.concatenate(m) for m in zip(*(element_mass(w.radius, w.density) for w in worlds)))
-    pairs = np.concatenate([w.bonds.pairs + o for w, o in zip(worlds, elem_offset)])
-    cat = lambda name: np.concatenate([getattr(w.bonds, name) for w in worlds])  # noqa: E731
+    geoms = [geometry(w.position, w.radius, w.density) for w in worlds]
+    cat = lambda arrays, dt=dtype: np.concatenate(arrays, dtype=dt)  # noqa: E731
+    bond = lambda name: cat([getattr(w.bonds, name) for w in worlds])  # noqa: E731
+    position, radius = cat([w.position for w in worlds], np.float64), cat([w.radius for w in worlds], np.float64)
+    mass, inertia = cat([g.mass for g in geoms], np.float64), cat([g.inertia for g in geoms], np.float64)
+    pairs = cat([w.bonds.pairs for w in worlds], np.int32)
+    pairs += np.repeat(elem_offset[:-1], n_bond).astype(np.int32)[:, None]
     start, entries = bond_csr(worlds, elem_offset, bond_offset)
-    m = BatchModel(
-        p=p, device=device, options=opt, n_world=W, n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()),
-        elem_offset=elem_offset, bond_offset=bond_offset,
-        bond_elem=up.arr(pairs.astype(np.int32), wp.vec2i),
-        bond_world=up.i32(np.repeat(np.arange(W), n_bond)),
-        bond_len0=up.real(cat("len0")), bond_dir=up.real(cat("direction"), p.vec3),
-        bond_ref=up.real(cat("reference"), p.vec3), bond_stiff=up.real(cat("stiff"), p.vec4),
-        bond_damp=up.real(cat("damp"), p.vec3),
-        elem_world=up.i32(np.repeat(np.arange(W), n_elem)),
-        elem_radius=up.real(np.concatenate([w.radius for w in worlds])),
-        elem_mass=up.real(mass), elem_inv_mass=up.real(1.0 / mass), elem_inv_inertia=up.real(1.0 / inertia),
-        elem_bond_start=up.i32(start), elem_bond_list=up.i32(entries),
-        elem_pos0=up.real(np.concatenate([w.position for w in worlds]), p.vec3),
-        elem_gap0=up.real(np.concatenate(s.gap0), p.vec2), elem_role=up.i32(np.concatenate(s.role)),
-        elem_drive=up.real(np.concatenate(s.drive), p.vec3),
+    gap0, role, drive = element_arrays(worlds, s, elem_offset, position, radius)
+    return dict(
+        n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=elem_offset, bond_offset=bond_offset,
+        mass=mass, pairs=pairs, bond_world=np.repeat(np.arange(W, dtype=np.int32), n_bond),
+        len0=bond("len0"), direction=bond("direction"), reference=bond("reference"), stiff=bond("stiff"),
+        damp=bond("damp"), elem_world=np.repeat(np.arange(W, dtype=np.int32), n_elem),
+        radius=radius, inv_mass=1.0 / mass, inv_inertia=1.0 / inertia, start=start.astype(np.int32),
+        entries=entries.astype(np.int32), position=position, gap0=gap0, role=role, drive=drive,
+        axis=np.array([w.axis for w in worlds], dtype=np.int32), eta=np.array([w.damping for w in worlds]),
+    )
+
+
+def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: dict) -> BatchModel:
+    """The model arrays of a batch on ``device`` from its host arrays ``h`` (time step and step counts
+    still to be set)."""
+    p = precision(opt.precision)
+    up = _Upload(p, device)
+    W = len(worlds)
+    return BatchModel(
+        p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
+        elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
+        bond_elem=up.arr(h["pairs"], wp.vec2i), bond_world=up.i32(h["bond_world"]),
+        bond_len0=up.real(h["len0"]), bond_dir=up.real(h["direction"], p.vec3),
+        bond_ref=up.real(h["reference"], p.vec3), bond_stiff=up.real(h["stiff"], p.vec4),
+        bond_damp=up.real(h["damp"], p.vec3),
+        elem_world=up.i32(h["elem_world"]), elem_radius=up.real(h["radius"]),
+        elem_mass=up.real(h["mass"]), elem_inv_mass=up.real(h["inv_mass"]),
+        elem_inv_inertia=up.real(h["inv_inertia"]),
+        elem_bond_start=up.i32(h["start"]), elem_bond_list=up.i32(h["entries"]),
+        elem_pos0=up.real(h["position"], p.vec3),
+        elem_gap0=up.real(h["gap0"], p.vec2), elem_role=up.i32(h["role"]), elem_drive=up.real(h["drive"], p.vec3),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
         world_travel=up.real(s.travel),
-        world_dir=up.real(s.direction, p.vec3), world_axis=up.i32([w.axis for w in worlds]),
+        world_dir=up.real(s.direction, p.vec3), world_axis=up.i32(h["axis"]),
         world_axis_b=up.i32(s.axis_b), world_cell_volume=up.arr(s.cell_volume, wp.float64),
         world_center=up.real(s.center, p.vec3), world_com=up.real(s.com, p.vec3),
         world_inv_j=up.arr(s.inv_j, wp.mat33d), world_flags=up.i32(s.flags), world_window=up.i32(np.full(W, 2)),
         world_k_contact=up.real(s.k_contact),
-        world_eta=up.real(np.array([w.damping for w in worlds])), world_drag=up.real(s.drag),
+        world_eta=up.real(h["eta"]), world_drag=up.real(s.drag),
         world_zero=wp.zeros(W, dtype=p.scalar, device=device), world_area=up.arr(s.area, wp.float64),
         dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
         n_load=np.ones(W, dtype=np.int64), n_max=np.ones(W, dtype=np.int64),
     )
-    return m, mass
 
 
 def _data(m: BatchModel, records: int) -> BatchData:
@@ -335,14 +446,21 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     if options.mass_damping > 0 and options.local_damping > 0:
         # measured: with the rotation constraint the two together grow a rigid mode without bound
         raise ValueError("mass_damping and local_damping are two relaxations: choose one")
+    timing = {}
+    t0 = time.perf_counter()
     s = world_setup(worlds, options, options.time_step == "bound" and not dt)
-    m, mass = _model(worlds, options, device, s)
+    h = host_arrays(worlds, options, s)
+    t1 = time.perf_counter()
+    m = _model(worlds, options, device, s, h)
     d = _data(m, records=1)
+    wp.synchronize_device(device)
+    t2 = time.perf_counter()
+    timing.update(host_build=t1 - t0, upload=t2 - t1)
     if dt:
         m.dt[:] = dt
     else:
         if options.time_step == "power":
-            m.dt[:] = power_time_step(m, d, worlds, mass)
+            m.dt[:] = power_time_step(m, d, worlds, h["mass"])
         # local damping scales a force by up to 1 + alpha (against the motion): the
         # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
         m.dt /= math.sqrt(1.0 + options.local_damping)
@@ -353,4 +471,7 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     _step_counts(m, options)
     records = int(m.n_max.max() // options.check_every + 2)
     d.world_history = wp.zeros((m.n_world, records, len(HISTORY_FIELDS)), dtype=wp.float64, device=m.device)
+    wp.synchronize_device(device)
+    timing["step_estimate"] = time.perf_counter() - t2
+    m.timing = timing
     return m, d

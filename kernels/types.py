@@ -370,6 +370,8 @@ class BatchModel:
     """host (W,) [rad/s]: measured highest frequency (``time_step="power"``), else None."""
     zeta_max: np.ndarray | None = field(default=None, repr=False)
     """host (W,) [-]: damping ratio of that mode (``time_step="power"``), else None."""
+    timing: dict = field(default_factory=dict, repr=False)
+    """host: wall times [s] of the build's phases (``host_build``, ``upload``, ``step_estimate``)."""
 
 
 @dataclass

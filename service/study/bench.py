@@ -156,20 +156,49 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
     return out
 
 
-def measure_sweep(device: str, replicates: int, size: float) -> dict:
-    """Wall time of the paper's full sweep as one set, with the default solver."""
+def start_time() -> float:
+    """Wall time [s] of a fresh Python process importing orthodem and initialising Warp."""
+    import subprocess
+    import sys
+
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import warp; import orthodem.service.cli; warp.init()"], check=True,
+                   capture_output=True)
+    return time.perf_counter() - t0
+
+
+def measure_sweep(device: str, replicates: int, size: float, precision: str = "float64") -> dict:
+    """Wall time of the paper's full sweep as one set with the default solver, and its phases."""
     from orthodem.service.study.driver import run_studies
     from orthodem.service.study.sweep import paper_sweep
 
-    specs = paper_sweep(replicates, size, {"device": device})
+    specs = paper_sweep(replicates, size, {"device": device, "precision": precision})
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
     runs = [r for o in outcomes for r in o.result["runs"]]
+    phases = dict(outcomes[0].result["timing"]["phases"])
+    phases["summary"] = wall - sum(phases.values())
+    phases = {"start": start_time(), **phases}
+    scalar = 4 if precision == "float32" else 8
+    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"])[1] for r in runs)
     return {"device": device, "sweep_runs": len(runs), "sweep_s": wall, "sweep_replicates": replicates,
-            "sweep_size": size, "sweep_converged": sum(r["converged"] for r in runs),
+            "sweep_size": size, "sweep_precision": precision, "sweep_converged": sum(r["converged"] for r in runs),
             "sweep_max_steps": max(r["steps"] for r in runs),
-            "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs))}
+            "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs)),
+            "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
+            "sweep_moduli": [r["E"] for r in runs]}
+
+
+def format_sweep(row: dict, peak: float | None, copy: float) -> str:
+    ph = row["sweep_phases"]
+    ref, name = (peak, "peak") if peak else (copy, "copy")
+    return (f"{row['device']:>6}  full sweep ({row['sweep_precision']}): {row['sweep_runs']} runs in "
+            f"{row['sweep_s']:.1f} s + {ph['start']:.1f} s start ({row['sweep_converged']} certified, at most "
+            f"{row['sweep_max_steps']} steps, {row['sweep_bond_steps']:.3g} bond-steps)\n        phases [s]: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in ph.items())
+            + f"\n        stepping moves {row['sweep_step_bandwidth'] / 1e9:.0f} GB/s, "
+              f"{100 * row['sweep_step_bandwidth'] / ref:.0f} % of {name}")
 
 
 def main(args) -> int:
@@ -190,11 +219,9 @@ def main(args) -> int:
             rows.append(row)
             print(format_certificate(row), flush=True)
         if args.sweep:
-            row = measure_sweep(device, args.sweep_replicates, args.sweep_size)
+            row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision)
             rows.append(row)
-            print(f"{device:>6}  full sweep: {row['sweep_runs']} runs in {row['sweep_s']:.1f} s "
-                  f"({row['sweep_converged']} converged, at most {row['sweep_max_steps']} steps, "
-                  f"{row['sweep_bond_steps']:.3g} bond-steps)", flush=True)
+            print(format_sweep(row, peak, copy), flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

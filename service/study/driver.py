@@ -97,6 +97,7 @@ def run_studies(
         else:
             plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
                                      cancelled, packings))
+    t_plan = time.perf_counter() - t0
     n_runs = sum(len(runs) for _, runs in plans)
     report(0.05, f"{n_runs} runs on {runner.device}")
     t_run = time.perf_counter()
@@ -120,5 +121,8 @@ def run_studies(
     wall = time.perf_counter() - t0
     outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run), specimens, runs, res)
                 for spec, (specimens, runs), res in zip(specs, plans, results)]
+    phases = {"specimens": t_plan, **getattr(runner, "phases", {})}
+    for o in outcomes:
+        o.result["timing"]["phases"] = phases
     report(1.0, "done")
     return outcomes

@@ -50,6 +50,8 @@ class LocalRunner:
     def __init__(self, device: str, max_batch_elements: int | None = None):
         self.device = device
         self.max_batch_elements = max_batch_elements or batch_elements_for(device)
+        self.phases: dict[str, float] = {}
+        """Wall times [s] of the batches' phases (``Batch.timing``), summed over every batch run."""
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
@@ -67,5 +69,7 @@ class LocalRunner:
             for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),
                                               cancelled=cancelled)):
                 results[k] = res
+            for name, t in batch.timing.items():
+                self.phases[name] = self.phases.get(name, 0.0) + t
             done += share
         return results
