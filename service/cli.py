@@ -31,7 +31,7 @@ def _print_warnings(warnings: list[str]) -> None:
 def cmd_run(args) -> int:
     from orthodem.service.python_api import run
 
-    study = run(args.spec, device=args.device, progress=_progress(args))
+    study = run(args.spec, device=args.device, progress=_progress(args), processes=args.processes)
     if args.out or args.h5:
         study.save(json_path=args.out, h5=args.h5)
     if args.vtk:
@@ -87,7 +87,7 @@ def cmd_sweep(args) -> int:
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
     studies = {"name": "paper sweep", "studies": paper_sweep(args.replicates, args.size)} if args.paper else args.set
-    answer = sweep(studies, solver=overrides, progress=_progress(args))
+    answer = sweep(studies, solver=overrides, progress=_progress(args), processes=args.processes)
     results = [s.result for s in answer.studies]
     if args.out:
         write_json(args.out, answer.result)
@@ -144,6 +144,16 @@ def cmd_bench(args) -> int:
     return bench_main(args)
 
 
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, not {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orthodem", description="Orthotropic DEM studies (beam-bonded spheres).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -155,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vtk", help="VTK file prefix (specimens at their final state)")
     p.add_argument("--device", help="cpu, cuda or cuda:N (overrides solver.device)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--processes", type=_at_least_one, help="processes to step the runs in (default: every GPU of the "
+                   "host, or the cores of a CPU, for a large enough set; 1: this process alone)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sweep", help="run a set of studies as one (or the paper's full sweep)")
@@ -168,6 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", help="solver.device of every study")
     p.add_argument("--out", help="results JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--processes", type=_at_least_one, help="processes to step the runs in (default: every GPU of the "
+                   "host, or the cores of a CPU, for a large enough set; 1: this process alone)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("specimen", help="build one specimen and write it as HDF5")

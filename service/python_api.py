@@ -211,20 +211,23 @@ class Specimen:
 
 
 def run(spec: SpecLike, *, device: str | None = None, progress: Progress = True,
-        cancelled: Callable[[], bool] | None = None, max_elements: int | None = None) -> Study:
-    """Run one study in this process (all its runs batched as worlds)."""
+        cancelled: Callable[[], bool] | None = None, max_elements: int | None = None,
+        processes: int | None = None) -> Study:
+    """Run one study (all its runs batched as worlds): in this process, or for a large study over every
+    GPU of the host or the cores of a CPU (``processes``: how many processes, 1 for this one alone)."""
     from orthodem.service.study.driver import run_study
 
     study = load_spec(spec, device, max_elements)
     with _Reporter(progress, study.name) as report:
-        outcome = run_study(study, progress=report, cancelled=cancelled)
+        outcome = run_study(study, progress=report, cancelled=cancelled, processes=processes)
     return Study(outcome.result, outcome)
 
 
 def sweep(studies, *, device: str | None = None, progress: Progress = True, solver: dict | None = None,
-          max_elements: int | None = None) -> StudySet:
+          max_elements: int | None = None, processes: int | None = None) -> StudySet:
     """Run a set of studies as one: ``studies`` a list of specs, a set ``{"name", "studies"}``
-    or the path of a set file; ``solver`` overrides solver fields of every study."""
+    or the path of a set file; ``solver`` overrides solver fields of every study; ``processes`` as
+    for ``run``."""
     import time
 
     from orthodem.service.study.driver import run_studies
@@ -240,7 +243,7 @@ def sweep(studies, *, device: str | None = None, progress: Progress = True, solv
     name, specs = parse_set({**data, "studies": listed}, _max_elements(max_elements))
     t0 = time.perf_counter()
     with _Reporter(progress, name) as report:
-        outcomes = run_studies(specs, progress=report)
+        outcomes = run_studies(specs, progress=report, processes=processes)
     return StudySet(name, [Study(o.result, o) for o in outcomes], time.perf_counter() - t0)
 
 

@@ -156,6 +156,30 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
     return out
 
 
+def measure_processes(n: int, k: int, processes: int) -> dict:
+    """CPU: bond-steps/s of ``k`` worlds (paper lattice, ``n`` per side, X) stepped to their certified
+    answer in this process alone and in ``processes`` processes (``parallel.ProcessRunner``), the same
+    worlds and answers both ways."""
+    import os
+
+    from orthodem.service.study.parallel import ProcessRunner
+    from orthodem.service.study.runner import LocalRunner
+
+    worlds = paper_worlds(k, n)
+    out = {"device": "cpu", "cores": os.cpu_count(), "processes": processes, "worlds": k, "n": n}
+    answers = {}
+    for label, runner in (("one", LocalRunner("cpu")), ("all", ProcessRunner(["cpu"] * processes))):
+        t0 = time.perf_counter()
+        res = runner.run(worlds, SolverOptions(), lambda f: None, None)
+        wall = time.perf_counter() - t0
+        out[f"{label}_bond_steps_per_s"] = sum(r.steps for r in res) * len(worlds[0].bonds.len0) / wall
+        out[f"{label}_s"] = wall
+        answers[label] = [r.E for r in res]
+    out["speedup"] = out["all_bond_steps_per_s"] / out["one_bond_steps_per_s"]
+    out["same_answers"] = answers["one"] == answers["all"]
+    return out
+
+
 def start_time() -> float:
     """Wall time [s] of a fresh Python process importing orthodem and initialising Warp."""
     import subprocess
@@ -214,6 +238,15 @@ def main(args) -> int:
             row.update(copy_bandwidth=copy, peak_bandwidth=peak)
             rows.append(row)
             print(format_row(row), flush=True)
+        if device == "cpu" and not args.skip_answer:
+            import os
+
+            row = measure_processes(min(args.n, 15), 8 * (os.cpu_count() or 1), os.cpu_count() or 1)
+            rows.append(row)
+            print(f"{device:>6}  {row['worlds']} worlds to their answer: one process {row['one_bond_steps_per_s']:.3e} "
+                  f"bond-steps/s ({row['one_s']:.1f} s), {row['processes']} processes "
+                  f"{row['all_bond_steps_per_s']:.3e} ({row['all_s']:.1f} s): {row['speedup']:.2f}x, answers "
+                  f"{'the same' if row['same_answers'] else 'DIFFER'}", flush=True)
         if getattr(args, "certificate", False):
             row = measure_certificate(device, args.sweep_replicates, args.sweep_size)
             rows.append(row)

@@ -19,7 +19,7 @@ from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
 from .preflight import check_budgets
-from .runner import LocalRunner
+from .parallel import default_runner
 from .specimens import Run, SpecimenData, plan_packed, plan_regular
 from .summary import summarize
 
@@ -62,6 +62,7 @@ def run_study(
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
     runner=None,
+    processes: int | None = None,
 ) -> StudyOutcome:
     """Run every test of ``spec``; progress(fraction, message) is called along the way.
 
@@ -70,7 +71,7 @@ def run_study(
     progress, cancelled)`` (default ``LocalRunner(device)``; the Ray executor
     passes its own).
     """
-    return run_studies([spec], device, progress, cancelled, runner)[0]
+    return run_studies([spec], device, progress, cancelled, runner, processes)[0]
 
 
 def run_studies(
@@ -79,14 +80,18 @@ def run_studies(
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
     runner=None,
+    processes: int | None = None,
 ) -> list[StudyOutcome]:
     """Run a set of studies as one: every run of every study is a world of the
     same batches (studies with equal solver options; others run after), packings
     are shared between studies of equal specimen geometry. Returns one outcome
-    per spec, each the same as ``run_study`` of that spec alone."""
+    per spec, each the same as ``run_study`` of that spec alone.
+
+    Without ``runner``: ``parallel.default_runner`` (every GPU of the host for
+    ``cuda``, the cores of a CPU, for a set large enough; ``processes`` sets
+    the number of processes, 1 for this process alone)."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
-    runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     report(0.0, "building specimens")
     packings: dict = {}
@@ -98,6 +103,7 @@ def run_studies(
             plans.append(plan_packed(spec, device, lambda f, k=k: report(0.05 * (k + f) / len(specs), "packing"),
                                      cancelled, packings))
     t_plan = time.perf_counter() - t0
+    runner = runner or default_runner(device, [run.world for _, runs in plans for run in runs], processes)
     n_runs = sum(len(runs) for _, runs in plans)
     report(0.05, f"{n_runs} runs on {runner.device}")
     t_run = time.perf_counter()

@@ -1,0 +1,155 @@
+"""A set's worlds over several devices at once: one process per device.
+
+``ProcessRunner(devices)`` splits the worlds into one group per device,
+balanced by their predicted cost (``predicted_cost``: steps times the bonds
+and elements each step moves), and steps each group in a process of its own
+(``multiprocessing`` spawn: CUDA and Warp are never forked) with the local
+runner on that device. Devices are all GPUs of the host (``cuda:0`` ...
+``cuda:N-1``) or, on a CPU, as many ``cpu`` processes as it has cores:
+Warp's CPU kernels run on one thread, so the cores of a CPU are put to work
+by processes. A world's result does not depend on its batch
+(``kernels/batch.py``), so the answer is the single-process one, world by
+world.
+
+Worlds go to a process in one pickle per group, so arrays shared by its
+worlds (a specimen's positions, a bond set read along X, Y and Z) travel
+once. Progress: each process reports its share; cancel terminates them.
+"""
+
+from __future__ import annotations
+
+import heapq
+import multiprocessing as mp
+import os
+from typing import Callable
+
+from orthodem.kernels.build import duration_key
+from orthodem.kernels.types import SolverOptions, World, WorldResult
+
+PARALLEL_MIN_BONDS = 200_000
+"""Bonds of a set's worlds below which it runs in this process (a process costs about 2 s to start)."""
+
+
+def predicted_cost(world: World) -> float:
+    """A relative cost of stepping ``world`` to its answer: steps (``duration_key``, which scales as the
+    step count) times the bonds and elements a step moves."""
+    return max(duration_key(world), 1.0) * (len(world.bonds.len0) + len(world.radius))
+
+
+def balanced_groups(worlds: list[World], n: int) -> list[list[int]]:
+    """World indices in ``n`` groups of about equal predicted cost (longest first to the least loaded
+    group); every group keeps its worlds in their given order."""
+    costs = [predicted_cost(w) for w in worlds]
+    heap = [(0.0, g) for g in range(n)]
+    groups: list[list[int]] = [[] for _ in range(n)]
+    for k in sorted(range(len(worlds)), key=lambda k: -costs[k]):
+        load, g = heapq.heappop(heap)
+        groups[g].append(k)
+        heapq.heappush(heap, (load + costs[k], g))
+    return [sorted(g) for g in groups if g]
+
+
+def devices_for(device: str, processes: int | None = None) -> list[str]:
+    """The devices a set on ``device`` runs over: every GPU of the host for ``cuda`` (one for
+    ``cuda:N``), ``processes`` (default: the cores) CPU processes for ``cpu``."""
+    if device == "cuda":
+        import warp as wp
+
+        n = wp.get_cuda_device_count() if processes is None else min(processes, wp.get_cuda_device_count())
+        return [f"cuda:{k}" for k in range(max(1, n))]
+    if device == "cpu":
+        return ["cpu"] * max(1, processes if processes is not None else (os.cpu_count() or 1))
+    return [device]
+
+
+def _serve(device: str, conn) -> None:
+    """A child process: receive (worlds, options), step them on ``device``, send the results back."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from orthodem.service.study.runner import LocalRunner
+
+    worlds, options = conn.recv()
+    runner = LocalRunner(device)
+    last = [0.0]
+
+    def progress(f: float) -> None:
+        if f - last[0] >= 0.01:
+            last[0] = f
+            conn.send(("progress", f))
+
+    try:
+        conn.send(("done", runner.run(worlds, options, progress, None), runner.phases))
+    except Exception as exc:  # the parent re-raises it
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class ProcessRunner:
+    """Runs worlds over ``devices``, one process each (see the module docstring)."""
+
+    def __init__(self, devices: list[str], poll_s: float = 0.2):
+        self.devices = devices
+        self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
+        self.poll_s = poll_s
+        self.phases: dict[str, float] = {}
+
+    def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
+            cancelled: Callable[[], bool] | None) -> list[WorldResult]:
+        groups = balanced_groups(worlds, len(self.devices))
+        ctx = mp.get_context("spawn")
+        total = sum(predicted_cost(w) for w in worlds)
+        share = [sum(predicted_cost(worlds[k]) for k in g) / total for g in groups]
+        procs, conns = [], []
+        for device, group in zip(self.devices, groups):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
+            proc.start()
+            child.close()
+            parent.send(([worlds[k] for k in group], options))
+            procs.append(proc)
+            conns.append(parent)
+        results: list[WorldResult | None] = [None] * len(worlds)
+        done, fraction = [False] * len(groups), [0.0] * len(groups)
+        try:
+            while not all(done):
+                for g, conn in enumerate(conns):
+                    while not done[g] and conn.poll():
+                        msg = conn.recv()
+                        if msg[0] == "progress":
+                            fraction[g] = msg[1]
+                        elif msg[0] == "error":
+                            raise RuntimeError(f"the process on {self.devices[g]} failed: {msg[1]}")
+                        else:
+                            for k, res in zip(groups[g], msg[1]):
+                                results[k] = res
+                            for name, t in msg[2].items():  # the slowest process's phase times
+                                self.phases[name] = max(self.phases.get(name, 0.0), t)
+                            done[g], fraction[g] = True, 1.0
+                    if not done[g] and not procs[g].is_alive() and not conn.poll():
+                        raise RuntimeError(f"the process on {self.devices[g]} ended without an answer "
+                                           f"(exit code {procs[g].exitcode})")
+                progress(sum(s * f for s, f in zip(share, fraction)))
+                if cancelled is not None and cancelled():
+                    raise InterruptedError("run cancelled")
+                if not all(done):
+                    conns[done.index(False)].poll(self.poll_s)
+        finally:
+            for proc in procs:
+                if proc.is_alive():
+                    proc.terminate()
+                proc.join(timeout=5)
+            for conn in conns:
+                conn.close()
+        self.phases["processes"] = float(len(groups))
+        return results
+
+
+def default_runner(device: str, worlds: list[World], processes: int | None = None):
+    """The runner of a set on ``device``: a ``ProcessRunner`` over several devices when there are
+    several (all GPUs; a CPU's cores) and the set is large enough to repay the processes (or
+    ``processes`` asks for them), else the local runner."""
+    from .runner import LocalRunner
+
+    devices = devices_for(device, processes)
+    bonds = sum(len(w.bonds.len0) for w in worlds)
+    if len(devices) > 1 and len(worlds) > 1 and (processes is not None or bonds >= PARALLEL_MIN_BONDS):
+        return ProcessRunner(devices[: len(worlds)])
+    return LocalRunner(device)

@@ -1,0 +1,71 @@
+"""Several processes (one per device: GPUs, or a CPU's cores) give the one-process answer, world by world."""
+
+import numpy as np
+import pytest
+
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.study.driver import run_studies
+from orthodem.service.study.parallel import ProcessRunner, balanced_groups, default_runner, predicted_cost
+from orthodem.service.study.runner import LocalRunner
+
+SPECS = [
+    {"name": "regular", "specimen": {"arrangement": "regular", "size": 0.003},
+     "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [30, 60]}},
+    {"name": "packed", "specimen": {"arrangement": "packed", "size": 0.002, "replicates": 2},
+     "bonds": {"law": "hankinson"}, "tests": {"in_axis": ["x", "y"], "off_axis_deg": [45], "shear": ["ij"]}},
+]
+
+
+def _records(outcomes):
+    return [(r["test"], r["axis"], r["angle_deg"], r["replicate"], r["strain_level"], r["E"], r["steps"])
+            for o in outcomes for r in o.result["runs"]]
+
+
+def test_two_cpu_processes_give_the_one_process_answer():
+    specs = [parse_spec(s) for s in SPECS]
+    one = run_studies(specs, device="cpu", processes=1)
+    runner = ProcessRunner(["cpu", "cpu"])
+    two = run_studies(specs, device="cpu", runner=runner)
+    assert runner.phases["processes"] == 2.0
+    assert _records(two) == _records(one)  # bitwise: a world's answer does not depend on its batch
+    assert [o.result["in_axis"] for o in two] == [o.result["in_axis"] for o in one]
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_groups_are_balanced_by_predicted_cost(n):
+    from orthodem.service.study.specimens import plan_regular
+
+    spec = parse_spec({"name": "r", "specimen": {"arrangement": "regular", "size": 0.004},
+                       "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]}})
+    worlds = [run.world for run in plan_regular(spec, None)[1]]
+    groups = balanced_groups(worlds, n)
+    assert sorted(k for g in groups for k in g) == list(range(len(worlds)))
+    loads = [sum(predicted_cost(worlds[k]) for k in g) for g in groups]
+    # greedy longest-first: no group exceeds the mean by more than the largest single world
+    assert max(loads) - np.mean(loads) <= max(predicted_cost(w) for w in worlds) + 1e-9 * max(loads)
+
+
+def test_a_small_set_stays_in_this_process():
+    from orthodem.service.study.specimens import plan_regular
+
+    spec = parse_spec(SPECS[0])
+    worlds = [run.world for run in plan_regular(spec, None)[1]]
+    assert isinstance(default_runner("cpu", worlds), LocalRunner)
+    assert isinstance(default_runner("cpu", worlds, processes=2), ProcessRunner)
+    assert isinstance(default_runner("cpu", worlds, processes=1), LocalRunner)
+
+
+def test_every_gpu_of_the_host(device):
+    """On a host with several GPUs (``pytest --device cuda``): one process per GPU, the one-GPU answer."""
+    import warp as wp
+
+    if not device.startswith("cuda") or wp.get_cuda_device_count() < 2:
+        pytest.skip("needs two or more CUDA devices")
+    specs = [parse_spec({**s, "solver": {"device": "cuda"}}) for s in SPECS]
+    one = run_studies(specs, device="cuda:0", processes=1)
+    runner = ProcessRunner([f"cuda:{k}" for k in range(wp.get_cuda_device_count())])
+    many = run_studies(specs, device="cuda", runner=runner)
+    a, b = _records(one), _records(many)
+    assert [x[:5] for x in a] == [x[:5] for x in b]
+    # float reductions by atomics differ in order between runs on a GPU: moduli agree to 1e-9
+    assert np.allclose([x[5] for x in a], [x[5] for x in b], rtol=1e-9, atol=0)
