@@ -18,8 +18,8 @@ from orthodem.kernels.types import SolverOptions, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
-from .preflight import check_budgets
 from .parallel import default_runner
+from .preflight import check_budgets
 from .specimens import Run, SpecimenData, plan_packed, plan_regular
 from .summary import summarize
 
