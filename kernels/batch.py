@@ -54,10 +54,10 @@ class Batch:
     """
 
     def __init__(self, worlds: list[World], options: SolverOptions = SolverOptions(), device: str = "cpu",
-                 dt: float | None = None):
+                 dt: float | None = None, prepared=None):
         self.worlds = worlds
         self.options = options
-        self.model, self.data = build_batch(worlds, options, wp.get_device(device), dt)
+        self.model, self.data = build_batch(worlds, options, wp.get_device(device), dt, prepared)
         self.timing = dict(self.model.timing)
         """Wall times [s] of the phases: ``host_build``, ``upload``, ``step_estimate`` (``build_batch``),
         ``stepping`` and ``read_back`` (``run``)."""

@@ -431,13 +431,18 @@ def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
     m.world_window.assign(np.clip(window, 2, MAX_WINDOW).astype(np.int32))
 
 
-def build_batch(worlds: list[World], options: SolverOptions, device, dt: float | None = None) -> tuple[BatchModel, BatchData]:
-    """Model and data of ``worlds`` on ``device``; ``dt`` [s] overrides every world's time step.
+@dataclass
+class Prepared:
+    """The host side of a batch (``prepare_batch``): its set-up, its host arrays and their build time [s]."""
 
-    Time step (method.md §3): the Gershgorin bound of ``bonds.stable_time_step``
-    (``time_step="bound"``) or the power-iteration estimate of ``spectrum.py``
-    (``"power"``), divided by ``sqrt(1 + local_damping)``.
-    """
+    setup: WorldSetup
+    arrays: dict
+    seconds: float
+
+
+def prepare_batch(worlds: list[World], options: SolverOptions, dt: float | None = None) -> Prepared:
+    """The host work of a batch (no device): checks, set-up and host arrays. Runs in a thread while
+    another batch steps (``LocalRunner``): numpy releases the interpreter for the array copies."""
     if not worlds:
         raise ValueError("a batch needs at least one world")
     for name, allowed in (("time_step", ("bound", "power")), ("contact", CONTACTS), ("rotation", ROTATIONS)):
@@ -446,16 +451,29 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     if options.mass_damping > 0 and options.local_damping > 0:
         # measured: with the rotation constraint the two together grow a rigid mode without bound
         raise ValueError("mass_damping and local_damping are two relaxations: choose one")
-    timing = {}
     t0 = time.perf_counter()
     s = world_setup(worlds, options, options.time_step == "bound" and not dt)
-    h = host_arrays(worlds, options, s)
+    return Prepared(s, host_arrays(worlds, options, s), time.perf_counter() - t0)
+
+
+def build_batch(worlds: list[World], options: SolverOptions, device, dt: float | None = None,
+                prepared: Prepared | None = None) -> tuple[BatchModel, BatchData]:
+    """Model and data of ``worlds`` on ``device``; ``dt`` [s] overrides every world's time step;
+    ``prepared``: the host work of ``prepare_batch``, done already.
+
+    Time step (method.md §3): the Gershgorin bound of ``bonds.stable_time_step``
+    (``time_step="bound"``) or the power-iteration estimate of ``spectrum.py``
+    (``"power"``), divided by ``sqrt(1 + local_damping)``.
+    """
+    prepared = prepared or prepare_batch(worlds, options, dt)
+    s, h = prepared.setup, prepared.arrays
+    timing = {"host_build": prepared.seconds}
     t1 = time.perf_counter()
     m = _model(worlds, options, device, s, h)
     d = _data(m, records=1)
     wp.synchronize_device(device)
     t2 = time.perf_counter()
-    timing.update(host_build=t1 - t0, upload=t2 - t1)
+    timing["upload"] = t2 - t1
     if dt:
         m.dt[:] = dt
     else:

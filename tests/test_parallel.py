@@ -69,3 +69,15 @@ def test_every_gpu_of_the_host(device):
     assert [x[:5] for x in a] == [x[:5] for x in b]
     # float reductions by atomics differ in order between runs on a GPU: moduli agree to 1e-9
     assert np.allclose([x[5] for x in a], [x[5] for x in b], rtol=1e-9, atol=0)
+
+
+def test_several_batches_in_one_process_give_the_one_batch_answer():
+    """LocalRunner splits a set by its element budget and prepares the next batch in a thread while
+    one steps: the answers are those of one batch."""
+    specs = [parse_spec(s) for s in SPECS]
+    one = run_studies(specs, device="cpu", runner=LocalRunner("cpu"))
+    split = LocalRunner("cpu", max_batch_elements=300)
+    many = run_studies(specs, device="cpu", runner=split)
+    assert _records(many) == _records(one)
+    n_worlds = sum(len(o.result["runs"]) for o in one)
+    assert split.phases["host_build"] > 0 and n_worlds > 4

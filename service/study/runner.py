@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
 
 from orthodem.kernels.batch import Batch
-from orthodem.kernels.build import duration_key
+from orthodem.kernels.build import duration_key, prepare_batch
 from orthodem.kernels.types import SolverOptions, World, WorldResult
 
 
@@ -61,15 +62,21 @@ class LocalRunner:
         total = sum(len(w.radius) for w in worlds)
         results: list[WorldResult | None] = [None] * len(worlds)
         done = 0.0
-        for group in groups:
-            if cancelled is not None and cancelled():
-                raise InterruptedError("cancelled before a batch")
-            share = sum(len(worlds[k].radius) for k in group) / total
-            batch = Batch([worlds[k] for k in group], options, device=self.device)
-            for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),
-                                              cancelled=cancelled)):
-                results[k] = res
-            for name, t in batch.timing.items():
-                self.phases[name] = self.phases.get(name, 0.0) + t
-            done += share
+        # the host work of the next batch runs in a thread while this one steps
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(prepare_batch, [worlds[k] for k in groups[0]], options)
+            for b, group in enumerate(groups):
+                if cancelled is not None and cancelled():
+                    raise InterruptedError("cancelled before a batch")
+                prepared = pending.result()
+                if b + 1 < len(groups):
+                    pending = pool.submit(prepare_batch, [worlds[k] for k in groups[b + 1]], options)
+                share = sum(len(worlds[k].radius) for k in group) / total
+                batch = Batch([worlds[k] for k in group], options, device=self.device, prepared=prepared)
+                for k, res in zip(group, batch.run(progress=lambda f, b=done, s=share: progress(b + s * f),
+                                                  cancelled=cancelled)):
+                    results[k] = res
+                for name, t in batch.timing.items():
+                    self.phases[name] = self.phases.get(name, 0.0) + t
+                done += share
         return results
