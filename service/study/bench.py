@@ -248,9 +248,7 @@ def main(args) -> int:
                   f"{row['all_bond_steps_per_s']:.3e} ({row['all_s']:.1f} s): {row['speedup']:.2f}x, answers "
                   f"{'the same' if row['same_answers'] else 'DIFFER'}", flush=True)
         if getattr(args, "certificate", False):
-            row = measure_certificate(device, args.sweep_replicates, args.sweep_size)
-            rows.append(row)
-            print(format_certificate(row), flush=True)
+            rows.append(measure_certificate(device, args.sweep_replicates, args.sweep_size))
         if args.sweep:
             row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision)
             rows.append(row)
@@ -313,25 +311,31 @@ def measure_certificate(device: str, replicates: int, size: float) -> dict:
         out["runs"] = len(runs)
         moduli[label] = {(name, r["strain_level"], r["test"], r["axis"], r["angle_deg"], r["replicate"]): r["E"]
                          for name, r in runs}
-    tight = moduli["tight"]
-    for label in ("default", "paper"):
-        for level in ("test", "small"):
-            keys = [k for k in tight if k[1] == level and tight[k] and moduli[label].get(k)]
-            split = [k for k in keys if tight[k] < 0.5 * moduli[label][k]]
-            dev = [(abs(moduli[label][k] / tight[k] - 1.0), k) for k in keys if k not in split]
-            worst = max(dev)
-            out[f"{label}_{level}_max_dev"] = worst[0]
-            out[f"{label}_{level}_worst_run"] = " ".join(str(x) for x in worst[1] if x is not None)
-            out[f"{label}_{level}_mean_dev"] = float(np.mean([d for d, _ in dev]))
-            out[f"{label}_{level}_bifurcated"] = [" ".join(str(x) for x in k if x is not None) for k in split]
+        if label != "tight":
+            _certificate_deviations(out, moduli, label)
+            print(format_certificate(out, [label]), flush=True)
     return out
 
 
-def format_certificate(r: dict) -> str:
+def _certificate_deviations(out: dict, moduli: dict, label: str) -> None:
+    """``label``'s largest and mean |E/E_tight - 1| at each strain level, and its bifurcated runs."""
+    tight = moduli["tight"]
+    for level in ("test", "small"):
+        keys = [k for k in tight if k[1] == level and tight[k] and moduli[label].get(k)]
+        split = [k for k in keys if tight[k] < 0.5 * moduli[label][k]]
+        dev = [(abs(moduli[label][k] / tight[k] - 1.0), k) for k in keys if k not in split]
+        worst = max(dev)
+        out[f"{label}_{level}_max_dev"] = worst[0]
+        out[f"{label}_{level}_worst_run"] = " ".join(str(x) for x in worst[1] if x is not None)
+        out[f"{label}_{level}_mean_dev"] = float(np.mean([d for d, _ in dev]))
+        out[f"{label}_{level}_bifurcated"] = [" ".join(str(x) for x in k if x is not None) for k in split]
+
+
+def format_certificate(r: dict, labels=("default", "paper")) -> str:
     lines = [f"{r['device']:>6}  numerical devices, {r['runs']} runs (size {r['certificate_size']} m, "
              f"{r['certificate_replicates']} packings per law) against the tight read "
              f"({r['tight_steps']} steps, {r['tight_s']:.1f} s, {r['tight_certified']} certified)"]
-    for label in ("default", "paper"):
+    for label in labels:
         lines.append(f"        {label:8s} {r[f'{label}_steps']} steps (at most {r[f'{label}_max_steps']} per run), "
                      f"{r[f'{label}_s']:.1f} s, {r[f'{label}_certified']} of {r['runs']} certified")
         for level in ("test", "small"):
