@@ -103,8 +103,21 @@ class CalibrationEntry(_Open):
     achieved: dict[str, Number]
 
 
+class SearchGeneration(_Open):
+    """One generation of a search: the best objective so far (never increasing), the mean of the
+    generation's candidates with a reading, and the best parameters so far."""
+
+    generation: int
+    evaluations: int
+    best: float
+    mean: Number
+    best_parameters: dict[str, float]
+
+
 class CalibrationResult(_Open):
-    """The calibration answer of contract.md (``GET /v1/jobs/{id}/result`` of a calibration job)."""
+    """The calibration answer of contract.md (``GET /v1/jobs/{id}/result`` of a calibration job);
+    a search (a target with a ``search`` block) adds ``parameters``, ``targets``, ``achieved_std``,
+    ``residuals`` and ``history`` (README, "The search")."""
 
     reachable: bool
     bond_young_modulus: dict[str, Number]
@@ -112,6 +125,12 @@ class CalibrationResult(_Open):
     iterations: list[CalibrationEntry]
     message: str
     warnings: list[str] = []
+    unconverged_runs: int = 0
+    parameters: dict[str, float] | None = None
+    targets: dict[str, float] | None = None
+    achieved_std: dict[str, Number] | None = None
+    residuals: dict[str, Number] | None = None
+    history: list[SearchGeneration] | None = None
 
 
 def strip_non_finite(obj, path: str = ""):

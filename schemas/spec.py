@@ -10,6 +10,7 @@ spec that validates runs to a finite answer or fails with a reason.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Annotated, Literal, Union
 
 from pydantic import (
@@ -447,23 +448,195 @@ def _no_table_on_lattice(bonds: _BondModel) -> None:
                          "bonds.young_modulus and bonds.radius_ratio by lattice axis")
 
 
+TARGET_MODULI = ("E_i", "E_j", "E_k", "G_ij", "G_ik", "G_jk")
+"""Target quantities that scale with the bond moduli [Pa]: in-axis and shear moduli."""
+TARGET_POISSON = ("nu_ij", "nu_ik", "nu_jk")
+"""Target Poisson ratios nu_ab = -eps_b / eps_a under a load along a [1]."""
+TARGET_RATIOS = ("Ei_Ej", "Ei_Ek", "Ej_Ek")
+"""Target degrees of anisotropy: ratios of in-axis moduli [1]."""
+TARGET_NAMES = TARGET_MODULI + TARGET_POISSON + TARGET_RATIOS
+NEWTON_TARGET = ("E_i", "E_j", "E_k")
+"""What the calibration without a search block meets (Newton on the log-moduli, or eq. 2)."""
+LOAD_AXIS = {"i": "x", "j": "y", "k": "z"}
+"""The world axis of a material axis at 0 deg (the load axis of its in-axis test)."""
+
+
+def target_tests(name: str) -> tuple[list[str], list[str]]:
+    """The in-axis load axes (x, y, z) and the direct shear planes a target quantity is read from:
+    E_a and nu_ab from the load along a, Ea_Eb from the loads along a and b, G_ab from shear ab."""
+    if name.startswith("G_"):
+        return [], [name[2:]]
+    if name.startswith(("E_", "nu_")):
+        return [LOAD_AXIS[name.split("_")[1][0]]], []
+    return [LOAD_AXIS[name[1]], LOAD_AXIS[name[4]]], []
+
+
+Ratio = Annotated[float, Field(gt=0, le=MAX_CONTRAST)]
+PoissonTarget = Annotated[float, Field(gt=0, le=1)]
+
+
 class Target(_Strict):
-    E_i: Annotated[Modulus, Field(description="target in-axis modulus along i [Pa]")] = 5.0e7
-    E_j: Annotated[Modulus, Field(description="[Pa]")] = 5.0e6
-    E_k: Annotated[Modulus, Field(description="[Pa]")] = 1.0e6
+    """Target quantities of a calibration: any of the nine constants and the ratios of in-axis
+    moduli. Without a ``search`` block the calibration meets E_i, E_j and E_k (all three); with
+    one, any subset."""
+
+    E_i: Annotated[Modulus | None, Field(description="in-axis modulus along i [Pa]")] = None
+    E_j: Annotated[Modulus | None, Field(description="in-axis modulus along j [Pa]")] = None
+    E_k: Annotated[Modulus | None, Field(description="in-axis modulus along k [Pa]")] = None
+    G_ij: Annotated[Modulus | None, Field(description="shear modulus of plane ij [Pa] (needs tests.shear 'ij')")] = None
+    G_ik: Annotated[Modulus | None, Field(description="shear modulus of plane ik [Pa] (needs tests.shear 'ik')")] = None
+    G_jk: Annotated[Modulus | None, Field(description="shear modulus of plane jk [Pa] (needs tests.shear 'jk')")] = None
+    nu_ij: Annotated[PoissonTarget | None, Field(description="-eps_j / eps_i under a load along i")] = None
+    nu_ik: Annotated[PoissonTarget | None, Field(description="-eps_k / eps_i under a load along i")] = None
+    nu_jk: Annotated[PoissonTarget | None, Field(description="-eps_k / eps_j under a load along j")] = None
+    Ei_Ej: Annotated[Ratio | None, Field(description="E_i / E_j")] = None
+    Ei_Ek: Annotated[Ratio | None, Field(description="E_i / E_k")] = None
+    Ej_Ek: Annotated[Ratio | None, Field(description="E_j / E_k")] = None
 
     @model_validator(mode="after")
-    def _bounded_contrast(self) -> "Target":
-        _contrast(self.model_dump(), "bonds.target")
+    def _named_and_bounded(self) -> "Target":
+        given = self.given()
+        if not given:
+            raise ValueError("bonds.target must name at least one of " + ", ".join(TARGET_NAMES))
+        moduli = {k: v for k, v in given.items() if k.startswith("E_")}
+        if len(moduli) > 1:
+            _contrast(moduli, "bonds.target")
         return self
+
+    def given(self) -> dict[str, float]:
+        """The targeted quantities and their values, in the order of ``TARGET_NAMES``."""
+        return {name: getattr(self, name) for name in TARGET_NAMES if getattr(self, name) is not None}
+
+
+@dataclass(frozen=True)
+class SearchParameter:
+    """A parameter of the search (each a ratio [1], searched on a log scale): the range searched
+    by default and the widest a spec may give in ``search.ranges``."""
+
+    name: str
+    default_range: tuple[float, float]
+    widest: tuple[float, float]
+    packed_only: bool
+    description: str
+
+
+SEARCH_PARAMETERS = {p.name: p for p in (
+    SearchParameter("young_modulus.i", (1e-2, 1e4), (1 / MAX_CONTRAST, MAX_CONTRAST), False,
+                    "E_bi / E_bk (E_bk stays bonds.young_modulus.k, then all scale to meet absolute targets)"),
+    SearchParameter("young_modulus.j", (1e-2, 1e4), (1 / MAX_CONTRAST, MAX_CONTRAST), False, "E_bj / E_bk"),
+    SearchParameter("radius_ratio.i", (0.1, 2.0), (0.1, 2.0), False, "radius ratio of bonds along i"),
+    SearchParameter("radius_ratio.j", (0.1, 2.0), (0.1, 2.0), False, "radius ratio of bonds along j"),
+    SearchParameter("radius_ratio.k", (0.1, 2.0), (0.1, 2.0), False, "radius ratio of bonds along k"),
+    SearchParameter("bonding_bias.i", (0.1, 10.0), (0.01, 100.0), True,
+                    "bonding weight w_i / w_k (w_k stays specimen.bonding_bias.k)"),
+    SearchParameter("bonding_bias.j", (0.1, 10.0), (0.01, 100.0), True, "bonding weight w_j / w_k"),
+)}
+"""The search's parameters by name (README, "The search")."""
+
+_NOT_SEARCHED = {
+    "young_modulus.k": "young_modulus.k is the scale of the bond moduli, not searched: every modulus of a "
+                       "specimen scales with it, so absolute targets are met by scaling all bond moduli at the end",
+    "bonding_bias.k": "bonding_bias.k is not searched: only ratios of the bonding weights matter",
+}
+
+
+class Search(_Strict):
+    """The batched search (contract.md, "Wider specimens and search"): CMA-ES over ``parameters``
+    (log scale, within ``ranges``), each generation of ``popsize`` candidates x the replicates
+    one batch of worlds, until every target is within the calibration's tolerance or ``budget``
+    candidates are spent. Objective: ``sum w r^2`` over the targets (README, "The search")."""
+
+    parameters: Annotated[list[str] | None, Field(min_length=1, max_length=len(SEARCH_PARAMETERS), description=(
+        "names of the parameters searched (default: all that apply to the arrangement)"))] = None
+    ranges: Annotated[dict[str, list[float]], Field(max_length=len(SEARCH_PARAMETERS), description=(
+        "[min, max] of a parameter, within its widest range (default: its default range)"))] = {}
+    budget: Annotated[int, Field(ge=1, le=100_000, description=(
+        "candidate evaluations, spent in whole generations of popsize"))] = 100
+    popsize: Annotated[int | None, Field(ge=2, le=1024, description=(
+        "candidates per generation, run as one batch (default 4 + floor(3 ln n), n the parameters)"))] = None
+    seed: Annotated[int, Field(ge=1, le=2**31 - 1, description="seed of CMA-ES's samples")] = 1
+    sigma: Annotated[float, Field(gt=0, le=0.5, description=(
+        "initial step of CMA-ES as a share of each parameter's log range"))] = 0.3
+    weights: Annotated[dict[str, Annotated[float, Field(gt=0, le=1e6)]], Field(max_length=len(TARGET_NAMES),
+                       description="weight of a target in the objective (default 1)")] = {}
+
+    @field_validator("parameters")
+    @classmethod
+    def _known(cls, v: list[str] | None) -> list[str] | None:
+        for name in v or []:
+            if name in _NOT_SEARCHED:
+                raise ValueError(_NOT_SEARCHED[name])
+            if name not in SEARCH_PARAMETERS:
+                raise ValueError(f"{name!r} is not a search parameter (one of {', '.join(SEARCH_PARAMETERS)})")
+        if v is not None and len(set(v)) != len(v):
+            raise ValueError("must not name a parameter twice")
+        return v
+
+    def range_of(self, name: str) -> tuple[float, float]:
+        """The searched [min, max] of parameter ``name`` [1]."""
+        lo, hi = self.ranges.get(name, SEARCH_PARAMETERS[name].default_range)
+        return float(lo), float(hi)
+
+    def resolve(self, arrangement: str, start: dict[str, float], targets: dict[str, float], tests: Tests) -> None:
+        """Fill the defaults that depend on the calibration (parameters, popsize) and refuse what does
+        not apply to it: ``start`` the spec's value of every parameter, ``targets`` the targeted quantities."""
+        applies = [n for n, p in SEARCH_PARAMETERS.items() if arrangement == "packed" or not p.packed_only]
+        self.parameters = applies if self.parameters is None else self.parameters
+        for name in self.parameters:
+            if name not in applies:
+                raise ValueError(f"search.parameters: {name} applies to packed specimens only (a regular lattice "
+                                 f"bonds its neighbours along the axes)")
+        for name, bounds in self.ranges.items():
+            _check_range(name, bounds, self.parameters)
+        ratios = [self.range_of(n) if n in self.parameters else (start[n], start[n])
+                  for n in ("young_modulus.i", "young_modulus.j")]
+        if max(1.0, *(r[1] for r in ratios)) > MAX_CONTRAST * min(1.0, *(r[0] for r in ratios)) * (1 + 1e-9):
+            raise ValueError(f"search.ranges: the bond moduli E_bi, E_bj and E_bk may then differ by more than "
+                             f"{MAX_CONTRAST:g} (bonds.young_modulus)")
+        for name in self.weights:
+            if name not in targets:
+                raise ValueError(f"search.weights.{name} weighs no target (bonds.target names {', '.join(targets)})")
+        for name in targets:
+            axes, planes = target_tests(name)
+            for axis in axes:
+                if axis not in tests.in_axis:
+                    raise ValueError(f"bonds.target.{name} needs tests.in_axis to include {axis!r}")
+            for plane in planes:
+                if plane not in tests.shear:
+                    raise ValueError(f"bonds.target.{name} needs a direct shear test: tests.shear must include "
+                                     f"{plane!r}")
+        self.popsize = self.popsize or 4 + int(3 * math.log(len(self.parameters)))
+        if self.budget < self.popsize:
+            raise ValueError(f"search.budget ({self.budget}) must be >= search.popsize ({self.popsize}): "
+                             f"one generation")
+
+    def tests(self, targets: dict[str, float], tests: Tests) -> Tests:
+        """The tests of a generation: only those the targets are read from, at the spec's strains."""
+        need = [target_tests(name) for name in targets]
+        return Tests(in_axis=sorted({a for axes, _ in need for a in axes}), off_axis_deg=[],
+                     shear=sorted({p for _, planes in need for p in planes}), strain=tests.strain,
+                     shear_strain=tests.shear_strain, small_strain=None, keep_unconverged=tests.keep_unconverged)
+
+
+def _check_range(name: str, bounds: list[float], searched: list[str]) -> None:
+    """Refuse a range of ``search.ranges`` that is not [min, max] within the parameter's widest range."""
+    where = f"search.ranges.{name}"
+    if name not in searched:
+        raise ValueError(f"{where}: {name} is not searched (search.parameters)")
+    widest = SEARCH_PARAMETERS[name].widest
+    if len(bounds) != 2 or not widest[0] <= bounds[0] < bounds[1] <= widest[1]:
+        raise ValueError(f"{where} must be [min, max] with {widest[0]:g} <= min < max <= {widest[1]:g}")
 
 
 class CalibrationBonds(_BondModel):
-    target: Target = Target()
+    target: Target = Target(E_i=5.0e7, E_j=5.0e6, E_k=1.0e6)
+    young_modulus: Annotated[YoungModulus | None, Field(description=(
+        "a search's start point [Pa] (default the paper's): the search varies E_bi / E_bk and E_bj / E_bk"))] = None
 
 
 class CalibrationSpec(_Strict):
-    """A study spec whose bond moduli are the unknowns (contract.md, Calibration)."""
+    """A study spec whose bond moduli (and, with ``search``, sections and bonding) are the
+    unknowns (contract.md, Calibration)."""
 
     kind: Literal["calibration"] = "calibration"
     name: Annotated[str, Field(max_length=200)] = "calibration"
@@ -473,30 +646,66 @@ class CalibrationSpec(_Strict):
     solver: Solver = Solver()
     tolerance: positive(1e-4, "finer than the solver reads a modulus", le=0.5,
                         description="relative tolerance on every target") = 0.01
-
-    @model_validator(mode="after")
-    def _precision(self) -> "CalibrationSpec":
-        t = self.bonds.target
-        _precision_rules(self.specimen, max(t.E_i, t.E_j, t.E_k), self.tests, self.solver)
-        return self
-
-    def runs(self) -> int:
-        """Runs of one calibration iteration: X, Y, Z of every replicate at 4 points (packed; 1 regular)."""
-        return self.study().runs() * (1 if self.specimen.arrangement == "regular" else 4)
+    search: Annotated[Search | None, Field(description=(
+        "the batched search over the specimen space (any targets); absent: the Newton calibration of E_i, E_j, E_k"))
+    ] = None
 
     @model_validator(mode="after")
     def _moduli_to_calibrate(self) -> "CalibrationSpec":
         if self.bonds.law == TABLE_LAW:
             raise ValueError("bonds.law 'table' cannot be calibrated: its moduli are bonds.table.young_modulus, "
                              "not the bond moduli (i, j, k) that a calibration finds")
+        targets = self.bonds.target.given()
+        if self.search is not None:
+            self.search.resolve(self.specimen.arrangement, self.start_values(), targets, self.tests)
+            ratios = [self.search.range_of(n)[1] if n in self.search.parameters else self.start_values()[n]
+                      for n in ("young_modulus.i", "young_modulus.j")]
+            e_max = self.start_moduli().k * max(1.0, *ratios)
+        else:
+            _newton_target(self.bonds, targets)
+            e_max = max(targets.values())
+        _precision_rules(self.specimen, e_max, self.tests, self.solver)
         return self
+
+    def runs(self) -> int:
+        """Runs of one batch: a generation of the search (popsize candidates x replicates x the tests the
+        targets need), or a calibration iteration (X, Y, Z of every replicate at 4 points; 1 point regular)."""
+        if self.search is not None:
+            t = self.search.tests(self.bonds.target.given(), self.tests)
+            return self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
+        return self.study().runs() * (1 if self.specimen.arrangement == "regular" else 4)
+
+    def start_moduli(self) -> YoungModulus:
+        """The bond moduli a search starts from [Pa]: bonds.young_modulus, default the paper's."""
+        return self.bonds.young_modulus or YoungModulus()
+
+    def start_values(self) -> dict[str, float]:
+        """The value in this spec of every search parameter (``SEARCH_PARAMETERS``) [1]."""
+        y, r, b = self.start_moduli(), self.bonds.axis_radius_ratios(), self.specimen.bonding_bias
+        return {"young_modulus.i": y.i / y.k, "young_modulus.j": y.j / y.k, "radius_ratio.i": r[0],
+                "radius_ratio.j": r[1], "radius_ratio.k": r[2], "bonding_bias.i": b.i / b.k,
+                "bonding_bias.j": b.j / b.k}
 
     def study(self, e_b: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> StudySpec:
         """The in-axis X, Y, Z study of this specimen with bond moduli ``e_b`` [Pa]."""
         bonds = Bonds(young_modulus=YoungModulus(i=e_b[0], j=e_b[1], k=e_b[2]),
-                      **self.bonds.model_dump(exclude={"target"}))
+                      **self.bonds.model_dump(exclude={"target", "young_modulus"}))
         tests = Tests(in_axis=["x", "y", "z"], off_axis_deg=[], strain=self.tests.strain)
         return StudySpec(name=self.name, specimen=self.specimen, bonds=bonds, tests=tests, solver=self.solver)
+
+
+def _newton_target(bonds: CalibrationBonds, targets: dict[str, float]) -> None:
+    """Refuse what the calibration without a search block cannot take."""
+    for name in targets:
+        if name not in NEWTON_TARGET:
+            raise ValueError(f"bonds.target.{name} needs a \"search\" block: without one the calibration meets "
+                             f"E_i, E_j and E_k")
+    for name in NEWTON_TARGET:
+        if name not in targets:
+            raise ValueError(f"bonds.target.{name} is required without a \"search\" block (the calibration meets "
+                             f"E_i, E_j and E_k; a search meets any subset)")
+    if bonds.young_modulus is not None:
+        raise ValueError("bonds.young_modulus (the start point of a search) applies only with a \"search\" block")
 
 
 JOB_KINDS = ("study", "calibration")

@@ -130,12 +130,26 @@ def cmd_calibrate(args) -> int:
     if args.out:
         write_json(args.out, answer)
     e = answer["bond_young_modulus"]
+    after = f"{answer['evaluations']} candidates in {answer['generations']} generation(s)" if "history" in answer \
+        else f"{len(answer['iterations'])} iteration(s)"
     print(f"{'reachable' if answer['reachable'] else 'NOT reachable'}: E_bi = {e['i']:.4g} Pa, "
-          f"E_bj = {e['j']:.4g} Pa, E_bk = {e['k']:.4g} Pa after {len(answer['iterations'])} iteration(s)")
+          f"E_bj = {e['j']:.4g} Pa, E_bk = {e['k']:.4g} Pa after {after}")
+    if "history" in answer:
+        print(format_search(answer))
     if answer["message"]:
         print(answer["message"])
     _print_warnings(answer.get("warnings", []))
     return EXIT_UNCONVERGED if answer.get("unconverged_runs") else 0
+
+
+def format_search(answer: dict) -> str:
+    """The best parameters and, per target, what the search's final run read."""
+    lines = ["  ".join(f"{k} = {v:.4g}" for k, v in answer["parameters"].items())]
+    for name, target in answer["targets"].items():
+        got, std, res = answer["achieved"][name], answer["achieved_std"][name], answer["residuals"][name]
+        lines.append(f"{name:6s} target {target:10.4g}  achieved {_num(got):10.4g} (std {_num(std):.3g})  "
+                     f"residual {100 * _num(res):+6.2f} %")
+    return "\n".join(lines)
 
 
 def cmd_bench(args) -> int:
@@ -177,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vtk", help="also write a VTK file")
     p.set_defaults(func=cmd_specimen)
 
-    p = sub.add_parser("calibrate", help="bond moduli that give target in-axis moduli")
+    p = sub.add_parser("calibrate", help="bond moduli that give target in-axis moduli; with a search block, "
+                                         "the batched search for any targets")
     p.add_argument("target")
     p.add_argument("--out", help="calibration JSON file")
     p.add_argument("--device", help="cpu, cuda or cuda:N")
@@ -193,6 +208,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the fast relaxation)")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
+    p.add_argument("--search", action="store_true", help="also time a batched search at paper size (the fast "
+                   "relaxation): per generation and per candidate")
+    p.add_argument("--search-size", type=float, default=0.01, help="packed specimen side of the search [m]")
+    p.add_argument("--search-replicates", type=int, default=3, help="replicates per candidate of the search")
+    p.add_argument("--search-popsize", type=int, default=8, help="candidates per generation of the search")
+    p.add_argument("--search-generations", type=int, default=2, help="generations of the search")
     p.add_argument("--json", help="write the figures as JSON")
     p.set_defaults(func=cmd_bench)
 

@@ -11,7 +11,8 @@ CLI's exit code 2 and the API's 422 do) and returns a typed answer whose
   DataFrames, ``.save(json=..., h5=...)``);
 - ``sweep(studies)`` -> ``StudySet``: studies run as one (shared batches and
   packings), ``.studies`` one ``Study`` each;
-- ``calibrate(target)`` -> ``Calibration``: bond moduli for target moduli;
+- ``calibrate(target)`` -> ``Calibration``: bond moduli for target moduli, or
+  with a ``search`` block the batched search (``.parameters``, ``.history()``);
 - ``specimen(spec, replicate)`` -> ``Specimen``: one built specimen (arrays,
   ``.save(h5)``).
 
@@ -186,6 +187,15 @@ class Calibration:
     def bond_young_modulus(self) -> dict[str, float]:
         return dict(self.result["bond_young_modulus"])
 
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The best values of a search's parameters (empty for a calibration without a search)."""
+        return dict(self.result.get("parameters") or {})
+
+    def history(self):
+        """A search's generations (pandas DataFrame): generation, evaluations, best and mean objective."""
+        return _frame([{k: v for k, v in h.items() if k != "best_parameters"} for h in self.result.get("history", [])])
+
 
 @dataclass
 class Specimen:
@@ -246,7 +256,8 @@ def sweep(studies, *, device: str | None = None, progress: Progress = True, solv
 
 def calibrate(target: SpecLike, *, device: str | None = None, progress: Progress = True,
               max_iterations: int = 8, max_elements: int | None = None) -> Calibration:
-    """Bond moduli that give target in-axis moduli (contract.md, Calibration)."""
+    """Bond moduli that give target in-axis moduli (contract.md, Calibration); with a ``search``
+    block, the batched search over the specimen space for any targets (README, "The search")."""
     from orthodem.service.study.calibrate import calibrate as calibrate_target
 
     data = _data(target, "target")

@@ -2,8 +2,10 @@
 
 An executor runs a study (``study(spec, progress, cancelled)`` returning a
 ``StudyOutcome``) and a calibration (``calibration(target, progress,
-cancelled)`` returning its answer). Both build their specimens in the worker
-process and hand their batches of worlds to the executor's runner:
+cancelled)`` returning its answer; a target with a ``search`` block is the
+batched search, each generation one call of the runner). Both build their
+specimens in the worker process and hand their batches of worlds to the
+executor's runner:
 ``LocalExecutor`` steps them in this process, ``RayExecutor``
 (``ray_executor.py``) as Ray tasks on a cluster.
 """
@@ -55,9 +57,10 @@ class RunnerExecutor:
                          runner=self.runner(device))
 
     def calibration(self, target: dict, progress: Progress, cancelled: Cancelled) -> dict:
-        from orthodem.service.study.calibrate import calibrate, parse_target
+        from orthodem.schemas.spec import parse_calibration
+        from orthodem.service.study.calibrate import calibrate
 
-        device = self.resolve(parse_target(target, self.max_elements)[0].solver.device)
+        device = self.resolve(parse_calibration(target, self.max_elements).solver.device)
         return calibrate(target, device=self.specimen_device(device), progress=progress, cancelled=cancelled,
                          max_elements=self.max_elements, runner=self.runner(device))
 

@@ -20,6 +20,14 @@ lattice, 26,460 bonds each, loaded along X):
 (``service/sweep.py``: about 1,250 runs) with the fast relaxation;
 ``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU.
 
+``--search`` adds the wall time of a batched search (``service/study/search.py``)
+at paper size: a packed on-off specimen searched for E_i/E_j = 11.1, E_i/E_k =
+22.5 over every parameter, ``--search-popsize`` candidates x
+``--search-replicates`` replicates x X, Y, Z per generation (one batch), for
+``--search-generations`` generations, with the fast relaxation: the first
+generation (packing the replicates included), each later one, per candidate,
+and the final run of the best candidate.
+
 Timings synchronise the device before and after; the first launch of each
 kernel (compilation, module load) is outside the timed region.
 """
@@ -159,6 +167,39 @@ def measure_sweep(device: str, replicates: int, size: float) -> dict:
             "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs))}
 
 
+def measure_search(device: str, size: float, replicates: int, popsize: int, generations: int) -> dict:
+    """Wall times of a batched search at ``size`` [m] (module docstring): per generation and per candidate."""
+    from orthodem.service.study.calibrate import calibrate
+
+    target = {"name": "bench search", "specimen": {"size": size, "replicates": replicates},
+              "bonds": {"law": "on_off", "target": {"Ei_Ej": 11.1, "Ei_Ek": 22.5}},
+              "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [], "small_strain": None},
+              "solver": {"device": device, **FAST_SOLVER}, "tolerance": 1e-4,
+              "search": {"popsize": popsize, "budget": popsize * generations}}
+    t0 = time.perf_counter()
+    answer = calibrate(target, device=device)
+    wall = time.perf_counter() - t0
+    walls = [h["wall_s"] for h in answer["history"]]
+    later = float(np.mean(walls[1:])) if len(walls) > 1 else walls[0]
+    study = answer["study"]
+    return {"device": device, "search_size": size, "search_replicates": replicates, "search_popsize": popsize,
+            "search_generations": len(walls), "search_worlds": popsize * replicates * 3,
+            "search_elements": study["specimens"][0]["elements"], "search_s": wall,
+            "search_first_generation_s": walls[0], "search_generation_s": later,
+            "search_candidate_s": later / popsize, "search_final_s": answer["timing"]["wall_s"] - sum(walls),
+            "search_max_steps": max(r["steps"] for r in study["runs"]),
+            "search_unconverged": answer["unconverged_runs"], "search_best": answer["objective"]}
+
+
+def format_search(r: dict) -> str:
+    return (f"{r['device']:>6}  search: {r['search_generations']} generations x {r['search_popsize']} candidates x "
+            f"{r['search_replicates']} replicates ({r['search_worlds']} worlds of {r['search_elements']} elements "
+            f"a generation) in {r['search_s']:.1f} s: first generation {r['search_first_generation_s']:.1f} s "
+            f"(packing included), then {r['search_generation_s']:.2f} s per generation, "
+            f"{r['search_candidate_s']:.3f} s per candidate; final run {r['search_final_s']:.1f} s; "
+            f"{r['search_unconverged']} run(s) unconverged")
+
+
 def main(args) -> int:
     wp.init()
     devices = args.device or (["cpu"] + (["cuda"] if wp.is_cuda_available() else []))
@@ -178,6 +219,11 @@ def main(args) -> int:
             print(f"{device:>6}  full sweep: {row['sweep_runs']} runs in {row['sweep_s']:.1f} s "
                   f"({row['sweep_converged']} converged, at most {row['sweep_max_steps']} steps, "
                   f"{row['sweep_bond_steps']:.3g} bond-steps)", flush=True)
+        if getattr(args, "search", False):
+            row = measure_search(device, args.search_size, args.search_replicates, args.search_popsize,
+                                 args.search_generations)
+            rows.append(row)
+            print(format_search(row), flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

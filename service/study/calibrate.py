@@ -10,6 +10,10 @@ stops when every modulus is within ``tolerance`` of its target. A target that
 the law cannot reach (packed specimens saturate in anisotropy, the paper's
 finding) ends after ``max_iterations`` or when the bond-moduli ratio passes
 1e5, with the closest point met, the ratio out of reach and a suggestion.
+
+A target file with a ``search`` block (any of the nine constants and the ratios
+of in-axis moduli, over sections, bonding and moduli ratios) is answered by the
+batched search of ``search.py`` instead.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import numpy as np
 
 from orthodem.kernels.laws import in_axis_bond_moduli
 from orthodem.schemas.result import with_finite_numbers
-from orthodem.schemas.spec import StudySpec, parse_calibration
+from orthodem.schemas.spec import CalibrationSpec, StudySpec, parse_calibration
 from orthodem.service.study.driver import resolve_device, solver_options
 from orthodem.service.study.runner import LocalRunner
 from orthodem.service.study.specimens import (
@@ -38,8 +42,14 @@ MAX_RATIO = 1e5
 
 
 def parse_target(data: dict, max_elements: int | None = None) -> tuple[StudySpec, np.ndarray, float]:
-    """The in-axis study of the target's specimen, the target moduli [Pa] (3,) and the tolerance."""
-    cal = parse_calibration(data, max_elements)
+    """The in-axis study of the target's specimen, the target moduli [Pa] (3,) and the tolerance
+    (a target without a search block)."""
+    return newton_target(parse_calibration(data, max_elements))
+
+
+def newton_target(cal: CalibrationSpec) -> tuple[StudySpec, np.ndarray, float]:
+    """What the calibration without a search block needs of ``cal``: its in-axis study, the target
+    moduli [Pa] (3,) and the tolerance."""
     t = cal.bonds.target
     return cal.study(), np.array([t.E_i, t.E_j, t.E_k]), cal.tolerance
 
@@ -86,7 +96,8 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
               cancelled: Callable[[], bool] | None = None, max_iterations: int = 8,
               max_elements: int | None = None, runner=None) -> dict:
     """The contract's calibration answer for the target file ``data``, strict JSON: a number that is
-    not finite (a run that diverged) is null, and ``warnings`` says where.
+    not finite (a run that diverged) is null, and ``warnings`` says where. A target with a
+    ``search`` block is answered by the batched search (``search.py``).
 
     device: where specimens are packed and, without ``runner``, where the runs run;
     runner: what steps the batches (default ``LocalRunner(device)``; executors pass theirs)."""
@@ -94,10 +105,15 @@ def calibrate(data: dict, device: str | None = None, progress: Callable[[float, 
 
 
 def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max_elements, runner) -> dict:
-    spec, target, tol = parse_target(data, max_elements)
-    device = resolve_device(device or spec.solver.device)
+    cal = parse_calibration(data, max_elements)
+    device = resolve_device(device or cal.solver.device)
     runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
+    if cal.search is not None:
+        from .search import search
+
+        return search(cal, device, runner, report, cancelled)
+    spec, target, tol = newton_target(cal)
     if spec.specimen.arrangement == "regular":
         e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.axis_radius_ratios()))
         specimens = plan_regular(spec, cancelled)[0]

@@ -79,17 +79,21 @@ def run_studies(
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
     runner=None,
+    packings: dict | None = None,
 ) -> list[StudyOutcome]:
     """Run a set of studies as one: every run of every study is a world of the
     same batches (studies with equal solver options; others run after), packings
     are shared between studies of equal specimen geometry. Returns one outcome
-    per spec, each the same as ``run_study`` of that spec alone."""
+    per spec, each the same as ``run_study`` of that spec alone.
+
+    packings: a cache of packings to share with later calls (``plan_packed``),
+    e.g. the generations of a search, which then re-use every compaction."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
     runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     report(0.0, "building specimens")
-    packings: dict = {}
+    packings = {} if packings is None else packings
     plans = []
     for k, spec in enumerate(specs):
         if spec.specimen.arrangement == "regular":

@@ -217,6 +217,13 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     return rec
 
 
+def keep_compactions(packings: dict) -> None:
+    """Drop every entry of a packing cache but the compactions (``packed_specimen``): what a
+    caller that re-bonds many times (a search over the bonding bias) keeps between calls."""
+    for key in [k for k in packings if k[0] != "compaction"]:
+        del packings[key]
+
+
 def packed_bond_moduli(spec: StudySpec, position, pairs, frame: np.ndarray | None = None) -> np.ndarray:
     """Bond moduli [Pa] of the spec's law in the material ``frame`` (3, 3), default the world axes."""
     return law_moduli(spec, bond_cosines(position, pairs, np.eye(3) if frame is None else frame))
