@@ -8,7 +8,7 @@ import pytest
 
 import orthodem.service.study.specimens as specimens
 from orthodem.paper import PAPER_RADIUS
-from orthodem.schemas.spec import parse_spec
+from orthodem.schemas.spec import parse_calibration, parse_spec
 from orthodem.service.cli import main
 from orthodem.service.study.driver import run_studies, run_study
 from orthodem.service.study.sweep import paper_sweep, parse_set
@@ -75,10 +75,12 @@ EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("*.json"))
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
-def test_every_example_is_a_valid_study_or_set(path):
+def test_every_example_is_a_valid_study_set_or_calibration_target(path):
     data = json.loads(path.read_text())
     if "studies" in data:
         name, specs = parse_set(data)
         assert name and len(specs) == len(data["studies"])
+    elif data.get("kind") == "calibration":
+        assert parse_calibration(data).name
     else:
         assert parse_spec(data).name
