@@ -471,7 +471,7 @@ def target_tests(name: str) -> tuple[list[str], list[str]]:
     return [LOAD_AXIS[name[1]], LOAD_AXIS[name[4]]], []
 
 
-Ratio = Annotated[float, Field(gt=0, le=MAX_CONTRAST)]
+AnisotropyRatio = Annotated[float, Field(gt=0, le=MAX_CONTRAST)]
 PoissonTarget = Annotated[float, Field(gt=0, le=1)]
 
 
@@ -489,9 +489,9 @@ class Target(_Strict):
     nu_ij: Annotated[PoissonTarget | None, Field(description="-eps_j / eps_i under a load along i")] = None
     nu_ik: Annotated[PoissonTarget | None, Field(description="-eps_k / eps_i under a load along i")] = None
     nu_jk: Annotated[PoissonTarget | None, Field(description="-eps_k / eps_j under a load along j")] = None
-    Ei_Ej: Annotated[Ratio | None, Field(description="E_i / E_j")] = None
-    Ei_Ek: Annotated[Ratio | None, Field(description="E_i / E_k")] = None
-    Ej_Ek: Annotated[Ratio | None, Field(description="E_j / E_k")] = None
+    Ei_Ej: Annotated[AnisotropyRatio | None, Field(description="E_i / E_j")] = None
+    Ei_Ek: Annotated[AnisotropyRatio | None, Field(description="E_i / E_k")] = None
+    Ej_Ek: Annotated[AnisotropyRatio | None, Field(description="E_j / E_k")] = None
 
     @model_validator(mode="after")
     def _named_and_bounded(self) -> "Target":

@@ -233,11 +233,13 @@ def within(cal: CalibrationSpec, achieved: dict) -> bool:
 
 
 def _history_entry(g: int, evaluations: int, best: Candidate, generation: list[Candidate], wall_s: float) -> dict:
-    """One generation of ``history``: the best objective so far and the generation's mean and best."""
+    """One generation of ``history``: the best objective so far, the generation's mean and best, its
+    candidates without a reading (``failed``), its runs without a certified reading and its wall time [s]."""
     read = [c.f for c in generation if c.f < PENALTY]
     return {"generation": g, "evaluations": evaluations, "best": best.f,
             "mean": float(np.mean(read)) if read else None, "generation_best": min(c.f for c in generation),
-            "failed": len(generation) - len(read), "wall_s": wall_s, "best_parameters": best.values}
+            "failed": len(generation) - len(read), "unconverged_runs": sum(c.unconverged for c in generation),
+            "wall_s": wall_s, "best_parameters": best.values}
 
 
 def search(cal: CalibrationSpec, device: str, runner, progress, cancelled=None) -> dict:
@@ -259,7 +261,6 @@ def search(cal: CalibrationSpec, device: str, runner, progress, cancelled=None) 
         es.tell(us, [c.f for c in found])
         bests.append(min(bests[-1:] + found, key=lambda c: c.f))
         history.append(_history_entry(g, g * s.popsize, bests[-1], found, time.perf_counter() - t_g))
-        history[-1]["unconverged_runs"] = sum(c.unconverged for c in found)
         progress(SEARCH_SHARE * g / generations, f"generation {g}: best {bests[-1].f:.4g}")
         if any(n.startswith("bonding_bias.") for n in space.names):
             keep_compactions(cache)  # each candidate bonds anew: keep only what every generation shares
