@@ -265,3 +265,12 @@ def test_a_search_job_cancelled_in_the_worker_stops_and_is_cancelled(tmp_path):
     thread.join(30)
     assert not thread.is_alive() and time.monotonic() - t0 < 5.0
     assert worker.queue.get(job.id).status == "cancelled"
+
+
+def test_the_python_api_runs_a_search():
+    import orthodem
+
+    found = orthodem.calibrate(lattice_search(budget=6), progress=False)
+    assert set(found.parameters) == {"young_modulus.i", "young_modulus.j"}
+    table = found.history()
+    assert list(table["generation"]) == [1] and table["evaluations"].iloc[0] == 6
