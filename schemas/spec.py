@@ -121,7 +121,10 @@ MAX_CONTRAST = 1e6
 """Largest ratio of the three bond moduli: the stiffest bond sets the time step, the softest the
 loading period (1e6 took 64,000 steps on a 5^3 lattice, 1e9 did not end in minutes)."""
 
-Modulus = positive(1, "softer than any solid: gels are about 100 Pa", le=1e13, description="[Pa]")
+MODULUS_BOUNDS = (1.0, 1e13)
+"""Smallest and largest modulus of a spec [Pa] (bond moduli, target moduli)."""
+Modulus = positive(MODULUS_BOUNDS[0], "softer than any solid: gels are about 100 Pa", le=MODULUS_BOUNDS[1],
+                   description="[Pa]")
 
 
 def _contrast(values: dict[str, float], where: str) -> None:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthodem.schemas.spec import (
+    MODULUS_BOUNDS,
     TARGET_MODULI,
     TARGET_POISSON,
     TARGET_RATIOS,
@@ -54,8 +55,6 @@ from .summary import _select
 
 PENALTY = 1e6
 """Objective of a candidate without a certified reading of every target (CMA-ES ranks it last)."""
-MODULUS_RANGE = (1.0, 1e13)
-"""Bounds of a bond modulus [Pa] (``bonds.young_modulus``) that the scale factor keeps."""
 AT_BOUND = 0.02
 """A parameter within this share of its log range from an end is reported at its bound."""
 SEARCH_SHARE = 0.95
@@ -200,7 +199,7 @@ def evaluate(cal: CalibrationSpec, u, values: dict[str, float], result: dict) ->
     targets = cal.bonds.target.given()
     mean, std = readings(result, targets, cal.tests.keep_unconverged)
     e_b = bond_moduli(cal, values, 1.0)
-    scale_range = (MODULUS_RANGE[0] / min(e_b.values()), MODULUS_RANGE[1] / max(e_b.values()))
+    scale_range = (MODULUS_BOUNDS[0] / min(e_b.values()), MODULUS_BOUNDS[1] / max(e_b.values()))
     f, c = score(targets, cal.search.weights, mean, scale_range)
     return Candidate(np.asarray(u), values, f, c, bond_moduli(cal, values, c), with_scale(mean, c),
                      with_scale(std, c), sum(not r["converged"] for r in result["runs"]))
