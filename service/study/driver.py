@@ -81,6 +81,7 @@ def run_studies(
     cancelled: Callable[[], bool] | None = None,
     runner=None,
     processes: int | None = None,
+    packings: dict | None = None,
 ) -> list[StudyOutcome]:
     """Run a set of studies as one: every run of every study is a world of the
     same batches (studies with equal solver options; others run after), packings
@@ -89,12 +90,14 @@ def run_studies(
 
     Without ``runner``: ``parallel.default_runner`` (every GPU of the host for
     ``cuda``, the cores of a CPU, for a set large enough; ``processes`` sets
-    the number of processes, 1 for this process alone)."""
+    the number of processes, 1 for this process alone). packings: a cache of
+    packings to share with later calls (``plan_packed``), e.g. the
+    generations of a search, which then re-use every compaction."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
     report = progress or (lambda f, m: None)
     report(0.0, "building specimens")
-    packings: dict = {}
+    packings = {} if packings is None else packings
     plans = []
     for k, spec in enumerate(specs):
         if spec.specimen.arrangement == "regular":
