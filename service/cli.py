@@ -139,6 +139,8 @@ def cmd_calibrate(args) -> int:
     if answer["message"]:
         print(answer["message"])
     _print_warnings(answer.get("warnings", []))
+    if "study" in answer:  # a search: its answer is the final run's; discarded candidates are in history
+        return _exit_code([answer["study"]])
     return EXIT_UNCONVERGED if answer.get("unconverged_runs") else 0
 
 
