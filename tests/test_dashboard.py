@@ -317,9 +317,9 @@ def search_answer(answer):
     """The calibration answer with a batched search's fields (contract.md, "Wider specimens and search"):
     synthetic numbers in the format being built, on top of a real answer."""
     history = [{"generation": g, "evaluations": 8 * (g + 1), "best": 2.0 * 0.3 ** g, "mean": 5.0 * 0.5 ** g,
-                "best_parameters": {"radius_ratio": 1.0 - 0.01 * g}} for g in range(6)]
+                "best_parameters": {"young_modulus.i": 48.0 + g, "radius_ratio.i": 1.0 - 0.01 * g}} for g in range(6)]
     return {**answer, "history": history,
-            "parameters": {"young_modulus": {"i": 6.3e7, "j": 6.4e6, "k": 1.3e6}, "radius_ratio": 0.95},
+            "parameters": {"young_modulus.i": 48.46, "young_modulus.j": 4.923, "radius_ratio.i": 0.95},
             "targets": {"E_i": 5.0e7, "Ei_Ej": 10.0, "nu_ij": 0.3},
             "achieved": {**answer["achieved"], "Ei_Ej": 9.5, "nu_ij": None},
             "residuals": {"E_i": 0.002, "Ei_Ej": -0.051, "nu_ij": None}}
@@ -356,8 +356,8 @@ def test_calibration_form_and_a_search_answer(page, server):
         check_cell(page, f"target_{key}", search["targets"][key], unit, digits, scope)
         check_cell(page, f"achieved_{key}", search["achieved"][key], unit, digits, scope)
         check_cell(page, f"residual_{key}", residual, digits=4, scope=scope)
-    check_cell(page, "param_radius_ratio", 0.95, digits=5, scope=scope)
-    assert page.locator(f"{scope} td[data-key=param_young_modulus]").inner_text() == "i: 6.3000e+7, j: 6.4000e+6, k: 1.3000e+6"
+    for key, value in search["parameters"].items():
+        check_cell(page, f"param_{key}", value, digits=5, scope=scope)
     no_raw_nulls(page, scope)
     ARTIFACTS.mkdir(exist_ok=True)
     page.locator(scope).screenshot(path=str(ARTIFACTS / "dashboard-calibration.png"))
