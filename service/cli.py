@@ -224,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the default solver)")
     p.add_argument("--certificate", action="store_true", help="default and paper preset against a tight read at "
                    "paper size (X/Y/Z, 30/45/60 deg; --sweep-replicates packings per law)")
+    p.add_argument("--certificate-solvers", default="default,paper",
+                   help="which of default,paper to measure against the tight read")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
     p.add_argument("--search", action="store_true", help="also time a batched search at paper size (the default "

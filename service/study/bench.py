@@ -289,7 +289,8 @@ def main(args) -> int:
                   f"{row['all_bond_steps_per_s']:.3e} ({row['all_s']:.1f} s): {row['speedup']:.2f}x, answers "
                   f"{'the same' if row['same_answers'] else 'DIFFER'}", flush=True)
         if getattr(args, "certificate", False):
-            rows.append(measure_certificate(device, args.sweep_replicates, args.sweep_size))
+            rows.append(measure_certificate(device, args.sweep_replicates, args.sweep_size,
+                                             args.certificate_solvers.split(",")))
         if args.sweep:
             row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision)
             rows.append(row)
@@ -337,14 +338,16 @@ def certificate_specs(replicates: int, size: float) -> list:
     return [parse_spec(s) for s in specs]
 
 
-def measure_certificate(device: str, replicates: int, size: float) -> dict:
-    """Default and paper preset against the tight read on the ``--certificate`` set."""
+def measure_certificate(device: str, replicates: int, size: float, solvers=("default", "paper")) -> dict:
+    """``solvers`` (default and/or the paper preset) against the tight read on the ``--certificate`` set
+    (the paper preset at paper size takes hours on a CPU: ``--certificate-solvers default`` there)."""
     from orthodem.service.study.driver import run_studies
 
     specs = certificate_specs(replicates, size)
     out: dict = {"device": device, "certificate_size": size, "certificate_replicates": replicates}
     moduli = {}
-    for label, solver in (("tight", TIGHT), ("default", {}), ("paper", {"preset": "paper"})):
+    chosen = [("tight", TIGHT)] + [(k, v) for k, v in (("default", {}), ("paper", {"preset": "paper"})) if k in solvers]
+    for label, solver in chosen:
         run_specs = [s.model_copy(update={"solver": s.solver.model_validate({**solver, "device": device})})
                      for s in specs]
         t0 = time.perf_counter()
