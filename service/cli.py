@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
 
 from orthodem.schemas.spec import SpecError
@@ -47,11 +49,6 @@ def _mpa(x) -> str:
     return f"{x / 1e6:10.4f}" if x is not None else "         -"
 
 
-def _num(x: float | None, scale: float = 1.0) -> float:
-    """A result number for printing (null, an undefined figure, prints as nan)."""
-    return float("nan") if x is None else x / scale
-
-
 def format_summary(result: dict) -> str:
     """A short human-readable table of a result: moduli at the test strain and at the small strain."""
     lines = []
@@ -60,20 +57,21 @@ def format_summary(result: dict) -> str:
         small = f"   at small strain {_mpa(v['E_small_strain'])} MPa" if "E_small_strain" in v else ""
         lines.append(f"E_{axis} = {_mpa(v['E'])} MPa  {std}{small}")
     if result.get("anisotropy"):
-        a = {k: _num(v) for k, v in result["anisotropy"].items() if k != "std"}
-        lines.append(f"E_i/E_j = {a['Ei_Ej']:.3f}   E_i/E_k = {a['Ei_Ek']:.3f}   E_j/E_k = {a['Ej_Ek']:.3f}")
+        a = {k: _fmt(result["anisotropy"].get(k), ".3f") for k in ("Ei_Ej", "Ei_Ek", "Ej_Ek")}
+        lines.append(f"E_i/E_j = {a['Ei_Ej']}   E_i/E_k = {a['Ei_Ek']}   E_j/E_k = {a['Ej_Ek']}")
     off = result.get("off_axis")
     if off:
         small = off.get("E_small_strain")
         lines.append("angle   E [MPa]   E_hankinson [MPa]   rel. error" + ("   E small strain [MPa]" if small else ""))
         for k, a in enumerate(off["angles_deg"]):
             th = _mpa(off["E_hankinson"][k]) if off["E_hankinson"] else _mpa(None)
-            re = f"{off['relative_error'][k]:+.4f}" if off["relative_error"] else "      -"
-            lines.append(f"{a:5.1f}  {_mpa(off['E'][k])}   {th}          {re}" + (f"   {_mpa(small[k])}" if small else ""))
+            rel = _fmt(off["relative_error"][k], "+7.4f") if off["relative_error"] else _fmt(None, "7")
+            lines.append(f"{a:5.1f}  {_mpa(off['E'][k])}   {th}          {rel}"
+                         + (f"   {_mpa(small[k])}" if small else ""))
         if off.get("nrmse") is not None:
             lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
     t = result["timing"]
-    lines.append(f"{_num(t['wall_s']):.1f} s on {t['device']}, {_num(t['bond_steps_per_s']):.3g} bond-steps/s")
+    lines.append(f"{_fmt(t['wall_s'], '.1f')} s on {t['device']}, {_fmt(t['bond_steps_per_s'], '.3g')} bond-steps/s")
     lines += [f"warning: {w}" for w in result.get("warnings", [])]
     return "\n".join(lines)
 
@@ -102,13 +100,20 @@ def format_set_summary(results: list[dict]) -> str:
     """One line per study: in-axis moduli, anisotropy, NRMSE."""
     lines = [f"{'study':34s} {'E_x':>9s} {'E_y':>9s} {'E_z':>9s} [MPa]  {'Ei/Ej':>7s} {'Ei/Ek':>7s}  NRMSE"]
     for r in results:
-        e = [_num(r["in_axis"].get(a, {}).get("E"), 1e6) for a in "xyz"]
-        an = {k: _num(v) for k, v in (r.get("anisotropy") or {}).items() if k != "std"}
-        nr = (r.get("off_axis") or {}).get("nrmse")
-        lines.append(f"{r['spec']['name'][:34]:34s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}        "
-                     f"{an.get('Ei_Ej', float('nan')):7.3f} {an.get('Ei_Ek', float('nan')):7.3f}  "
-                     + (f"{nr:.4f}" if nr is not None else "-"))
+        e = [_fmt(r["in_axis"].get(a, {}).get("E"), "9.4f", 1e6) for a in "xyz"]
+        an = r.get("anisotropy") or {}
+        lines.append(f"{r['spec']['name'][:34]:34s} {e[0]} {e[1]} {e[2]}        "
+                     f"{_fmt(an.get('Ei_Ej'), '7.3f')} {_fmt(an.get('Ei_Ek'), '7.3f')}  "
+                     + _fmt((r.get("off_axis") or {}).get("nrmse"), ".4f"))
     return "\n".join(lines)
+
+
+def _fmt(value, spec: str, unit: float = 1.0) -> str:
+    """``value / unit`` formatted by ``spec`` (e.g. "9.4f"); "-" in the same width where it was
+    not measured (null or not finite): a table never prints nan."""
+    if value is None or not math.isfinite(value):
+        return "-".rjust(int(re.match(r"[+ ]?(\d*)", spec).group(1) or 0))
+    return format(value / unit, spec)
 
 
 def cmd_specimen(args) -> int:
@@ -149,8 +154,8 @@ def format_search(answer: dict) -> str:
     lines = ["  ".join(f"{k} = {v:.4g}" for k, v in answer["parameters"].items())]
     for name, target in answer["targets"].items():
         got, std, res = answer["achieved"][name], answer["achieved_std"][name], answer["residuals"][name]
-        lines.append(f"{name:6s} target {target:10.4g}  achieved {_num(got):10.4g} (std {_num(std):.3g})  "
-                     f"residual {100 * _num(res):+6.2f} %")
+        lines.append(f"{name:6s} target {target:10.4g}  achieved {_fmt(got, '10.4g')} (std {_fmt(std, '.3g')})  "
+                     f"residual {_fmt(res, '+6.2f', 0.01)} %")
     return "\n".join(lines)
 
 

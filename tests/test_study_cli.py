@@ -174,7 +174,7 @@ def test_orthotropic_fit_recovers_the_shear_modulus():
     assert fit["rmse"] < 1e-6 * e_j
 
 
-def test_off_axis_without_inner_angles_is_strict_json_with_reasons(tmp_path):
+def test_off_axis_without_inner_angles_is_strict_json_with_reasons(tmp_path, capsys):
     """Issue 14, item 1: 0 and 90 deg alone leave eq. (12) and the orthotropic fit undefined:
     null with a reason, and the result file is strict JSON (it held NaN)."""
     spec = dict(SMALL_REGULAR, specimen={"arrangement": "regular", "size": 4 * 2 * R, "element_radius": R},
@@ -187,6 +187,8 @@ def test_off_axis_without_inner_angles_is_strict_json_with_reasons(tmp_path):
     assert off["orthotropic_fit"]["G"] is None and "inner angles" in off["orthotropic_fit"]["reason"]
     assert off["E_hankinson"] == pytest.approx(off["E"])       # eq. 11 meets both ends
     assert result["warnings"] == []
+    table = capsys.readouterr().out
+    assert "E_hankinson" in table and "nan" not in table   # what is undefined prints "-"
 
 
 def test_non_finite_numbers_become_null_and_are_named():

@@ -63,6 +63,8 @@ def test_sweep_cli_writes_results_and_rejects_bad_sets(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert [s["spec"]["name"] for s in data["studies"]] == ["reg", "reg2"]
     assert data["timing"]["runs"] == 4
+    table = capsys.readouterr().out
+    assert "reg2" in table and "nan" not in table       # an axis not tested prints "-", never nan
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"studies": [REGULAR, {"specimen": {"size": -1}}]}))
     assert main(["sweep", str(bad), "--quiet"]) == 2
