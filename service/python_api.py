@@ -136,7 +136,8 @@ class Study:
         """The off-axis curve (pandas DataFrame): angle [deg], E, E_std, E_hankinson, relative_error."""
         off = self.result.get("off_axis") or {}
         keys = [k for k in ("E", "E_std", "E_hankinson", "relative_error") if off.get(k) is not None]
-        return _frame([{"angle_deg": a, **{k: off[k][n] for k in keys}} for n, a in enumerate(off.get("angles_deg", []))])
+        angles = off.get("angles_deg", [])
+        return _frame([{"angle_deg": a, **{k: off[k][n] for k in keys}} for n, a in enumerate(angles)])
 
     def save(self, json_path: str | Path | None = None, h5: str | Path | None = None) -> None:
         """Write the result JSON and/or the study's HDF5 file (contract.md, Files)."""

@@ -91,7 +91,8 @@ class Lease:
         stop_seen = None
         while not self.done.wait(self.heartbeat_s):
             try:
-                if not self.queue.heartbeat(self.job.id, self.worker_id, self.job.attempts, self.progress, self.message):
+                job = self.job
+                if not self.queue.heartbeat(job.id, self.worker_id, job.attempts, self.progress, self.message):
                     self.stop.set()
             except Exception as exc:  # a storage fault: the run goes on, the lease may expire
                 log.warning("job %s: heartbeat failed: %s", self.job.id, exc)

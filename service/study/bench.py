@@ -389,7 +389,8 @@ def format_certificate(r: dict, labels=("default", "paper")) -> str:
                      f"{r[f'{label}_s']:.1f} s, {r[f'{label}_certified']} of {r['runs']} certified")
         for level in ("test", "small"):
             split = r[f"{label}_{level}_bifurcated"]
-            lines.append(f"          at the {level} strain: max |E/E_tight - 1| {100 * r[f'{label}_{level}_max_dev']:.3f} % "
+            worst = 100 * r[f"{label}_{level}_max_dev"]
+            lines.append(f"          at the {level} strain: max |E/E_tight - 1| {worst:.3f} % "
                          f"({r[f'{label}_{level}_worst_run']}), mean {100 * r[f'{label}_{level}_mean_dev']:.3f} %"
                          + (f"; bifurcated in the tight read: {', '.join(split)}" if split else ""))
     return "\n".join(lines)

@@ -84,7 +84,7 @@ def _entry(e_b, achieved) -> dict:
     return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, achieved))}
 
 
-def _certified(answer: dict, unconverged: int) -> dict:
+def certified(answer: dict, unconverged: int) -> dict:
     """The answer with its ``warnings`` and the count of runs without a certified reading."""
     answer["unconverged_runs"] = unconverged
     answer["warnings"] = [f"{unconverged} run(s) did not give a certified reading and were left out"] \
@@ -121,7 +121,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
         achieved = e[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
         report(1.0, "done")
-        return _certified({"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
+        return certified({"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
                            "message": "" if ok else "the regular lattice missed the closed form (eq. 2): "
                                                     "check the solver settings"}, bad)
 
@@ -142,7 +142,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
             best = (points[0], e[0], err)
         if err.max() <= tol:
             report(1.0, "done")
-            return _certified({"reachable": True, **_entry(points[0], e[0]), "iterations": iterations,
+            return certified({"reachable": True, **_entry(points[0], e[0]), "iterations": iterations,
                                "message": ""}, bad)
         y = np.log(e)
         jac = (y[1:] - y[0]).T / STEP          # J[a, m] = d log E_a / d log E_bm
@@ -155,7 +155,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
             break
     if best is None:
         report(1.0, "done")
-        return _certified({"reachable": False, **_entry(np.exp(x), np.full(3, np.nan)), "iterations": iterations,
+        return certified({"reachable": False, **_entry(np.exp(x), np.full(3, np.nan)), "iterations": iterations,
                            "message": "no certified reading of the starting point: see the warnings"}, bad)
     e_b, achieved, err = best
     ratios = {"E_i/E_j": (0, 1), "E_i/E_k": (0, 2), "E_j/E_k": (1, 2)}
@@ -163,7 +163,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
     worst = max(miss, key=lambda k: abs(np.log(miss[k][0] / miss[k][1])))
     got, want = miss[worst]
     report(1.0, "done")
-    return _certified({"reachable": False, **_entry(e_b, achieved), "iterations": iterations,
+    return certified({"reachable": False, **_entry(e_b, achieved), "iterations": iterations,
                        "message": (f"{worst} = {want:.3g} is out of reach of the packed arrangement with the "
                                    f"{spec.bonds.law} law (closest reached: {got:.3g}, moduli within "
                                    f"{100 * err.max():.1f} %); try another law, or the regular arrangement, whose "

@@ -48,10 +48,10 @@ from orthodem.schemas.spec import (
 )
 
 from .analysis import mean_std
-from .calibrate import _certified
+from .calibrate import certified
 from .driver import run_studies
 from .specimens import AXES, keep_compactions, poll
-from .summary import _select
+from .summary import selected_runs
 
 PENALTY = 1e6
 """Objective of a candidate without a certified reading of every target (CMA-ES ranks it last)."""
@@ -132,7 +132,7 @@ def _per_replicate(result: dict, keep: bool) -> dict[int, dict[str, float]]:
     """Every quantity of every replicate from a study result's certified runs at the test strain:
     E_a (in-axis), nu_ab (in-axis, lateral b) and G_ab (direct shear) [Pa or 1]."""
     out: dict[int, dict[str, float]] = {}
-    for r in _select(result["runs"], keep):
+    for r in selected_runs(result["runs"], keep):
         rep = out.setdefault(r["replicate"], {})
         if r["test"] == "in_axis":
             a = MATERIAL[AXES.index(r["axis"])]
@@ -305,7 +305,7 @@ def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: d
         "search": cal.search.model_dump(mode="json"), "study": final,
     }
     unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r["converged"] for r in final["runs"])
-    answer = _certified(answer, unconverged)
+    answer = certified(answer, unconverged)
     answer["warnings"] += notes
     return answer
 

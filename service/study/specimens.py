@@ -257,7 +257,8 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
         specimens.append(s)
         bonds = bond_model(spec, packed_geometry(spec, s, np.eye(3), cache), s.bond_young_modulus)
         for a in spec.tests.in_axis:
-            runs.append(Run("in_axis", a, None, rep, world_of(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))))
+            world = world_of(spec, s.position, s.radius, bonds, AXES.index(a), np.eye(3))
+            runs.append(Run("in_axis", a, None, rep, world))
         runs += [Run("shear", AXES[PLANES[p][0]], None, rep, shear_world(spec, s.position, s.radius, bonds, p),
                      plane=p) for p in spec.tests.shear]
         for plane, angles in spec.tests.planes().items():

@@ -73,7 +73,9 @@ def _mean(records: list[dict], key=lambda r: r["E"]) -> tuple[float | None, floa
     return m, s, values
 
 
-def _select(records, keep, level="test", **match) -> list[dict]:
+def selected_runs(records, keep, level="test", **match) -> list[dict]:
+    """The run records at strain ``level`` ("test" or "small") that count (certified, or ``keep``)
+    and whose fields equal ``match`` (e.g. ``test="in_axis", axis="x"``)."""
     return [r for r in records if r["strain_level"] == level and _usable(r, keep)
             and all(r[k] == v for k, v in match.items())]
 
@@ -83,7 +85,7 @@ def in_axis_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
     out = {}
     for axis in spec.tests.in_axis:
         mine = [r for r in records if r["test"] == "in_axis" and r["axis"] == axis and r["strain_level"] == "test"]
-        used = _select(records, keep, test="in_axis", axis=axis)
+        used = selected_runs(records, keep, test="in_axis", axis=axis)
         e, sd, values = _mean(used)
         entry = {"E": e, "E_std": sd, "E_replicates": values, "converged": all(r["converged"] for r in mine),
                  "replicates_left_out": sorted({r["replicate"] for r in mine} - {r["replicate"] for r in used})}
@@ -92,7 +94,7 @@ def in_axis_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
         lateral = [a for a in AXES if a != axis]
         entry["poisson"] = {a: _mean([r for r in used if r["poisson"][a] is not None],
                                      key=lambda r, a=a: r["poisson"][a])[0] for a in lateral}
-        small = _mean(_select(records, keep, "small", test="in_axis", axis=axis))
+        small = _mean(selected_runs(records, keep, "small", test="in_axis", axis=axis))
         if spec.tests.small_strain is not None:
             entry["E_small_strain"], entry["E_small_strain_std"] = small[0], small[1]
             entry["nonlinearity"] = e / small[0] - 1.0 if e and small[0] else None
@@ -106,7 +108,7 @@ def anisotropy_summary(in_axis: dict, records: list[dict], keep: bool) -> dict |
         return None
     out = anisotropy(*(in_axis[a]["E"] for a in AXES))
     by_rep: dict[int, dict] = {}
-    for r in _select(records, keep, test="in_axis"):
+    for r in selected_runs(records, keep, test="in_axis"):
         by_rep.setdefault(r["replicate"], {})[r["axis"]] = r["E"]
     ratios = [anisotropy(*(e[a] for a in AXES)) for e in by_rep.values() if len(e) == 3]
     if len(ratios) > 1:
@@ -118,7 +120,7 @@ def off_axis_summary(spec: StudySpec, records: list[dict], keep: bool, plane: st
     """The off-axis curve of a material plane, its Hankinson reference, relative error, NRMSE and
     orthotropic fit (``nu``: the plane's in-axis Poisson ratio nu_ab)."""
     angles = spec.tests.planes()[plane]
-    at = lambda level, a: _select(records, keep, level, test="off_axis", plane=plane, angle_deg=float(a))  # noqa: E731
+    at = lambda level, a: selected_runs(records, keep, level, test="off_axis", plane=plane, angle_deg=float(a))  # noqa: E731
     curve = [_mean(at("test", a)) for a in angles]
     off = {"plane": plane, "angles_deg": angles, "E": [c[0] for c in curve], "E_std": [c[1] for c in curve],
            "E_hankinson": None, "relative_error": None, "nrmse": None}
@@ -146,7 +148,7 @@ def shear_summary(spec: StudySpec, records: list[dict], keep: bool) -> dict:
     """G [Pa] of every direct shear test's plane: mean, std and replicates of the certified runs."""
     out = {}
     for plane in spec.tests.shear:
-        g, sd, values = _mean(_select(records, keep, test="shear", plane=plane))
+        g, sd, values = _mean(selected_runs(records, keep, test="shear", plane=plane))
         out[plane] = {"G": g, "G_std": sd, "G_replicates": values}
         if g is None:
             out[plane]["G_reason"] = "no shear test of this plane gave a certified reading"

@@ -191,8 +191,8 @@ def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, 
         except (OSError, KeyError) as exc:
             raise ResultCorrupt(f"run {index} of {path.name} does not read back: {exc}") from None
     if len(final) > MAX_VIEW_ELEMENTS:
-        raise ApiError(status.HTTP_409_CONFLICT, f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}",
-                       "too_many_elements")
+        raise ApiError(status.HTTP_409_CONFLICT,
+                       f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}", "too_many_elements")
     return RunElements(position=initial.tolist(), displacement=(final - initial).tolist())
 
 
