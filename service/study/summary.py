@@ -185,8 +185,9 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
         d, r = max(apart, key=lambda x: x[0])
         out.append(f"{len(apart)} run(s) read more than {100 * NONLINEAR_WARN:g} % apart at tests.strain and at "
                    f"tests.small_strain, up to {100 * d:.3g} % ({r['test']} {r['axis']} {r['angle_deg'] or ''}): the "
-                   f"test is not linear at {r['plate_strain']:g} strain (geometric nonlinearity, or a lattice "
-                   f"buckling past its shear modulus); the small-strain moduli are the material's linear constants")
+                   f"test is not linear at {r['plate_strain']:g} strain (geometric nonlinearity, a jagged cut seating "
+                   f"on the plates, or a lattice buckling past its shear modulus): report both (README, 'Small "
+                   f"strain beside the test strain')")
     return out
 
 
