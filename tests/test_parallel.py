@@ -1,5 +1,12 @@
 """Several processes (one per device: GPUs, or a CPU's cores) give the one-process answer, world by world."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -81,3 +88,63 @@ def test_several_batches_in_one_process_give_the_one_batch_answer():
     assert _records(many) == _records(one)
     n_worlds = sum(len(o.result["runs"]) for o in one)
     assert split.phases["host_build"] > 0 and n_worlds > 4
+
+
+PARENT = """
+import sys
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.study.driver import run_studies
+from orthodem.service.study.parallel import ProcessRunner
+spec = parse_spec({"name": "long", "specimen": {"arrangement": "regular", "size": 0.008},
+                   "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "small_strain": None},
+                   "solver": {"tolerance": 1e-12, "residual_tol": 1e-12, "e_change_tol": 1e-12}})
+run_studies([spec], device="cpu", runner=ProcessRunner(["cpu", "cpu"]))
+"""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("signal_", [signal.SIGTERM, signal.SIGKILL])
+def test_the_processes_end_with_their_parent(tmp_path, signal_):
+    """``kill`` of a sweep (SIGTERM, as docker and systemd send, or SIGKILL) leaves no process
+    stepping its worlds: each watches its parent and exits. The runs read far past their
+    expected length (unreachable tolerances), where the progress a process sends has stopped
+    at 0.99 and a closed pipe would not stop it (an orphan ran on for minutes before the fix)."""
+    parent = subprocess.Popen([sys.executable, "-c", PARENT], cwd=tmp_path)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline and parent.poll() is None:
+            time.sleep(0.2)
+            workers = [p for p in _children(parent.pid)
+                       if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
+        assert len(workers) == 2, "the two processes did not start"
+        time.sleep(8.0)                    # stepping, past the runs' expected length
+        parent.send_signal(signal_)
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(map(_alive, workers)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(map(_alive, workers)), "a process outlived its parent"
+    finally:
+        parent.kill()
+        for pid in filter(_alive, workers):   # no orphan left behind by a failure
+            os.kill(pid, signal.SIGKILL)

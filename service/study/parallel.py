@@ -13,7 +13,10 @@ world.
 
 Worlds go to a process in one pickle per group, so arrays shared by its
 worlds (a specimen's positions, a bond set read along X, Y and Z) travel
-once. Progress: each process reports its share; cancel terminates them.
+once. Progress: each process reports its share; cancel terminates them. A
+process ends by itself when its parent does, however the parent ended
+(SIGTERM or SIGKILL of ``orthodem sweep``, a worker killed): it watches the
+parent's sentinel, so no orphan keeps a core or a GPU busy.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import heapq
 import multiprocessing as mp
 import os
+import threading
 from typing import Callable
 
 from orthodem.kernels.build import duration_key
@@ -62,8 +66,16 @@ def devices_for(device: str, processes: int | None = None) -> list[str]:
     return [device]
 
 
+def _exit_with_parent() -> None:
+    """In a child process: end it (exit code 1) as soon as its parent process has ended."""
+    parent = mp.parent_process()
+    if parent is not None:
+        threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
+
+
 def _serve(device: str, conn) -> None:
     """A child process: receive (worlds, options), step them on ``device``, send the results back."""
+    _exit_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from orthodem.service.study.runner import LocalRunner
 
