@@ -53,6 +53,7 @@ smallest true gap as without bias.
 
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import warp as wp
@@ -80,8 +81,15 @@ class Packing:
     overlap_max: float
 
 
+class PackingKernels(NamedTuple):
+    relax_overlaps: wp.Kernel
+    close_pairs: wp.Kernel
+
+
 @functools.cache
-def _kernels():
+def packing_kernels() -> PackingKernels:
+    """The compaction and neighbour-pair kernels (float32 positions)."""
+
     @wp.kernel
     def relax_overlaps(
         # Model:
@@ -146,7 +154,7 @@ def _kernels():
                         pairs_out[slot] = wp.vec2i(i, j)
                         gaps_out[slot] = gap
 
-    return relax_overlaps, close_pairs
+    return PackingKernels(relax_overlaps, close_pairs)
 
 
 def draw_radii(size: float, r_mean: float, spread: float, volume_fraction: float, rng) -> np.ndarray:
@@ -172,7 +180,7 @@ def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: flo
     final iterations); when it returns True the compaction stops with
     ``InterruptedError``.
     """
-    relax, _ = _kernels()
+    relax = packing_kernels().relax_overlaps
     n = len(radius)
     half = size / 2.0
     pos0 = rng.uniform(-half, half, size=(n, 3)) * (1.0 - radius.max() / half)
@@ -196,7 +204,7 @@ def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: flo
 
 def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.ndarray, np.ndarray]:
     """Pairs (P, 2), i < j, with surface gap below ``gap_max`` [m], and their gaps (P,)."""
-    _, close = _kernels()
+    close = packing_kernels().close_pairs
     n = len(radius)
     size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
     r_max = float(radius.max())

@@ -1,0 +1,28 @@
+"""Every kernel compiles for a GPU, also on a machine without one: Warp's NVRTC compiles each
+kernel's module for an NVIDIA architecture (sm_90, the H100's; codegen and compile, not a run),
+so CI on a CPU catches a kernel that builds for the CPU only. ``pytest --device cuda`` runs the
+kernels themselves through every other test."""
+
+import tempfile
+
+import pytest
+import warp as wp
+
+from orthodem.kernels.registry import all_kernels
+
+ARCH = 90
+"""The architecture compiled for (H100, H200)."""
+
+KERNELS = all_kernels()
+
+
+@pytest.fixture(scope="module")
+def nvrtc():
+    if ARCH not in wp.get_cuda_supported_archs():
+        pytest.skip(f"this Warp build cannot compile for sm_{ARCH}")
+
+
+@pytest.mark.parametrize("name", list(KERNELS))
+def test_the_kernel_compiles_for_the_gpu(nvrtc, name):
+    with tempfile.TemporaryDirectory() as d:
+        wp.compile_aot_module(KERNELS[name].module, arch=ARCH, module_dir=d)
