@@ -282,7 +282,8 @@ def main(args) -> int:
         if device == "cpu" and not args.skip_answer:
             import os
 
-            row = measure_processes(min(args.n, 15), 8 * (os.cpu_count() or 1), os.cpu_count() or 1)
+            # 8 paper-size worlds per core: a set above PARALLEL_MIN_BONDS, where the default runner uses processes
+            row = measure_processes(args.n, 8 * (os.cpu_count() or 1), os.cpu_count() or 1)
             rows.append(row)
             print(f"{device:>6}  {row['worlds']} worlds to their answer: one process {row['one_bond_steps_per_s']:.3e} "
                   f"bond-steps/s ({row['one_s']:.1f} s), {row['processes']} processes "
