@@ -107,7 +107,7 @@ def test_reciprocity_of_a_packing_is_the_tests_own():
 
     def figures(e, nu):
         return reciprocity(dict(zip("ijk", e)), {"ij": nu[0][0], "ik": nu[0][1], "jk": nu[1][1],
-                                                 "ji": nu[1][0], "ki": nu[2][0], "kj": nu[2][1]})
+                                                 "ji": nu[1][0], "ki": nu[2][0], "kj": nu[2][1]})[0]
     # in-axis a: poisson to (a + 1) % 3, (a + 2) % 3
     ordered = lambda p: [[p[0][0], p[0][1]], [p[1][1], p[1][0]], [p[2][0], p[2][1]]]  # noqa: E731
     dem_nu = ordered([r.poisson for r in dem])
@@ -126,5 +126,20 @@ def test_compliance_by_hand():
     s = compliance_matrix(e, nu, g)
     assert s[0, 0] == 0.1 and s[1, 0] == -0.03 and s[0, 1] == -0.03 and s[2, 1] == -0.025
     assert s[3, 3] == 1.0 and s[4, 4] == 0.5 and s[5, 5] == pytest.approx(1 / 3)
-    r = reciprocity(e, nu)
+    r, reasons = reciprocity(e, nu)
     assert r["ij"] == pytest.approx(0.0) and r["ik"] == pytest.approx(0.0) and r["jk"] == pytest.approx(0.0)
+    assert reasons == {}
+    nu.update(ij=0.3 + 0.03, ji=0.12)                     # nu_ij/E_i 0.033 against nu_ji/E_j 0.03
+    assert reciprocity(e, nu)[0]["ij"] == pytest.approx(0.003 / 0.0315)
+
+
+def test_a_plane_without_lateral_coupling_has_no_reciprocity():
+    """A cubic lattice of beams reads nu = 0 (to 1e-16): the asymmetry of two zeros is not a figure."""
+    e = {"i": 78.5e6, "j": 3.93e6, "k": 0.785e6}
+    nu = {"ij": -1e-17, "ik": 2e-17, "jk": 1e-16, "ji": 3e-17, "ki": -2e-17, "kj": 1e-4}
+    r, reasons = reciprocity(e, nu)
+    assert r == {"ij": None, "ik": None, "jk": None}
+    assert set(reasons) == {"ij", "ik", "jk"} and "no lateral coupling in plane jk" in reasons["jk"]
+    nu.update(ij=0.3, ji=0.3 * e["j"] / e["i"])              # coupled and reciprocal
+    r, reasons = reciprocity(e, nu)
+    assert r["ij"] == pytest.approx(0.0, abs=1e-12) and "ij" not in reasons

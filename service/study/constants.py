@@ -14,7 +14,11 @@ under a load along ``a``, the material axes i, j, k being the world X, Y, Z at
   tests are exact;
 - ``reciprocity``: ``|nu_ab / E_a - nu_ba / E_b| / mean`` per plane:
   Maxwell-Betti makes it zero for a linear elastic body, so at small strain it
-  measures the tests' error (plates, finite specimen, relaxation);
+  measures the tests' error (plates, finite specimen, relaxation). Null, with
+  ``reciprocity_reason``, for a plane without lateral coupling: when the mean
+  of the two is below ``COUPLING_MIN`` of their natural scale
+  ``1 / sqrt(E_a E_b)`` (|nu| below about 1e-3, as in a cubic lattice of beams
+  whose Poisson ratios are 0), the asymmetry is a ratio of two reading errors;
 - ``positive_definite``: whether the symmetric part of S is, as the
   compliance of a stable elastic solid must be.
 """
@@ -42,15 +46,26 @@ def compliance_matrix(e: dict, nu: dict, g: dict) -> np.ndarray:
     return s
 
 
-def reciprocity(e: dict, nu: dict) -> dict:
-    """Relative asymmetry ``|nu_ab / E_a - nu_ba / E_b| / mean`` of each plane ab."""
-    out = {}
+COUPLING_MIN = 1e-3
+"""Mean |nu_ab / E_a|, |nu_ba / E_b| over ``1 / sqrt(E_a E_b)`` below which a plane has no lateral
+coupling to compare (``reciprocity`` is null)."""
+
+
+def reciprocity(e: dict, nu: dict) -> tuple[dict, dict]:
+    """Relative asymmetry ``|nu_ab / E_a - nu_ba / E_b| / mean`` of each plane ab, and the reason
+    of each plane where it is null (module docstring)."""
+    out, reasons = {}, {}
     for plane in ("ij", "ik", "jk"):
         a, b = plane
         x, y = nu[a + b] / e[a], nu[b + a] / e[b]
         mean = 0.5 * (abs(x) + abs(y))
-        out[plane] = abs(x - y) / mean if mean > 0 else None
-    return out
+        if mean * np.sqrt(e[a] * e[b]) < COUPLING_MIN:
+            out[plane] = None
+            reasons[plane] = (f"no lateral coupling in plane {plane} (nu_{a}{b} = {nu[a + b]:.2g}, "
+                              f"nu_{b}{a} = {nu[b + a]:.2g}): nothing to compare")
+        else:
+            out[plane] = abs(x - y) / mean
+    return out, reasons
 
 
 def positive_definite(s: np.ndarray) -> bool:
@@ -89,5 +104,8 @@ def constants_summary(result: dict, records: list[dict], keep: bool) -> dict:
     nu = {k: c[f"nu_{k}"] for k in NU_KEYS}
     g = {p: c[f"G_{p}"] for p in ("ij", "ik", "jk")}
     s = compliance_matrix(e, nu, g)
-    out.update(compliance=s.tolist(), reciprocity=reciprocity(e, nu), positive_definite=positive_definite(s))
+    asymmetry, reasons = reciprocity(e, nu)
+    out.update(compliance=s.tolist(), reciprocity=asymmetry, positive_definite=positive_definite(s))
+    if reasons:
+        out["reciprocity_reason"] = reasons
     return out
