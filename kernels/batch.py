@@ -46,6 +46,15 @@ from .types import (
 )
 
 
+def run_fraction(step: np.ndarray, expected: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Progress (W,) [1] of each world at ``step`` (W,) of its ``expected`` length (W,) [steps]: 1 once
+    done (``active`` 0); else ``step / expected`` up to 0.9, then ``0.9 + 0.09 (1 - 0.9 expected / step)``,
+    still rising and below 0.99 for a run past its expected length (a long tail shows it moves)."""
+    knee = 0.9 * expected
+    late = 0.9 + 0.09 * (1.0 - knee / np.maximum(step, 1))
+    return np.where(active == 0, 1.0, np.where(step <= knee, step / expected, late))
+
+
 class Batch:
     """The model and data of a set of worlds and the loop that runs their tests.
 
@@ -116,9 +125,7 @@ class Batch:
                 graph.launch() if graph else stages.chunk(m, d)
                 active = d.world_active.numpy()
                 if progress is not None:
-                    step = d.world_step.numpy()
-                    frac = np.where(active == 0, 1.0, np.minimum(step / expected, 0.99))
-                    progress(float(frac.mean()))
+                    progress(float(run_fraction(d.world_step.numpy(), expected, active).mean()))
                 if not active.any():
                     break
                 if shrink(m, d, int(np.flatnonzero(active)[-1]) + 1) and graph:

@@ -126,3 +126,20 @@ def test_finished_tail_drops_off_the_launches(device):
         alone = Batch([w], SolverOptions(), device=device).run()[0]
         assert alone.steps == t.steps
         assert t.E == pytest.approx(alone.E, rel=BATCH_RTOL)
+
+
+def test_progress_rises_to_the_end_of_a_long_run(device):
+    """A world's progress is step / expected up to 0.9, then still rises (below 0.99) past its
+    expected length, and is 1 once done; a batch's progress never falls and ends at 1."""
+    from orthodem.kernels.batch import run_fraction
+
+    expected = np.array([1000.0, 1000.0, 1000.0, 1000.0, 1000.0])
+    step = np.array([450, 900, 1800, 90_000, 90_000])
+    f = run_fraction(step, expected, np.array([1, 1, 1, 1, 0]))
+    np.testing.assert_allclose(f, [0.45, 0.9, 0.9 + 0.09 * 0.5, 0.9 + 0.09 * 0.99, 1.0], rtol=1e-12)
+    later = run_fraction(step + 10, expected, np.ones(5))
+    assert np.all(later[:4] > f[:4]) and np.all(later < 0.99)
+    seen = []
+    Batch([lattice_world(4, axis=2), lattice_world(4, axis=0)], SolverOptions(), device=device).run(
+        progress=seen.append)
+    assert seen == sorted(seen) and seen[-1] == 1.0
