@@ -1,6 +1,6 @@
 """Every Warp kernel orthodem launches, by name and precision: for a compile check of all of
-them on a device or an architecture (``tests/test_cuda_compile.py`` compiles each for a GPU
-through NVRTC on a machine without one) and for warming a kernel cache."""
+them on an architecture (``tests/test_cuda_compile.py`` compiles each for a GPU through NVRTC on
+a machine without one)."""
 
 from .beam import beam_kernels
 from .measure import measure_kernels

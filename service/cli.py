@@ -46,7 +46,7 @@ def cmd_run(args) -> int:
 
 
 def _mpa(x) -> str:
-    return f"{x / 1e6:10.4f}" if x is not None else "         -"
+    return _fmt(x, "10.4f", 1e6)
 
 
 def format_summary(result: dict) -> str:

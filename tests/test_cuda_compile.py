@@ -13,7 +13,11 @@ from orthodem.kernels.registry import all_kernels
 ARCH = 90
 """The architecture compiled for (H100, H200)."""
 
-KERNELS = all_kernels()
+MODULES: dict[str, object] = {}
+"""Each Warp module once (the packing kernels share one), by the name of its first kernel."""
+for _name, _kernel in all_kernels().items():
+    if all(m is not _kernel.module for m in MODULES.values()):
+        MODULES[_name] = _kernel.module
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +26,7 @@ def nvrtc():
         pytest.skip(f"this Warp build cannot compile for sm_{ARCH}")
 
 
-@pytest.mark.parametrize("name", list(KERNELS))
+@pytest.mark.parametrize("name", list(MODULES))
 def test_the_kernel_compiles_for_the_gpu(nvrtc, name):
     with tempfile.TemporaryDirectory() as d:
-        wp.compile_aot_module(KERNELS[name].module, arch=ARCH, module_dir=d)
+        wp.compile_aot_module(MODULES[name], arch=ARCH, module_dir=d)
