@@ -73,17 +73,16 @@ def positive_definite(s: np.ndarray) -> bool:
     return bool(np.all(np.linalg.eigvalsh(0.5 * (s + s.T)) > 0.0))
 
 
-def _ratio_values(records: list[dict], a: str, b: str, keep: bool) -> list[float]:
-    """nu_ab of every certified in-axis run along a (material axes)."""
+def _ratio_values(in_axis_runs: list[dict], a: str, b: str) -> list[float]:
+    """nu_ab of every in-axis run along a (material axes) among ``in_axis_runs`` (the runs that count)."""
     axis, lateral = AXIS_OF[a], AXIS_OF[b]
-    return [r["poisson"][lateral] for r in records
-            if r["test"] == "in_axis" and r["axis"] == axis and r["strain_level"] == "test"
-            and r["E"] is not None and (r["converged"] or keep) and r["poisson"][lateral] is not None]
+    return [r["poisson"][lateral] for r in in_axis_runs if r["axis"] == axis and r["poisson"][lateral] is not None]
 
 
-def constants_summary(result: dict, records: list[dict], keep: bool) -> dict:
+def constants_summary(result: dict, in_axis_runs: list[dict]) -> dict:
     """``constants``, ``constants_std`` and, once all nine are measured, ``compliance``,
-    ``reciprocity`` and ``positive_definite`` (module docstring); {} without the three in-axis tests."""
+    ``reciprocity`` and ``positive_definite`` (module docstring); {} without the three in-axis tests.
+    in_axis_runs: the in-axis run records at the test strain that count (``summary.selected_runs``)."""
     in_axis, shear = result.get("in_axis", {}), result.get("shear", {})
     if not all(AXIS_OF[a] in in_axis for a in MATERIAL):
         return {}
@@ -94,7 +93,7 @@ def constants_summary(result: dict, records: list[dict], keep: bool) -> dict:
         entry = shear.get(plane, {})
         c[f"G_{plane}"], sd[f"G_{plane}"] = entry.get("G"), entry.get("G_std")
     for key in NU_KEYS:
-        values = _ratio_values(records, key[0], key[1], keep)
+        values = _ratio_values(in_axis_runs, key[0], key[1])
         c[f"nu_{key}"], sd[f"nu_{key}"] = mean_std(values) if values else (None, None)
     out = {"constants": c, "constants_std": sd}
     if any(v is None for v in c.values()):

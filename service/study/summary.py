@@ -176,10 +176,10 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
                    f"({worst['test']} {worst['axis']} {worst['angle_deg'] or ''}); above "
                    f"{rotation_threshold(worst['plate_strain']):.2g} deg the turn moves the strain reading by more "
                    f"than 0.1 %: solver.rotation 'suppressed' removes this mechanism of the set-up")
-    small = {(r["test"], r["axis"], r["angle_deg"], r["plane"], r["replicate"]): r["E"]
-             for r in records if r["strain_level"] == "small" and r["converged"] and r["E"]}
+    test_of = lambda r: (r["test"], r["axis"], r["angle_deg"], r["plane"], r["replicate"])  # noqa: E731
+    small = {test_of(r): r["E"] for r in records if r["strain_level"] == "small" and r["converged"] and r["E"]}
     apart = [(abs(r["E"] / e - 1.0), r) for r in records if r["strain_level"] == "test" and r["converged"] and r["E"]
-             and (e := small.get((r["test"], r["axis"], r["angle_deg"], r["plane"], r["replicate"])))]
+             and (e := small.get(test_of(r)))]
     apart = [(d, r) for d, r in apart if d > NONLINEAR_WARN]
     if apart:
         d, r = max(apart, key=lambda x: x[0])
@@ -218,7 +218,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
             out["off_axis"] = out["off_axis_planes"]["ij"]
     if spec.tests.shear:
         out["shear"] = shear_summary(spec, records, keep)
-    out.update(constants_summary(out, records, keep))
+    out.update(constants_summary(out, selected_runs(records, keep, test="in_axis")))
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
