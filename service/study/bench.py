@@ -37,7 +37,7 @@ microbuckling (its axial stress E_x eps exceeds its shear modulus; README,
 at paper size: a packed on-off specimen searched for E_i/E_j = 11.1, E_i/E_k =
 22.5 over every parameter, ``--search-popsize`` candidates x
 ``--search-replicates`` replicates x X, Y, Z per generation (one batch), for
-``--search-generations`` generations, with the fast relaxation: the first
+``--search-generations`` generations, with the default solver: the first
 generation (packing the replicates included), each later one, per candidate,
 and the final run of the best candidate.
 
