@@ -25,7 +25,7 @@ import warp as wp
 
 from .bonds import element_mass, stable_time_step
 from .precision import precision
-from .shear import shear_area, shear_roles
+from .shear import shear_roles
 from .spectrum import power_time_step
 from .stages import identity_quaternions
 from .types import (
@@ -82,7 +82,7 @@ class Geometry:
 
     lo, hi: (3,) bounds of the spheres [m]; mass, inertia: (N,) [kg], [kg m^2];
     com: (3,) centre of mass [m]; inv_j: (3, 3) inverse rotational inertia about
-    it [1/(kg m^2)]; rho: mass over the bounding box volume [kg/m^3]."""
+    it [1/(kg m^2)]."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -90,7 +90,6 @@ class Geometry:
     inertia: np.ndarray
     com: np.ndarray
     inv_j: np.ndarray
-    rho: float
 
 
 def geometry(position: np.ndarray, radius: np.ndarray, density: float) -> Geometry:
@@ -100,7 +99,7 @@ def geometry(position: np.ndarray, radius: np.ndarray, density: float) -> Geomet
         lo, hi = bounds(position, radius)
         mass, inertia = element_mass(radius, density)
         com, j = rotational_inertia(position, mass, inertia)
-        return Geometry(lo, hi, mass, inertia, com, np.linalg.inv(j), float(mass.sum() / np.prod(hi - lo)))
+        return Geometry(lo, hi, mass, inertia, com, np.linalg.inv(j))
 
     return _MEMO.get((position, radius), float(density), compute)
 
@@ -166,8 +165,12 @@ def duration_key(world: World) -> float:
     length, _, _, area = cross_section(world.position, world.radius, world.axis)
     m_min = _MEMO.get((world.radius,), ("m_min", float(world.density)),
                       lambda: float(element_mass(world.radius, world.density)[0].min()))
-    k_max = _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
-    return first_period(world, area, length) * math.sqrt(k_max / m_min)
+    return first_period(world, area, length) * math.sqrt(stiffest_bond(world) / m_min)
+
+
+def stiffest_bond(world: World) -> float:
+    """The largest axial stiffness [N/m] of ``world``'s bonds (memoised per bond set)."""
+    return _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
 
 
 def _csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -198,8 +201,8 @@ def bond_csr(worlds: list[World], elem_offset: np.ndarray, bond_offset: np.ndarr
 @dataclass
 class WorldSetup:
     """Host arrays of the tests' set-up, (W,) unless noted: Gershgorin step [s] (``time_step="bound"``),
-    section [m^2], plate travel [m], penalty [N/m], first period [s], mass drag [1/s], load direction and
-    regression origin (W, 3), centre of mass (W, 3) [m], inverse rotational inertia (W, 3, 3)
+    section [m^2], plate travel [m], penalty [N/m], first period [s], mass drag [1/s], regression
+    origin (W, 3), centre of mass (W, 3) [m], inverse rotational inertia (W, 3, 3)
     [1/(kg m^2)], flags (``FLAG_*``), the shear plane's second axis, the volume per element [m^3], the
     sphere bounds (W, 3) each [m], and the shear tests' roles and drives by world (``shear.py``)."""
 
@@ -209,7 +212,6 @@ class WorldSetup:
     k_contact: np.ndarray
     period: np.ndarray
     drag: np.ndarray
-    direction: np.ndarray
     center: np.ndarray
     com: np.ndarray
     inv_j: np.ndarray
@@ -237,14 +239,14 @@ def _shear(world: World, opt: SolverOptions, s: WorldSetup, w: int) -> None:
     Ramp: ``load_periods`` times twice the longer first axial period along the two axes (a shear
     wave is slower than a compression wave; the relaxation after the ramp removes what is left)."""
     a, b = world.axis, world.shear_axis
-    role, drive = shear_roles(world.position, world.radius, a, b)
+    role, drive = shear_roles(world.position, world.radius, a, b, *bounds(world.position, world.radius))
     s.shear[w] = (role, drive * world.strain)
     s.travel[w] = 1.0
-    s.area[w] = shear_area(world.position, world.radius, a, b)
     periods = []
     for axis in (a, b):
         length, _, _, area = cross_section(world.position, world.radius, axis)
         periods.append(first_period(replace(world, axis=axis), area, length))
+    s.area[w] = area   # the face normal to b: extent along a times extent along the third axis
     s.period[w] = 2.0 * max(periods)
     s.flags[w] = FLAG_SHEAR
 
@@ -255,7 +257,7 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
     The array work is done once per specimen (``geometry``, ``axis_moduli``, memoised); per
     world only scalars are set."""
     W = len(worlds)
-    s = WorldSetup(*(np.zeros(W) for _ in range(6)), np.zeros((W, 3)), np.zeros((W, 3)), np.zeros((W, 3)),
+    s = WorldSetup(*(np.zeros(W) for _ in range(6)), np.zeros((W, 3)), np.zeros((W, 3)),
                    np.zeros((W, 3, 3)), np.zeros(W, dtype=np.int32), np.zeros(W, dtype=np.int32), np.zeros(W),
                    np.zeros((W, 3)), np.zeros((W, 3)))
     for w, world in enumerate(worlds):
@@ -264,16 +266,14 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
         g = geometry(world.position, world.radius, world.density)
         shear = world.test == "shear"
         penalty = world.plates and opt.contact == "penalty" and not shear
-        k_max = _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
-        s.k_contact[w] = opt.contact_stiffness * k_max if penalty else 0.0
+        s.k_contact[w] = opt.contact_stiffness * stiffest_bond(world) if penalty else 0.0
         if bound_step:
             s.dt[w] = _MEMO.get((world.radius, world.bonds.stiff), (float(world.density), s.k_contact[w], opt.safety),
                                 lambda: stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w],
                                                          opt.safety))
         ext = g.hi - g.lo
         s.lo[w], s.hi[w] = g.lo, g.hi
-        s.area[w] = np.prod(np.delete(ext, world.axis))
-        s.direction[w, world.axis] = 1.0
+        s.area[w] = cross_section(world.position, world.radius, world.axis)[3]
         s.center[w] = 0.5 * (g.lo + g.hi)
         s.com[w], s.inv_j[w] = g.com, g.inv_j
         s.axis_b[w] = world.shear_axis if shear else (world.axis + 1) % 3
@@ -374,13 +374,13 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
         elem_gap0=up.real(h["gap0"], p.vec2), elem_role=up.i32(h["role"]), elem_drive=up.real(h["drive"], p.vec3),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
         world_travel=up.real(s.travel),
-        world_dir=up.real(s.direction, p.vec3), world_axis=up.i32(h["axis"]),
+        world_axis=up.i32(h["axis"]),
         world_axis_b=up.i32(s.axis_b), world_cell_volume=up.arr(s.cell_volume, wp.float64),
         world_center=up.real(s.center, p.vec3), world_com=up.real(s.com, p.vec3),
         world_inv_j=up.arr(s.inv_j, wp.mat33d), world_flags=up.i32(s.flags), world_window=up.i32(np.full(W, 2)),
         world_k_contact=up.real(s.k_contact),
         world_eta=up.real(h["eta"]), world_drag=up.real(s.drag),
-        world_zero=wp.zeros(W, dtype=p.scalar, device=device), world_area=up.arr(s.area, wp.float64),
+        world_area=up.arr(s.area, wp.float64),
         dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
         n_load=np.ones(W, dtype=np.int64), n_max=np.ones(W, dtype=np.int64),
     )
@@ -483,9 +483,8 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
         # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
         m.dt /= math.sqrt(1.0 + options.local_damping)
     m.world_dt.assign(m.dt.astype(m.p.np_dtype))
-    drag = m.world_drag.numpy().astype(np.float64)
-    if np.any(drag * m.dt > MAX_DRAG_STEP):
-        m.world_drag.assign(np.minimum(drag, MAX_DRAG_STEP / m.dt).astype(m.p.np_dtype))
+    if np.any(s.drag * m.dt > MAX_DRAG_STEP):
+        m.world_drag.assign(np.minimum(s.drag, MAX_DRAG_STEP / m.dt).astype(m.p.np_dtype))
     _step_counts(m, options)
     records = int(m.n_max.max() // options.check_every + 2)
     d.world_history = wp.zeros((m.n_world, records, len(HISTORY_FIELDS)), dtype=wp.float64, device=m.device)

@@ -151,7 +151,8 @@ def _to64(p: Precision):
 @functools.cache
 def _elem_sums(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
-    gather_bonds, _, rotation_vector = element_funcs(p)
+    ef = element_funcs(p)
+    gather_bonds, constraint_load, rigid_turn = ef.gather_bonds, ef.constraint_load, ef.rigid_turn
     penalty_forces = contact_funcs(p).penalty_forces
     to64 = _to64(p)
 
@@ -182,8 +183,6 @@ def _elem_sums(p: Precision):
         elem_quat_in: wp.array(dtype=quat),
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
-        elem_force_in: wp.array(dtype=vec3),
-        elem_torque_in: wp.array(dtype=vec3),
         elem_contact_in: wp.array(dtype=wp.int32),
         bond_force_j_in: wp.array(dtype=vec3),
         bond_torque_i_in: wp.array(dtype=vec3),
@@ -207,9 +206,7 @@ def _elem_sums(p: Precision):
         fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
         tc = vec3(S(0.0), S(0.0), S(0.0))
         if world_flags[w] & FLAG_CONSTRAIN != 0:
-            al = world_alpha_in[w]
-            fc = -wp.cross(al, r) * m
-            tc = -al / elem_inv_inertia[i]
+            fc, tc = constraint_load(world_alpha_in[w], r, m, elem_inv_inertia[i])
         plate = vec3(S(0.0), S(0.0), S(0.0))  # the plates' force
         touching = False
         if world_flags[w] & FLAG_PLATES != 0:
@@ -257,7 +254,7 @@ def _elem_sums(p: Precision):
                 wp.atomic_add(world_sums_out, w, col + 2, y0 * uy)
                 wp.atomic_add(world_sums_out, w, col + 3, y0 * y0)
         add_vec(world_sums_out, w, SUM_ROTATION,
-                to64(wp.cross(r, u) * m + rotation_vector(elem_quat_in[i]) / elem_inv_inertia[i]))
+                to64(rigid_turn(r, u, elem_quat_in[i], m, elem_inv_inertia[i])))
 
     return elem_sums
 

@@ -40,15 +40,14 @@ from __future__ import annotations
 
 import numpy as np
 
-ROLE_INTERIOR, ROLE_DRIVEN, ROLE_SURFACE = 0, 1, 2
-"""``elem_role`` values: measured interior, driven boundary layer, free-face layer (neither)."""
+from .types import ROLE_DRIVEN, ROLE_INTERIOR, ROLE_SURFACE
 
 
-def shear_roles(position: np.ndarray, radius: np.ndarray, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+def shear_roles(position: np.ndarray, radius: np.ndarray, a: int, b: int, lo: np.ndarray,
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Roles (N,) and the driven elements' displacement per unit shear strain (N, 3) [m]
-    of a shear test in the plane of world axes ``a`` and ``b``."""
-    lo = (position - radius[:, None]).min(axis=0)
-    hi = (position + radius[:, None]).max(axis=0)
+    of a shear test in the plane of world axes ``a`` and ``b``; ``lo``, ``hi`` (3,) [m]: the
+    corners of the spheres' bounding box (``build.bounds``)."""
     center = 0.5 * (lo + hi)
     layer = radius.mean()
     near_lo, near_hi = position - radius[:, None] - lo, hi - position - radius[:, None]
@@ -64,9 +63,3 @@ def shear_roles(position: np.ndarray, radius: np.ndarray, a: int, b: int) -> tup
     drive[driven, a] = 0.5 * x[driven, b]
     drive[driven, b] = 0.5 * x[driven, a]
     return role, drive
-
-
-def shear_area(position: np.ndarray, radius: np.ndarray, a: int, b: int) -> float:
-    """Section [m^2] of the face normal to ``b``: extent along ``a`` times extent along the third axis."""
-    ext = (position + radius[:, None]).max(axis=0) - (position - radius[:, None]).min(axis=0)
-    return float(ext[a] * ext[3 - a - b])

@@ -81,8 +81,8 @@ def measure(m: BatchModel, d: BatchData) -> None:
         m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
         m.elem_role, m.world_axis_b, _contact_model(m),
-        d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_force,
-        d.elem_torque, d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+        d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
+        d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.world_sums])
 
 

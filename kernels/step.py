@@ -255,10 +255,19 @@ def _elem_predict(p: Precision):
     return elem_predict
 
 
+class ElementFuncs(NamedTuple):
+    gather_bonds: wp.Function
+    damped: wp.Function
+    rotation_vector: wp.Function
+    constraint_load: wp.Function
+    rigid_turn: wp.Function
+
+
 @functools.cache
-def element_funcs(p: Precision):
-    """``gather_bonds`` (an element's bond forces from its CSR row), ``damped`` (drag and local damping)
-    and ``rotation_vector`` (of an orientation)."""
+def element_funcs(p: Precision) -> ElementFuncs:
+    """``gather_bonds`` (an element's bond forces from its CSR row), ``damped`` (drag and local damping),
+    ``rotation_vector`` (of an orientation), and the rotation constraint's ``constraint_load`` on an
+    element and ``rigid_turn`` (an element's share of the rotation it holds at zero)."""
     S, vec3, quat = p.scalar, p.vec3, p.quat
 
     @wp.func
@@ -311,13 +320,25 @@ def element_funcs(p: Precision):
             return v * S(2.0)
         return v * (S(2.0) * wp.atan2(s, wp.abs(q[3])) / s)
 
-    return gather_bonds, damped, rotation_vector
+    @wp.func
+    def constraint_load(alpha: vec3, r: vec3, m: S, inv_inertia: S):
+        """Force and torque of the rotation constraint (module docstring) on an element at ``r`` from
+        the centre of mass: ``-(alpha x r) m`` and ``-alpha I``."""
+        return -wp.cross(alpha, r) * m, -alpha / inv_inertia
+
+    @wp.func
+    def rigid_turn(r: vec3, u: vec3, q: quat, m: S, inv_inertia: S):
+        """An element's share of the rigid rotation the constraint holds at zero: ``m r x u + I theta``."""
+        return wp.cross(r, u) * m + rotation_vector(q) / inv_inertia
+
+    return ElementFuncs(gather_bonds, damped, rotation_vector, constraint_load, rigid_turn)
 
 
 @functools.cache
 def _elem_correct(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
-    gather_bonds, damped, rotation_vector = element_funcs(p)
+    ef = element_funcs(p)
+    gather_bonds, damped, constraint_load, rigid_turn = ef.gather_bonds, ef.damped, ef.constraint_load, ef.rigid_turn
     cf = contact_funcs(p)
     rigid_reaction, penalty_forces = cf.rigid_reaction, cf.penalty_forces
 
@@ -376,9 +397,9 @@ def _elem_correct(p: Precision):
         held = FREE
         r = elem_pos0[i] - world_com[w]
         if flags & FLAG_CONSTRAIN != 0:  # the rotation constraint's force (module docstring)
-            al = world_alpha_in[w]
-            f = f - wp.cross(al, r) * elem_mass[i]
-            t = t - al / elem_inv_inertia[i]
+            fc, tc = constraint_load(world_alpha_in[w], r, elem_mass[i], elem_inv_inertia[i])
+            f = f + fc
+            t = t + tc
         if flags & FLAG_PLATES != 0:
             if contact_model == CONTACT_RIGID:
                 held = elem_contact_out[i]
@@ -419,7 +440,7 @@ def _elem_correct(p: Precision):
         if flags & FLAG_CONSTRAIN != 0:
             m_i = elem_mass[i]
             ang = wp.cross(r, v) * m_i + om / elem_inv_inertia[i]
-            rot = wp.cross(r, elem_disp_in[i]) * m_i + rotation_vector(elem_quat_in[i]) / elem_inv_inertia[i]
+            rot = rigid_turn(r, elem_disp_in[i], elem_quat_in[i], m_i, elem_inv_inertia[i])
             for k in range(3):
                 wp.atomic_add(world_momentum_out, w, k, wp.float64(ang[k]))
                 wp.atomic_add(world_momentum_out, w, 3 + k, wp.float64(mom[k]))

@@ -69,18 +69,16 @@ FLAG_CONSTRAIN = wp.constant(2)
 FLAG_SHEAR = wp.constant(4)
 """World flag: a direct shear test (``shear.py``), its boundary layer driven, no plates."""
 TESTS = ("compression", "shear")
-ROLE_INTERIOR, ROLE_DRIVEN = wp.constant(0), wp.constant(1)
-"""``elem_role``: measured interior, driven layer of a shear test (``shear.py``; 2: a free-face layer)."""
+ROLE_INTERIOR, ROLE_DRIVEN, ROLE_SURFACE = wp.constant(0), wp.constant(1), wp.constant(2)
+"""``elem_role`` values: measured interior, driven boundary layer of a shear test (``shear.py``), and a
+free-face layer (neither)."""
 
 # columns of world_sums (float64, per world), summed at each check and cleared by world_check
 SUM_KINETIC = wp.constant(0)          # kinetic energy [J]
 SUM_BOND_ENERGY = wp.constant(1)      # elastic energy of the bonds [J]
 SUM_CONTACT_ENERGY = wp.constant(2)   # elastic energy of penalty plate contacts [J]
 SUM_COUNT = wp.constant(3)            # elements not in contact with a plate
-SUM_X0 = wp.constant(4)               # their sums of x0, u, x0 u and x0^2 along the load (eqs. 9-10)
-SUM_U = wp.constant(5)
-SUM_X0U = wp.constant(6)
-SUM_X0X0 = wp.constant(7)
+SUM_X0 = wp.constant(4)               # 4 columns: their sums of x0, u, x0 u and x0^2 along the load (eqs. 9-10)
 SUM_LATERAL = wp.constant(8)          # then y0, u_y, y0 u_y, y0^2 for lateral axes (axis + 1) % 3 and (axis + 2) % 3
 SUM_RESIDUAL = wp.constant(16)        # sum of |out-of-balance force| + |torque| / r [N]
 SUM_ROTATION = wp.constant(17)        # 3 columns: sum m r0 x u + I theta [kg m^2]
@@ -323,8 +321,6 @@ class BatchModel:
     """(W,) int32: step budget."""
     world_travel: wp.array
     """(W,) [m]: travel of the moving plate (strain x extent)."""
-    world_dir: wp.array
-    """(W,) vec3: unit load direction."""
     world_axis: wp.array
     """(W,) int32: load axis 0, 1, 2 = X, Y, Z (shear: the plane's first axis a)."""
     world_axis_b: wp.array
@@ -348,8 +344,6 @@ class BatchModel:
     """(W,) [-]: damping fraction of the plate contacts."""
     world_drag: wp.array
     """(W,) [1/s]: mass-proportional damping rate."""
-    world_zero: wp.array
-    """(W,) zeros: plates and drag off (power iteration)."""
     world_area: wp.array
     """(W,) float64 [m^2]: section normal to the load (eq. 8)."""
 
