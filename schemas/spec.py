@@ -253,30 +253,32 @@ MAX_ANGLES = 91
 """Off-axis angles of one plane of one study (one a degree): each is a run of the whole specimen."""
 
 
+def _planes_in_order(v: list[str]) -> list[str]:
+    """Material planes without repeats, in the order ij, ik, jk."""
+    return sorted(set(v), key=PLANES.index)
+
+
+def _angles_in_order(v: list[float]) -> list[float]:
+    """Angles without repeats, ascending."""
+    return sorted(set(v))
+
+
 class OffAxis(_Strict):
     """Off-axis tests in material planes: plane ``ab`` turns the material frame by each angle
     from ``a`` towards ``b`` and loads along the world axis of ``a`` (E(0) = E_a, E(90) = E_b)."""
 
-    planes: Annotated[list[Plane], Field(max_length=3)] = ["ij"]
-    angles_deg: Annotated[list[Angle], Field(max_length=MAX_ANGLES)] = list(PAPER_ANGLES)
-
-    @field_validator("planes")
-    @classmethod
-    def _unique_planes(cls, v: list[str]) -> list[str]:
-        return sorted(set(v), key=PLANES.index)
-
-    @field_validator("angles_deg")
-    @classmethod
-    def _unique_angles(cls, v: list[float]) -> list[float]:
-        return sorted(set(v))
+    planes: Annotated[list[Plane], Field(max_length=3), AfterValidator(_planes_in_order)] = ["ij"]
+    angles_deg: Annotated[list[Angle], Field(max_length=MAX_ANGLES), AfterValidator(_angles_in_order)] = \
+        list(PAPER_ANGLES)
 
 
 class Tests(_Strict):
     in_axis: Annotated[list[Axis], Field(max_length=12, description="load axes (repeats are dropped)")] = ["x", "y", "z"]
     off_axis_deg: Annotated[list[Angle], Field(max_length=MAX_ANGLES, description=(
-        "off-axis angles of plane ij (rotation about k)"))] = list(PAPER_ANGLES)
+        "off-axis angles of plane ij (rotation about k)")), AfterValidator(_angles_in_order)] = list(PAPER_ANGLES)
     off_axis: OffAxis | None = None
-    shear: Annotated[list[Plane], Field(max_length=3, description="direct shear tests of these material planes")] = []
+    shear: Annotated[list[Plane], Field(max_length=3, description="direct shear tests of these material planes"),
+                     AfterValidator(_planes_in_order)] = []
     constants: Annotated[bool, Field(description=(
         "run the tests the nine constants need: in-axis x, y, z and the three shear tests (and no off-axis "
         "test unless given)"))] = False
@@ -294,16 +296,6 @@ class Tests(_Strict):
     @classmethod
     def _unique_axes(cls, v: list[str]) -> list[str]:
         return sorted(set(v), key="xyz".index)
-
-    @field_validator("off_axis_deg")
-    @classmethod
-    def _unique_angles(cls, v: list[float]) -> list[float]:
-        return sorted(set(v))
-
-    @field_validator("shear")
-    @classmethod
-    def _unique_planes(cls, v: list[str]) -> list[str]:
-        return sorted(set(v), key=PLANES.index)
 
     @model_validator(mode="after")
     def _not_empty(self) -> "Tests":
