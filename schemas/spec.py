@@ -432,8 +432,12 @@ class StudySpec(_Strict):
         return self
 
     def runs(self) -> int:
-        """Runs (worlds) of the study: every test of every replicate."""
-        return self.specimen.replicates * (len(self.tests.in_axis) + len(self.tests.off_axis_deg))
+        """Runs (worlds) of the study, as the planner makes them (``service/study/specimens.py``): per
+        replicate the in-axis tests and the off-axis tests of every plane, each twice with a small-strain
+        read, and the shear tests."""
+        t = self.tests
+        compressions = len(t.in_axis) + sum(len(a) for a in t.planes().values())
+        return self.specimen.replicates * (compressions * (1 if t.small_strain is None else 2) + len(t.shear))
 
 
 def _no_table_on_lattice(bonds: _BondModel) -> None:
@@ -668,7 +672,7 @@ class CalibrationSpec(_Strict):
         if self.search is not None:
             t = self.search.tests(self.bonds.target.given(), self.tests)
             return self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
-        return self.study().runs() * (1 if self.specimen.arrangement == "regular" else 4)
+        return self.study().specimen.replicates * 3 * (1 if self.specimen.arrangement == "regular" else 4)
 
     def start_moduli(self) -> YoungModulus:
         """The bond moduli a search starts from [Pa]: bonds.young_modulus, default the paper's."""

@@ -71,11 +71,25 @@ def test_negative_numbers_keep_the_plain_sign_rule():
 
 
 def test_job_size_is_bounded_in_all_runs():
+    # 100 replicates x (3 in-axis + 91 angles) x 2 (each also read at the default small strain)
     spec = merged({"specimen": {"arrangement": "packed", "size": 0.004, "replicates": 100},
                    "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": list(range(0, 91))}})
-    with pytest.raises(SpecError, match=r"the job's 9400 runs hold about \d+ elements in all, more than the limit of 1000000"):
+    with pytest.raises(SpecError, match=r"the job's 18800 runs hold about \d+ elements in all, more than the limit of 1000000"):
         parse_spec(spec, max_elements=2_000_000, max_job_elements=1_000_000)
-    assert parse_spec(spec, max_elements=2_000_000).runs() == 9400   # without the job limit it is accepted
+    assert parse_spec(spec, max_elements=2_000_000).runs() == 18800   # without the job limit it is accepted
+
+
+def test_the_run_count_is_the_planners():
+    """Every plane's angles, the shear tests and the small-strain reads count (they were left out)."""
+    from orthodem.service.study.specimens import plan_regular
+
+    tests = {"in_axis": ["x"], "off_axis_deg": [0, 30], "shear": ["ij", "jk"],
+             "off_axis": {"planes": ["ik", "jk"], "angles_deg": [10, 20, 30]}}
+    spec = parse_spec(merged({"specimen": {"arrangement": "regular", "size": 0.002}, "tests": tests}))
+    assert spec.runs() == (1 + 2 + 3 + 3) * 2 + 2 == len(plan_regular(spec)[1])
+    spec = parse_spec(merged({"specimen": {"arrangement": "regular", "size": 0.002},
+                              "tests": dict(tests, small_strain=None)}))
+    assert spec.runs() == 1 + 2 + 3 + 3 + 2 == len(plan_regular(spec)[1])
 
 
 CORNERS = [(p, r, d, e) for p in ("float64", "float32") for r in (1e-6, 1.0) for d in (1e-2, 1e9)
