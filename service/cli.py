@@ -233,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which of default,paper to measure against the tight read")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
+    p.add_argument("--sweep-small-strain", type=float, default=None,
+                   help="also read every run of the sweep at this small strain [1] (doubles the runs)")
     p.add_argument("--search", action="store_true", help="also time a batched search at paper size (the default "
                    "relaxation): per generation and per candidate")
     p.add_argument("--search-size", type=float, default=0.01, help="packed specimen side of the search [m]")

@@ -50,6 +50,8 @@ def test_paper_sweep_has_every_run_of_the_issue():
         runs += reps * (len(s.tests.in_axis) + len(s.tests.off_axis_deg))
     # regular 3 + 10; packed 4 laws x 10 x (3 + 10); anisotropy sweep 6 x 4 laws x 10 x 3
     assert runs == 13 + 520 + 720
+    assert sum(s.runs() for s in specs) == 1253                  # the paper reads at 5 % only
+    assert sum(s.runs() for s in paper_sweep(small_strain=1e-3)) == 2 * 1253
     sweep = [s for s in specs if s.name.startswith("sweep")]
     assert sorted({s.bonds.young_modulus.i for s in sweep}) == [5e6, 25e6, 50e6, 75e6, 100e6, 125e6]
     assert {(s.bonds.young_modulus.j, s.bonds.young_modulus.k) for s in sweep} == {(5e6, 1e6)}

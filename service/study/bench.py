@@ -17,8 +17,9 @@ lattice, 26,460 bonds each, loaded along X):
   (preset ``paper``), their steps and E over the closed form.
 
 ``--sweep`` adds the time-to-answer of the paper's full sweep
-(``service/study/sweep.py``: about 1,250 runs) with the default solver;
-``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU.
+(``service/study/sweep.py``: 1,253 runs read at 5 %) with the default solver;
+``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU,
+``--sweep-small-strain`` adds each run's small-strain read (2,506 runs).
 
 ``--certificate`` measures the numerical devices at paper size (issue 13):
 the regular lattice (X, Y, Z and cuts at 30/45/60 deg) and ``--sweep-replicates``
@@ -199,12 +200,14 @@ def start_time() -> float:
     return time.perf_counter() - t0
 
 
-def measure_sweep(device: str, replicates: int, size: float, precision: str = "float64") -> dict:
-    """Wall time of the paper's full sweep as one set with the default solver, and its phases."""
+def measure_sweep(device: str, replicates: int, size: float, precision: str = "float64",
+                  small_strain: float | None = None) -> dict:
+    """Wall time of the paper's full sweep as one set with the default solver, and its phases
+    (``small_strain``: each run also read at that strain, twice the runs)."""
     from orthodem.service.study.driver import run_studies
     from orthodem.service.study.sweep import paper_sweep
 
-    specs = paper_sweep(replicates, size, {"device": device, "precision": precision})
+    specs = paper_sweep(replicates, size, {"device": device, "precision": precision}, small_strain)
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
@@ -293,7 +296,8 @@ def main(args) -> int:
             rows.append(measure_certificate(device, args.sweep_replicates, args.sweep_size,
                                              args.certificate_solvers.split(",")))
         if args.sweep:
-            row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision)
+            row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision,
+                                getattr(args, "sweep_small_strain", None))
             rows.append(row)
             print(format_sweep(row, peak, copy), flush=True)
         if getattr(args, "search", False):

@@ -16,6 +16,10 @@ is the whole set's (wall time, and bond-steps over the set's stepping time).
 - the anisotropy sweep: ``E_bi`` in {5, 25, 50, 75, 100, 125} MPa with
   ``E_bj = 5`` MPa and ``E_bk = 1`` MPa, each law, in-axis X/Y/Z.
 
+Every run is read at the paper's 5 % plate travel only (1,253 runs at paper size):
+``small_strain`` adds the small-strain read of each run (``tests.small_strain``, a
+default of a study spec) and doubles the runs.
+
 The packed studies share one set of ``replicates`` packings (seeds 1...).
 """
 
@@ -27,8 +31,10 @@ from orthodem.schemas.spec import SpecError, StudySpec, parse_spec
 SWEEP_E_BI = (5e6, 25e6, 50e6, 75e6, 100e6, 125e6)
 
 
-def paper_sweep(replicates: int = 10, size: float = 0.01, solver: dict | None = None) -> list[StudySpec]:
-    """The paper's studies as one set (see the module docstring); ``solver`` overrides solver fields."""
+def paper_sweep(replicates: int = 10, size: float = 0.01, solver: dict | None = None,
+                small_strain: float | None = None) -> list[StudySpec]:
+    """The paper's studies as one set (see the module docstring); ``solver`` overrides solver fields,
+    ``small_strain`` [1] adds each run's small-strain read (default: the paper's 5 % read alone)."""
     solver = solver or {}
     specimen = {"arrangement": "packed", "size": size, "replicates": replicates}
     specs = [{"name": "regular", "specimen": {"arrangement": "regular", "size": size},
@@ -41,7 +47,7 @@ def paper_sweep(replicates: int = 10, size: float = 0.01, solver: dict | None = 
             specs.append({"name": f"sweep {law} E_bi={e_bi / 1e6:g} MPa", "specimen": specimen,
                           "bonds": {"law": law, "young_modulus": {"i": e_bi, "j": 5e6, "k": 1e6}},
                           "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": []}})
-    return [parse_spec(dict(s, solver=solver)) for s in specs]
+    return [parse_spec(dict(s, solver=solver, tests=dict(s["tests"], small_strain=small_strain))) for s in specs]
 
 
 def parse_set(data, max_elements: int | None = None) -> tuple[str, list[StudySpec]]:
