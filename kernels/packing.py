@@ -12,7 +12,18 @@ position corrections (each sphere moves by half of every overlap it has, along
 the centre line; a wall pushes a sphere fully back inside) with heavy-ball
 momentum (``x += dx + momentum (x - x_prev)``, which spreads corrections
 through the packing far faster than plain Jacobi), neighbours from a
-``wp.HashGrid``. A last ``final_iterations`` relaxation at full size
+``wp.HashGrid``.
+
+Batched (issue 17): the replicates of a set (one geometry, several seeds) are
+compacted together, one launch set for all: each keeps its centres in its own
+cube's coordinates, and the hash grid is built on copies shifted to disjoint
+cubes (``world_shift``); a neighbour counts only within its own replicate. The
+corrections of a sphere are summed in fixed point (int64 in units of
+``FIXED_POINT``): an exact sum, so a replicate's compaction does not depend on
+the order the grid lists its neighbours in, hence not on which other
+replicates share its batch or its slot there -- replicate ``s`` compacted
+alone or among ten is the same to the last bit (tested), and a packing stays
+a function of its geometry and seed. A last ``final_iterations`` relaxation at full size
 leaves the residual overlaps of a jammed packing (reported as mean and max
 overlap over the mean radius). The walls make the six faces flat, as the
 paper's compaction against box walls does.
@@ -64,6 +75,14 @@ CANDIDATE_GAP = 0.25
 """Surface gap below which a pair is a bond candidate, over the mean radius; also the
 scale of the bonding bias's shift."""
 
+FIXED_POINT = wp.constant(2.0**-60)
+"""Unit [m] of the compaction's fixed-point sums: a power of two, so a float32 correction of
+2^-37 m or more converts to it exactly, and sums up to 8 m stay within int64."""
+TO_FIXED = wp.constant(2.0**60)
+QUERY_MARGIN = wp.constant(1.01)
+"""Factor on the grid query's reach: the grid holds shifted copies of the centres (one cube per
+slot), whose float32 rounding (1e-8 m at 0.1 m) must not hide a neighbour."""
+
 
 @dataclass
 class Packing:
@@ -98,24 +117,38 @@ def packing_kernels() -> PackingKernels:
         r_max: float,
         half: float,
         momentum: float,
-        # Data in:
+        elem_world: wp.array(dtype=int),
+        world_shift: wp.array(dtype=wp.vec3),
+        # Data in: the local centres and their shifted copies the grid was built from
         pos_in: wp.array(dtype=wp.vec3),
+        grid_pos_in: wp.array(dtype=wp.vec3),
         # Data in/out: the previous iterate in, the next one out
         pos_out: wp.array(dtype=wp.vec3),
+        # Data out:
+        grid_pos_out: wp.array(dtype=wp.vec3),
     ):
         i = wp.tid()
+        w = elem_world[i]
         x = pos_in[i]
         r = radius[i]
-        dx = wp.vec3(0.0, 0.0, 0.0)
-        query = wp.hash_grid_query(grid, x, r + r_max)
+        # the sum of the corrections in fixed point (units of FIXED_POINT m): exact, so
+        # independent of the order the grid lists neighbours in (module docstring)
+        qx = wp.int64(0)
+        qy = wp.int64(0)
+        qz = wp.int64(0)
+        query = wp.hash_grid_query(grid, grid_pos_in[i], (r + r_max) * QUERY_MARGIN)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
-            if j != i:
+            if j != i and elem_world[j] == w:
                 d = x - pos_in[j]
                 dist = wp.length(d)
                 over = r + radius[j] - dist
                 if over > 0.0 and dist > 0.0:
-                    dx = dx + d * (0.5 * over / dist)
+                    c = d * (0.5 * over / dist)
+                    qx += wp.int64(c[0] * TO_FIXED)
+                    qy += wp.int64(c[1] * TO_FIXED)
+                    qz += wp.int64(c[2] * TO_FIXED)
+        dx = wp.vec3(float(qx) * FIXED_POINT, float(qy) * FIXED_POINT, float(qz) * FIXED_POINT)
         y = x + dx + (x - pos_out[i]) * momentum
         for a in range(3):  # walls of the cube [-half, half]^3
             lo = -half + r
@@ -125,6 +158,7 @@ def packing_kernels() -> PackingKernels:
             if y[a] > hi:
                 y[a] = hi
         pos_out[i] = y
+        grid_pos_out[i] = y + world_shift[w]
 
     @wp.kernel
     def close_pairs(
@@ -171,23 +205,42 @@ def _grid(size: float, cell: float, device) -> wp.HashGrid:
     return wp.HashGrid(dim, dim, dim, device=device)
 
 
-def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: float = 0.6, stages: int = 40,
-            iterations: int = 10, final_iterations: int = 1000, momentum: float = 0.9,
-            cancelled=None) -> np.ndarray:
-    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` in the cube of side ``size``.
+def slot_shifts(count: int, pitch: float) -> np.ndarray:
+    """Offsets (count, 3) [m] of ``count`` cubes of side ``pitch`` in a compact block (slot s at
+    (s mod m, (s div m) mod m, s div m^2) pitches, m the block's side in cubes)."""
+    m = max(1, int(np.ceil(count ** (1.0 / 3.0) - 1e-9)))
+    s = np.arange(count)
+    return pitch * np.stack([s % m, (s // m) % m, s // (m * m)], axis=1).astype(np.float64)
+
+
+def compact_batch(size: float, radii: list[np.ndarray], rngs: list, device="cpu", start_scale: float = 0.6,
+                  stages: int = 40, iterations: int = 10, final_iterations: int = 1000, momentum: float = 0.9,
+                  cancelled=None) -> list[np.ndarray]:
+    """Centres [(N_s, 3)] [m] of compacted packings of spheres ``radii[s]`` (N_s,) [m] in cubes of
+    side ``size`` [m], all compacted in one launch set (module docstring); ``rngs[s]`` draws the
+    start of packing ``s``. Each result is the one ``compact`` gives for that packing alone.
 
     cancelled: optional callable polled between growth stages (and every 100
     final iterations); when it returns True the compaction stops with
     ``InterruptedError``.
     """
     relax = packing_kernels().relax_overlaps
-    n = len(radius)
     half = size / 2.0
-    pos0 = rng.uniform(-half, half, size=(n, 3)) * (1.0 - radius.max() / half)
-    a = wp.array(pos0.astype(np.float32), dtype=wp.vec3, device=device)
+    counts = [len(r) for r in radii]
+    r_all = np.concatenate(radii)
+    pos0 = np.concatenate([rng.uniform(-half, half, size=(len(r), 3)) * (1.0 - r.max() / half)
+                           for r, rng in zip(radii, rngs)]).astype(np.float32)
+    world = np.repeat(np.arange(len(radii), dtype=np.int32), counts)
+    shift = slot_shifts(len(radii), size + 4.0 * float(r_all.max())).astype(np.float32)
+    n = len(r_all)
+    a = wp.array(pos0, dtype=wp.vec3, device=device)
     b = wp.clone(a)
-    grid = _grid(size, 2.0 * radius.max(), device)
-    r_full = radius.astype(np.float32)
+    ga = wp.array(pos0 + shift[world], dtype=wp.vec3, device=device)
+    gb = wp.clone(ga)
+    elem_world = wp.array(world, dtype=int, device=device)
+    world_shift = wp.array(shift, dtype=wp.vec3, device=device)
+    grid = _grid(float(np.max(shift)) + size, 2.0 * r_all.max(), device)
+    r_full = r_all.astype(np.float32)
     scales = list(np.linspace(start_scale, 1.0, stages)) + [1.0]
     r_dev = wp.array(r_full * scales[0], dtype=float, device=device)
     for k, s in enumerate(scales):
@@ -196,10 +249,18 @@ def compact(size: float, radius: np.ndarray, rng, device="cpu", start_scale: flo
         for it in range(final_iterations if k == len(scales) - 1 else iterations):
             if cancelled is not None and it % 100 == 0 and cancelled():
                 raise InterruptedError("packing cancelled")
-            grid.build(a, 2.0 * r_max)
-            wp.launch(relax, n, inputs=[grid.id, r_dev, r_max, half, momentum, a], outputs=[b], device=device)
+            grid.build(ga, 2.0 * r_max)
+            wp.launch(relax, n, inputs=[grid.id, r_dev, r_max, half, momentum, elem_world, world_shift, a, ga],
+                      outputs=[b, gb], device=device)
             a, b = b, a
-    return a.numpy().astype(np.float64)
+            ga, gb = gb, ga
+    return np.split(a.numpy().astype(np.float64), np.cumsum(counts)[:-1])
+
+
+def compact(size: float, radius: np.ndarray, rng, device="cpu", **kwargs) -> np.ndarray:
+    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` (N,) [m] in the cube of
+    side ``size`` [m]: ``compact_batch`` of one."""
+    return compact_batch(size, [radius], [rng], device, **kwargs)[0]
 
 
 def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.ndarray, np.ndarray]:
@@ -318,13 +379,20 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
     return best
 
 
+def compact_specimens(size: float, r_mean: float, spread: float, volume_fraction: float, seeds, device="cpu",
+                      cancelled=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Centres (N, 3) [m] and radii (N,) [m] of the compacted, unbonded packing of each of ``seeds``
+    in the cube of side ``size`` [m], compacted together (module docstring)."""
+    rngs = [np.random.default_rng(seed) for seed in seeds]
+    radii = [draw_radii(size, r_mean, spread, volume_fraction, rng) for rng in rngs]
+    return list(zip(compact_batch(size, radii, rngs, device=device, cancelled=cancelled), radii))
+
+
 def compact_specimen(size: float, r_mean: float, spread: float, volume_fraction: float, seed: int, device="cpu",
                      cancelled=None) -> tuple[np.ndarray, np.ndarray]:
     """Centres (N, 3) [m] and radii (N,) [m] of the compacted, unbonded packing of ``seed``
     in the cube of side ``size`` [m] (module docstring)."""
-    rng = np.random.default_rng(seed)
-    radius = draw_radii(size, r_mean, spread, volume_fraction, rng)
-    return compact(size, radius, rng, device=device, cancelled=cancelled), radius
+    return compact_specimens(size, r_mean, spread, volume_fraction, [seed], device, cancelled)[0]
 
 
 def bond_packing(position, radius, size: float, r_mean: float, coordination: float, device="cpu",

@@ -81,10 +81,11 @@ def test_off_axis_planes_of_a_lattice_end_at_the_axes_moduli():
 
 
 def test_direct_shear_of_a_packing_against_the_off_axis_fit():
-    """Hankinson, whose off-axis curve the orthotropic law fits (rmse 1.2 % of E(90)): the direct G
-    within 5 % of the fitted one (measured 1.4 %, 3 mm packing). On-off's curve is not an
-    orthotropic law's (fit rmse 18 %), its fit no measure of G."""
-    spec = {"specimen": {"size": 0.003, "replicates": 1, "seed": 11}, "bonds": {"law": "hankinson"},
+    """Hankinson, whose off-axis curve the orthotropic law fits (rmse 2.1 % of E(90)): the direct G
+    within 5 % of the fitted one on the mean of 3 packings of 3 mm (measured +1.5 %; seeds 14-16 and
+    17-19: -4.3, -3.9 %; one packing alone scatters by -8...+10 %, the fit more than the direct G).
+    On-off's curve is not an orthotropic law's (fit rmse 18 %), its fit no measure of G."""
+    spec = {"specimen": {"size": 0.003, "replicates": 3, "seed": 11}, "bonds": {"law": "hankinson"},
             "tests": {"in_axis": ["x", "y"], "shear": ["ij"], "off_axis_deg": [0, 15, 30, 45, 60, 75, 90],
                       "small_strain": None, "strain": 0.002}, "solver": {"device": "cpu"}}
     result = run(spec, progress=False).result

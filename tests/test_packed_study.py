@@ -1,6 +1,6 @@
 """The paper's Table 4 (method.md §8): degrees of anisotropy of packed specimens per law.
 
-CI runs a reduced study (3 mm cube, ~310 spheres, 2 replicates) and checks the
+CI runs a reduced study (3 mm cube, ~310 spheres, 4 replicates) and checks the
 paper's main finding, the ordering on-off > linear ~ spherical > Hankinson for
 E_i/E_j (and on-off > Hankinson > linear, spherical for E_i/E_k). The
 paper-size study (10 mm, 10 replicates) is marked slow.
@@ -33,7 +33,10 @@ def check_ordering(a):
 
 
 def test_reduced_table4_ordering(device):
-    a = {law: anisotropy(law, 0.003, 2, device) for law in LAWS}
+    # 4 replicates: at 3 mm one packing's E_i/E_j scatters by 0.3-0.5 (Hankinson 1.80 +- 0.53 over 8
+    # seeds), so the mean of 4 is within the +-50 % band by 3 standard errors; every law is read on
+    # the same packings, so the ordering does not depend on the draw
+    a = {law: anisotropy(law, 0.003, 4, device) for law in LAWS}
     check_ordering(a)
     for law in LAWS:  # loose: a 3 mm cube is far from the paper's 10 mm one
         assert a[law]["Ei_Ej"] == pytest.approx(PAPER[law][0], rel=0.5)

@@ -6,7 +6,17 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from orthodem.kernels.packing import candidate_pairs, draw_radii, pack_specimen
+import warp as wp
+
+from orthodem.kernels.packing import (
+    candidate_pairs,
+    compact_specimen,
+    compact_specimens,
+    draw_radii,
+    pack_specimen,
+    packing_kernels,
+    slot_shifts,
+)
 from orthodem.paper import PAPER_RADIUS
 
 R = PAPER_RADIUS
@@ -100,3 +110,53 @@ def test_packing_can_be_cancelled():
     with pytest.raises(InterruptedError):
         pack_specimen(0.003, R, 0.05, 0.654, 4.53, seed=1, cancelled=cancelled)
     assert len(calls) == 4
+
+
+def test_a_replicate_compacts_the_same_alone_or_in_a_batch(device):
+    """Batched compaction (issue 17): every replicate of a batch, in any slot, is bit for bit the
+    packing it is alone (the fixed-point sums make the order of neighbours irrelevant)."""
+    seeds = [3, 5, 8, 13]
+    batch = compact_specimens(0.0015, R, 0.05, 0.654, seeds, device=device)
+    reversed_batch = compact_specimens(0.0015, R, 0.05, 0.654, seeds[::-1], device=device)
+    for k, seed in enumerate(seeds):
+        alone, radius = compact_specimen(0.0015, R, 0.05, 0.654, seed, device=device)
+        np.testing.assert_array_equal(batch[k][0], alone)
+        np.testing.assert_array_equal(reversed_batch[len(seeds) - 1 - k][0], alone)
+        np.testing.assert_array_equal(batch[k][1], radius)
+
+
+def test_one_relaxation_step_matches_a_float64_reference(device):
+    """One launch of the compaction kernel on a batch of two overlapping packings against numpy in
+    float64 (all pairs by brute force): the Jacobi correction, the momentum and the walls."""
+    rng = np.random.default_rng(4)
+    size, momentum = 0.0012, 0.9
+    half = size / 2
+    radii = [draw_radii(size, R, 0.05, 0.654, rng) * 1.05 for _ in range(2)]   # grown: many overlaps
+    pos = [rng.uniform(-half, half, (len(r), 3)) * 0.9 for r in radii]
+    prev = [p + rng.normal(0.0, 1e-3 * R, p.shape) for p in pos]
+    n = [len(r) for r in radii]
+    shift = slot_shifts(2, size + 4 * max(r.max() for r in radii))
+    world = np.repeat([0, 1], n)
+    r_all, p_all, q_all = (np.concatenate(x) for x in (radii, pos, prev))
+    f32 = lambda x, t=wp.vec3: wp.array(np.asarray(x, np.float32), dtype=t, device=device)  # noqa: E731
+    grid = wp.HashGrid(16, 16, 16, device=device)
+    g_in = f32(p_all + shift[world])
+    r_max = float(r_all.max())
+    grid.build(g_in, 2 * r_max)
+    out, g_out = f32(q_all), f32(np.zeros_like(p_all))
+    wp.launch(packing_kernels().relax_overlaps, len(r_all),
+              inputs=[grid.id, f32(r_all, float), r_max, half, momentum, wp.array(world.astype(np.int32), dtype=int,
+                      device=device), f32(shift), f32(p_all), g_in], outputs=[out, g_out], device=device)
+    got = out.numpy()
+    for w in range(2):
+        x, r, xp = pos[w].astype(np.float32).astype(np.float64), radii[w], prev[w].astype(np.float32)
+        d = x[:, None, :] - x[None, :, :]
+        dist = np.linalg.norm(d, axis=2)
+        np.fill_diagonal(dist, np.inf)
+        over = np.maximum(r[:, None] + r[None, :] - dist, 0.0)
+        dx = np.sum(d * (0.5 * over / dist)[:, :, None], axis=1)
+        want = np.clip(x + dx + momentum * (x - xp), -half + r[:, None], half - r[:, None])
+        mine = got[world == w]
+        assert np.abs(mine - want).max() < 1e-5 * R
+        assert over.max() > 0.1 * R            # the case has real overlaps to correct
+    np.testing.assert_allclose(g_out.numpy(), got + shift[world], atol=1e-6 * R)

@@ -373,15 +373,15 @@ def test_studies_that_differ_in_bias_share_one_compaction(monkeypatch):
     import orthodem.service.study.specimens as specimens
 
     calls = []
-    real = specimens.compact_specimen
-    monkeypatch.setattr(specimens, "compact_specimen", lambda *a, **k: calls.append(a) or real(*a, **k))
+    real = specimens.compact_specimens
+    monkeypatch.setattr(specimens, "compact_specimens", lambda *a, **k: calls.append(a[4]) or real(*a, **k))
     cache: dict = {}
     plain = parse_spec({"specimen": {"size": 0.0015, "replicates": 2}, "tests": {"in_axis": ["x"], "off_axis_deg": []}})
     biased = parse_spec({"specimen": {"size": 0.0015, "replicates": 2, "bonding_bias": {"j": 3.0}},
                          "tests": {"in_axis": ["x"], "off_axis_deg": []}})
     a, _ = plan_packed(plain, packings=cache)
     b, _ = plan_packed(biased, packings=cache)
-    assert len(calls) == 2                                   # one compaction per replicate, shared
+    assert calls == [[1, 2]]                                 # one batch of both replicates, shared
     for sa, sb in zip(a, b):
         np.testing.assert_array_equal(sa.position, sb.position)
         assert len(sa.bond_pairs) == len(sb.bond_pairs)

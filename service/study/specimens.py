@@ -11,7 +11,7 @@ frame of its run, so both are recomputed for every rotated frame; a regular
 lattice takes both by lattice axis (its bonds lie along the axes). Packings
 are cached in two levels: the compaction (geometry and seed) and the bonds
 (coordination and bonding bias), so studies that differ in bonding only
-share one compaction.
+share one compaction; a study's replicates are compacted in one batch.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from orthodem.kernels.bonds import BondGeometry, BondModel, bond_geometry, bond_
 from orthodem.kernels.fabric import fabric
 from orthodem.kernels.lattice import PLANES, cubic_lattice, plane_rotation, rotated_cut_lattice
 from orthodem.kernels.laws import direction_cosines, law_modulus, table_value
-from orthodem.kernels.packing import bond_packing, compact_specimen
+from orthodem.kernels.packing import bond_packing, compact_specimens
 from orthodem.kernels.types import World
 from orthodem.paper import TABLE_LAW
 from orthodem.schemas.spec import StudySpec
@@ -203,11 +203,8 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     key = packing_key(spec, replicate)
     *_, bias, seed = key
     if key not in cache:
-        compaction = ("compaction", sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, seed)
-        if compaction not in cache:
-            cache[compaction] = compact_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
-                                                 seed, device=device, cancelled=cancelled)
-        position, radius = cache[compaction]
+        compact_replicates(spec, [replicate], device, cancelled, cache)
+        position, radius = cache[compaction_key(spec, replicate)]
         cache[key] = bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device, bias)
         poll(cancelled)  # the bonding after the compaction does not poll
     pk = cache[key]
@@ -215,6 +212,23 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
                           packed_bond_moduli(spec, pk.position, pk.bond_pairs), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
     return rec
+
+
+def compaction_key(spec: StudySpec, replicate: int) -> tuple:
+    """What a compaction depends on: the geometry and the seed (not the bonding)."""
+    sp = spec.specimen
+    return ("compaction", sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.seed + replicate)
+
+
+def compact_replicates(spec: StudySpec, replicates, device: str, cancelled, cache: dict) -> None:
+    """Compact every one of ``replicates`` not yet in ``cache``, all in one batch on ``device``
+    (``compact_specimens``: each the same as alone), into ``cache`` under ``compaction_key``."""
+    sp = spec.specimen
+    missing = [r for r in replicates if compaction_key(spec, r) not in cache]
+    if missing:
+        done = compact_specimens(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
+                                 [sp.seed + r for r in missing], device=device, cancelled=cancelled)
+        cache.update({compaction_key(spec, r): c for r, c in zip(missing, done)})
 
 
 def keep_compactions(packings: dict) -> None:
@@ -248,6 +262,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
     packings: optional cache shared by the studies of a set (packings, and the
     bond geometry of each, are computed once)."""
     cache = packings if packings is not None else {}
+    compact_replicates(spec, range(spec.specimen.replicates), device, cancelled, cache)
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
         poll(cancelled)
