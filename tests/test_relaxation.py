@@ -26,6 +26,7 @@ from orthodem.paper import LAWS
 from tests.helpers import E_PAPER, R, lattice_world
 
 DEVICE_RTOL = 2e-3       # issue 13: independent of numerical devices to 0.2 %
+PENALTY_LIMIT_RTOL = 1e-3  # the penalty's 1/k extrapolation against the rigid plates
 TIGHT = SolverOptions(tolerance=1e-9, residual_tol=1e-6, e_change_tol=1e-7)
 
 
@@ -76,14 +77,19 @@ def test_reading_does_not_depend_on_numerical_devices(device, reference, label, 
 
 
 def test_penalty_plates_tend_to_the_rigid_plates(device):
-    """The paper's penalty (k_c = the stiffest bond's E S / L0) reads this 2 mm packing 7 % soft along X;
-    a stiffer penalty comes closer to the rigid plates, which are its limit."""
+    """The paper's penalty (k_c = the stiffest bond's E S / L0) reads this 2 mm packing 13 % soft along X
+    (measured; 7 % on an earlier packing); a stiffer penalty comes closer to the rigid plates as 1/k
+    (13.3, 5.1, 1.7, 0.59 % at x1, x3, x10, x30), and its limit, E(10) and E(30) extrapolated as
+    E_inf - c/k, is the rigid plates' reading."""
     worlds = suite()[1][4:8]  # the on-off packing X, Y, Z, 45 deg
     rigid = Batch(worlds, SolverOptions(), device=device).run()
-    gaps = []
+    gaps, moduli = [], []
     for k in (1.0, 3.0, 10.0, 30.0):
         soft = Batch(worlds, SolverOptions(contact="penalty", contact_stiffness=k), device=device).run()
         assert all(s.converged for s in soft)
         gaps.append(max(abs(s.E / r.E - 1) for s, r in zip(soft, rigid)))
+        moduli.append([s.E for s in soft])
     print("penalty x1, x3, x10, x30 against rigid:", [f"{g:.2e}" for g in gaps])
-    assert all(a > b for a, b in zip(gaps, gaps[1:])) and gaps[0] > 0.02 and gaps[-1] < 5e-3
+    assert all(a > 2.0 * b for a, b in zip(gaps, gaps[1:])) and gaps[0] > 0.02
+    for e10, e30, r in zip(moduli[2], moduli[3], rigid):
+        assert (30.0 * e30 - 10.0 * e10) / 20.0 == pytest.approx(r.E, rel=PENALTY_LIMIT_RTOL)

@@ -29,7 +29,7 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
     real = specimens.packed_specimen
 
     def counting(spec, replicate, device="cpu", cancelled=None, packings=None):
-        calls.append(packings is not None and any(k[-1] == spec.specimen.seed + replicate for k in packings))
+        calls.append(packings is not None and specimens.packing_key(spec, replicate) in packings)
         return real(spec, replicate, device, cancelled, packings)
 
     monkeypatch.setattr(specimens, "packed_specimen", counting)
