@@ -414,15 +414,17 @@ MAX_DRAG_STEP = 0.25
 drag with c dt above about 0.3 grows without bound (a 4^3 lattice at mass damping 0.5, c dt 0.36);
 it bites only tiny specimens (paper size: c dt = 0.04 per unit of damping ratio)."""
 
-E_CHANGE_PERIODS = 2.0
-"""The window of ``e_change`` in first-mode periods. Measured on the CI suite of
-``tests/test_relaxation.py`` (a 2 mm packing x 4 laws x X, Y, Z, 45 deg): over one period the
-paper's relaxation (bond damping alone, whose slow modes are barely damped) read up to 0.24 %
-from the tight reference, creeping too slowly for one period to show it, and the default 0.020 %;
-over two periods 0.066 % and 0.018 %, for 26 % more steps of the default on that suite. A
-window of at least four checks (two periods of a tiny lattice are two checks) made a 4^3 lattice
-compressed 5 % along stiff chains miss its certificate: held longer it leaves the unstable
-fundamental path (README, "Buckling past the shear modulus")."""
+E_CHANGE_PERIODS = {"damped": 1.0, "bond damping alone": 2.0}
+"""The window of ``e_change`` in first-mode periods: one where a local or mass damping damps the
+first mode within about a period, two with bond damping alone, whose damping ratio at the
+first mode is that of the stiffest bond times omega_1 / omega_max, so the slow modes creep for
+many periods. Measured on the CI suite of ``tests/test_relaxation.py`` (a 2 mm packing x 4 laws
+x X, Y, Z, 45 deg): read over one period, bond damping alone (the paper's relaxation) was up to
+0.24 % from the tight reference, over two 0.066 %. The default (local damping) reads 0.020 %
+over one period and 0.018 % over two, but a longer window is not free: held two periods, the
+paper-size lattice compressed 5 % along its stiff chains leaves the unstable fundamental path
+before it is read (18.09 MPa, the buckled branch, instead of 78.54; README, "Buckling past the
+shear modulus"), so the default keeps one."""
 MIN_WINDOW = 2
 """Fewest checks in the window of ``e_change``."""
 MAX_WINDOW = 128
@@ -436,7 +438,8 @@ def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
     m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
     m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
     window = np.full(m.n_world, MIN_WINDOW, dtype=np.int64)
-    window[plated] = np.ceil(E_CHANGE_PERIODS * m.period[plated] / m.dt[plated] / opt.check_every)
+    periods = E_CHANGE_PERIODS["damped" if opt.local_damping > 0 or opt.mass_damping > 0 else "bond damping alone"]
+    window[plated] = np.ceil(periods * m.period[plated] / m.dt[plated] / opt.check_every)
     m.world_load_steps.assign(m.n_load.astype(np.int32))
     m.world_max_steps.assign(m.n_max.astype(np.int32))
     m.world_window.assign(np.clip(window, MIN_WINDOW, MAX_WINDOW).astype(np.int32))

@@ -20,8 +20,9 @@ answers") holds three figures, all checked after the loading ramp:
   plate is its reaction, not an imbalance) over the plate force ``F``,
   below ``residual_tol``: the whole specimen's imbalance as a share of the
   load it carries;
-- ``e_change``: the largest relative change of E over the last two first-mode
-  periods (``world_window`` checks, ``build.E_CHANGE_PERIODS``), below ``e_change_tol``: a specimen that
+- ``e_change``: the largest relative change of E over the last first-mode
+  period, two with bond damping alone (``world_window`` checks,
+  ``build.E_CHANGE_PERIODS``), below ``e_change_tol``: a specimen that
   still creeps shows it here even when its kinetic energy is small.
 
 A reading also needs a strain: interior elements at two or more positions

@@ -118,7 +118,7 @@ class SolverOptions:
     safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
     below which a world may be read; residual_tol: out-of-balance force of the
     elements over the plate force (``measure.py``) below which it may be read;
-    e_change_tol: relative change of E over the last two first-mode periods below
+    e_change_tol: relative change of E over the last first-mode period (two with bond damping alone) below
     which it may be read (a world is read when all three hold after the loading
     ramp); check_every: steps between device checks; load_periods: ramp length
     in periods of the first axial mode; max_steps: step budget per world (None:
@@ -198,7 +198,7 @@ class WorldResult:
     taken, status (``Status``), time step dt [s], section area [m^2], history
     (records, ``HISTORY_FIELDS``), final positions (N, 3) [m]; the certificate:
     kinetic/elastic energy, residual (out-of-balance force over the plate
-    force) and e_change (relative change of E over the last two first-mode periods);
+    force) and e_change (relative change of E over the last first-mode period, two with bond damping alone);
     poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3) for load axis a, lateral
     expansion over axial compression by the same regression; rotation (3,)
     [rad]: the specimen's rigid rotation about X, Y, Z (mass-weighted, elements'
@@ -337,7 +337,7 @@ class BatchModel:
     world_flags: wp.array
     """(W,) int32: ``FLAG_PLATES`` | ``FLAG_CONSTRAIN``."""
     world_window: wp.array
-    """(W,) int32: checks in two first-mode periods, the window of ``e_change``."""
+    """(W,) int32: checks in the window of ``e_change`` (``build.E_CHANGE_PERIODS``)."""
     world_k_contact: wp.array
     """(W,) [N/m]: plate penalty stiffness (0 without plates)."""
     world_eta: wp.array

@@ -4,7 +4,7 @@
 from a power iteration of the bond stiffness, Cundall's local damping, rigid
 plates (an exact unilateral constraint), the specimen's rigid rotation
 suppressed, and a reading only once kinetic/elastic energy, out-of-balance
-force and the change of E over two first-mode periods are all small
+force and the change of E over a first-mode period are all small
 (``orthodem.kernels.measure``). ``paper`` is the paper's literal method:
 the Gershgorin step, bond damping alone, penalty plates, a free specimen,
 read at kinetic/elastic energy below 1e-4 (``None``: a figure not checked).
