@@ -12,7 +12,10 @@ position corrections (each sphere moves by half of every overlap it has, along
 the centre line; a wall pushes a sphere fully back inside) with heavy-ball
 momentum (``x += dx + momentum (x - x_prev)``, which spreads corrections
 through the packing far faster than plain Jacobi), neighbours from a
-``wp.HashGrid``.
+``wp.HashGrid``. A last ``final_iterations`` relaxation at full size
+leaves the residual overlaps of a jammed packing (reported as mean and max
+overlap over the mean radius). The walls make the six faces flat, as the
+paper's compaction against box walls does.
 
 Batched (issue 17): the replicates of a set (one geometry, several seeds) are
 compacted together, one launch set for all: each keeps its centres in its own
@@ -23,10 +26,7 @@ corrections of a sphere are summed in fixed point (int64 in units of
 the order the grid lists its neighbours in, hence not on which other
 replicates share its batch or its slot there -- replicate ``s`` compacted
 alone or among ten is the same to the last bit (tested), and a packing stays
-a function of its geometry and seed. A last ``final_iterations`` relaxation at full size
-leaves the residual overlaps of a jammed packing (reported as mean and max
-overlap over the mean radius). The walls make the six faces flat, as the
-paper's compaction against box walls does.
+a function of its geometry and seed.
 
 Bonds: every pair with surface gap ``d - r_i - r_j`` below ``0.25 r_mean``
 is a candidate (hash-grid query); candidates are taken smallest gap first
@@ -218,7 +218,7 @@ def compact_batch(size: float, radii: list[np.ndarray], rngs: list, device="cpu"
                   cancelled=None) -> list[np.ndarray]:
     """Centres [(N_s, 3)] [m] of compacted packings of spheres ``radii[s]`` (N_s,) [m] in cubes of
     side ``size`` [m], all compacted in one launch set (module docstring); ``rngs[s]`` draws the
-    start of packing ``s``. Each result is the one ``compact`` gives for that packing alone.
+    start of packing ``s``. Each result is the one that packing gets compacted alone.
 
     cancelled: optional callable polled between growth stages (and every 100
     final iterations); when it returns True the compaction stops with
@@ -255,12 +255,6 @@ def compact_batch(size: float, radii: list[np.ndarray], rngs: list, device="cpu"
             a, b = b, a
             ga, gb = gb, ga
     return np.split(a.numpy().astype(np.float64), np.cumsum(counts)[:-1])
-
-
-def compact(size: float, radius: np.ndarray, rng, device="cpu", **kwargs) -> np.ndarray:
-    """Centres (N, 3) [m] of a compacted packing of spheres ``radius`` (N,) [m] in the cube of
-    side ``size`` [m]: ``compact_batch`` of one."""
-    return compact_batch(size, [radius], [rng], device, **kwargs)[0]
 
 
 def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.ndarray, np.ndarray]:

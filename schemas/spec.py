@@ -353,7 +353,8 @@ class Solver(_Strict):
     residual_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
         "out-of-balance force over the plate force below which E may be read; null: not checked"))] = None
     e_change_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
-        "relative change of E over the last first-mode period (two with bond damping alone) below which E may be read; null: not checked"))] = None
+        "relative change of E over the last first-mode period (two with bond damping alone) below which "
+        "E may be read; null: not checked"))] = None
     load_periods: Annotated[float | None, Field(gt=0, le=100)] = None
     check_every: Annotated[int | None, Field(ge=10, le=10000, description="steps between checks (history rows)")] = None
     max_steps: Annotated[int | None, Field(ge=1, le=MAX_STEPS, description=(

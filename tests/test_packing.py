@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+import warp as wp
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-
-import warp as wp
 
 from orthodem.kernels.packing import (
     candidate_pairs,

@@ -201,7 +201,7 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     sp = spec.specimen
     cache = packings if packings is not None else {}
     key = packing_key(spec, replicate)
-    *_, bias, seed = key
+    bias = key[-2]
     if key not in cache:
         compact_replicates(spec, [replicate], device, cancelled, cache)
         position, radius = cache[compaction_key(spec, replicate)]
