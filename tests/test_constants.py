@@ -51,6 +51,7 @@ def test_constants_study_of_a_lattice():
     assert sorted({(r["test"], r["plane"]) for r in result["runs"]}, key=str) == sorted(
         {("in_axis", None), ("shear", "ij"), ("shear", "ik"), ("shear", "jk")}, key=str)
     c = result["constants"]
+    assert result["constants_strain"] == 0.002
     for a, e_b in zip("ijk", E_PAPER):
         assert c[f"E_{a}"] == pytest.approx(e_b * np.pi / 4, rel=1e-4)          # eq. 2, rigid plates
     for plane in ("ij", "ik", "jk"):  # a 7-sphere cube: its driven layers' missing neighbours stiffen it
@@ -65,6 +66,23 @@ def test_constants_study_of_a_lattice():
     np.testing.assert_allclose(np.diag(s)[3:], [1 / c["G_jk"], 1 / c["G_ik"], 1 / c["G_ij"]], rtol=1e-12)
     assert np.abs(s - np.diag(np.diag(s))).max() < 1e-6 * np.abs(s).max()
     assert result["positive_definite"] is True
+
+
+def test_constants_are_read_at_small_strain():
+    """With the default small-strain reads the nine constants are the 0.1 % ones, the strain of the
+    shear tests: a 2 mm packing at 5 % plate strain has an in-axis nonlinearity (measured up to
+    about 1 %), which S must not mix with G read at 0.1 %."""
+    spec = {"specimen": {"size": 0.002, "seed": 5}, "bonds": {"law": "hankinson"},
+            "tests": {"constants": True}, "solver": {"device": "cpu"}}
+    result = run(spec, progress=False).result
+    assert result["constants_strain"] == 0.001
+    small = [r for r in result["runs"] if r["test"] == "in_axis" and r["strain_level"] == "small"]
+    for a, axis in zip("ijk", "xyz"):
+        entry = result["in_axis"][axis]
+        assert result["constants"][f"E_{a}"] == pytest.approx(entry["E_small_strain"], rel=1e-12)
+        assert result["constants"][f"E_{a}"] != pytest.approx(entry["E"], rel=1e-5)
+    nu_ij = [r["poisson"]["y"] for r in small if r["axis"] == "x"]
+    assert result["constants"]["nu_ij"] == pytest.approx(np.mean(nu_ij), rel=1e-12)
 
 
 def test_off_axis_planes_of_a_lattice_end_at_the_axes_moduli():

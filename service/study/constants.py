@@ -2,7 +2,17 @@
 
 From the in-axis tests (E_a and the Poisson ratios ``nu_ab = -eps_b / eps_a``
 under a load along ``a``, the material axes i, j, k being the world X, Y, Z at
-0 deg) and the direct shear tests (``G_ab``, ``kernels/shear.py``):
+0 deg) and the direct shear tests (``G_ab``, ``kernels/shear.py``).
+
+The constants are those of the linear elastic solid, so they are read at small
+strain: where a study also reads its compressions at ``tests.small_strain``
+(the default, 0.1 %), E and nu come from those reads, at the strain level of
+the shear tests (``tests.shear_strain``, 0.1 %), and the compliance, the
+reciprocity and the definiteness are those of one strain level. Without a
+small-strain read they come from the test's plate strain. ``constants_strain``
+says which plate strain they were read at. (At the paper's 5 % the in-axis E
+of a packing differs from its 0.1 % read by ``in_axis.<axis>.nonlinearity``;
+mixing 5 % E with 0.1 % G would put the test's nonlinearity into S.)
 
 - ``constants``: E_i, E_j, E_k, G_ij, G_ik, G_jk, nu_ij, nu_ik, nu_jk and the
   reverse ratios nu_ji, nu_ki, nu_kj [Pa or 1], with ``constants_std`` (over
@@ -79,23 +89,25 @@ def _ratio_values(in_axis_runs: list[dict], a: str, b: str) -> list[float]:
     return [r["poisson"][lateral] for r in in_axis_runs if r["axis"] == axis and r["poisson"][lateral] is not None]
 
 
-def constants_summary(result: dict, in_axis_runs: list[dict]) -> dict:
-    """``constants``, ``constants_std`` and, once all nine are measured, ``compliance``,
-    ``reciprocity`` and ``positive_definite`` (module docstring); {} without the three in-axis tests.
-    in_axis_runs: the in-axis run records at the test strain that count (``summary.selected_runs``)."""
+def constants_summary(result: dict, in_axis_runs: list[dict], strain: float) -> dict:
+    """``constants``, ``constants_std``, ``constants_strain`` and, once all nine are measured,
+    ``compliance``, ``reciprocity`` and ``positive_definite`` (module docstring); {} without the three
+    in-axis tests. in_axis_runs: the in-axis run records that count (``summary.selected_runs``) at one
+    strain level, ``strain`` [1] their plate strain."""
     in_axis, shear = result.get("in_axis", {}), result.get("shear", {})
     if not all(AXIS_OF[a] in in_axis for a in MATERIAL):
         return {}
     c, sd = {}, {}
     for a in MATERIAL:
-        c[f"E_{a}"], sd[f"E_{a}"] = in_axis[AXIS_OF[a]]["E"], in_axis[AXIS_OF[a]]["E_std"]
+        values = [r["E"] for r in in_axis_runs if r["axis"] == AXIS_OF[a]]
+        c[f"E_{a}"], sd[f"E_{a}"] = mean_std(values)
     for plane in ("ij", "ik", "jk"):
         entry = shear.get(plane, {})
         c[f"G_{plane}"], sd[f"G_{plane}"] = entry.get("G"), entry.get("G_std")
     for key in NU_KEYS:
         values = _ratio_values(in_axis_runs, key[0], key[1])
         c[f"nu_{key}"], sd[f"nu_{key}"] = mean_std(values) if values else (None, None)
-    out = {"constants": c, "constants_std": sd}
+    out = {"constants": c, "constants_std": sd, "constants_strain": strain}
     if any(v is None for v in c.values()):
         out["compliance_reason"] = "the compliance needs all nine constants: in-axis x, y, z and shear ij, ik, jk"
         return out

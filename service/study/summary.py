@@ -218,7 +218,9 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
             out["off_axis"] = out["off_axis_planes"]["ij"]
     if spec.tests.shear:
         out["shear"] = shear_summary(spec, records, keep)
-    out.update(constants_summary(out, selected_runs(records, keep, test="in_axis")))
+    level = "test" if spec.tests.small_strain is None else "small"
+    out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"),
+                                 spec.tests.strain if level == "test" else spec.tests.small_strain))
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
