@@ -42,6 +42,18 @@ PLANES = {"ij": (0, 1), "ik": (0, 2), "jk": (1, 2)}
 """Material planes of the off-axis and shear tests and their axes (a, b)."""
 
 
+def lattice_shear_modulus(e_a: float, e_b: float, ratio_a: float = 1.0, ratio_b: float = 1.0) -> float:
+    """G_ab [Pa] of the infinite simple cubic lattice of Euler-Bernoulli beams in the plane of its
+    axes a, b at small strain: ``(3 pi / 16) k_a k_b / (k_a + k_b)`` with ``k = E_b ratio^4``.
+
+    e_a, e_b: the moduli [Pa] of the bonds along a and b; ratio_a, ratio_b: their beam radius over
+    the element radius (section ``I = pi (ratio r)^4 / 4``, length ``L = 2 r``). Derived in
+    tests/test_shear_modulus.py for ratio 1 (the bending of each axis' beams in series, every sphere
+    turning alike); a ratio enters only through the bending stiffness ``E I``."""
+    k_a, k_b = e_a * ratio_a**4, e_b * ratio_b**4
+    return 3.0 * np.pi / 16.0 * k_a * k_b / (k_a + k_b)
+
+
 def plane_rotation(a: int, b: int, alpha_deg: float) -> np.ndarray:
     """(3, 3) rotation by ``alpha_deg`` degrees in the plane of axes ``a`` and ``b``, turning ``e_a``
     towards ``e_b``: ``R e_a = cos e_a + sin e_b``, ``R e_b = -sin e_a + cos e_b`` (about Z for (0, 1))."""

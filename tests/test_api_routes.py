@@ -9,7 +9,7 @@ from orthodem.service.jobs.worker import Worker
 from orthodem.service.settings import Settings
 
 STUDY = {"name": "tiny", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
-         "tests": {"in_axis": ["x"], "off_axis_deg": [], "strain": 0.01}, "solver": {"device": "cpu"}}
+         "tests": {"in_axis": ["x"], "off_axis_deg": [], "strain": 0.005}, "solver": {"device": "cpu"}}
 
 
 @pytest.fixture

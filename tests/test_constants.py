@@ -13,7 +13,7 @@ import pytest
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
-from orthodem.kernels.lattice import PLANES, rotated_cut_lattice
+from orthodem.kernels.lattice import PLANES, lattice_shear_modulus, rotated_cut_lattice
 from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.packing import pack_specimen
 from orthodem.kernels.types import SolverOptions, World
@@ -39,6 +39,39 @@ def test_direct_shear_of_a_lattice_is_the_closed_form(device, plane):
     res = Batch([world], SolverOptions(), device=device).run()[0]
     assert res.converged
     assert res.E == pytest.approx(closed_form_shear_modulus(E_PAPER[a], E_PAPER[b]), rel=G_RTOL)
+
+
+def test_direct_shear_of_a_lattice_of_thinner_beams():
+    """Beam radius ratios 0.8 (i) and 0.6 (j): G_ij follows the closed form with k = E_b ratio^4
+    (``kernels.lattice.lattice_shear_modulus``), 21-sphere slab (measured 1.0092 of it; ratio 1: 1.0027)."""
+    ratio = np.array([0.8, 0.6, 1.0])
+    lat = rotated_cut_lattice(21 * 2 * R, R, 0.0, layers=1, plane=(0, 1))
+    bonds = build_bonds(lat.position, lat.radius, lat.bond_pairs, E_PAPER[lat.bond_axis],
+                        radius_ratio=ratio[lat.bond_axis])
+    world = World(lat.position, lat.radius, bonds, axis=0, shear_axis=1, test="shear", strain=1e-3)
+    res = Batch([world], SolverOptions(), device="cpu").run()[0]
+    g = lattice_shear_modulus(E_PAPER[0], E_PAPER[1], 0.8, 0.6)
+    print(f"G_ij / closed form = {res.E / g:.4f}")
+    assert res.converged and res.E == pytest.approx(g, rel=G_RTOL)
+    assert lattice_shear_modulus(E_PAPER[0], E_PAPER[1]) == pytest.approx(
+        closed_form_shear_modulus(E_PAPER[0], E_PAPER[1]), rel=1e-12)
+
+
+@pytest.mark.parametrize("strain, warned", [(0.05, True), (0.005, False)])
+def test_a_lattice_past_its_microbuckling_stress_is_flagged(strain, warned):
+    """A 5^3 lattice along X carries E_x strain = 3.9 MPa at 5 %, 6.7 x its G_ik = 0.58 MPa (closed
+    form): a warning names the run and both stresses; at 0.5 % (0.39 MPa) none. Y and Z stay below
+    the G of their planes (0.20 against 0.49 MPa at 5 %)."""
+    spec = {"specimen": {"arrangement": "regular", "size": 5 * 2 * R},
+            "tests": {"off_axis_deg": [], "strain": strain, "small_strain": None}, "solver": {"device": "cpu"}}
+    result = run(spec, progress=False).result
+    found = [w for w in result["warnings"] if "microbuckling" in w]
+    assert bool(found) == warned
+    if warned:
+        g = closed_form_shear_modulus(E_PAPER[0], E_PAPER[2])
+        assert found[0].startswith("1 in-axis run(s)") and f"G_ik = {g / 1e6:.3g} MPa" in found[0]
+        stress = result["in_axis"]["x"]["E"] * strain
+        assert f"{stress / g:.3g} x (x: {stress / 1e6:.3g} MPa" in found[0]
 
 
 def test_constants_study_of_a_lattice():

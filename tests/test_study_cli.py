@@ -37,7 +37,8 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
     np.testing.assert_allclose([e["x"], e["y"], e["z"]], np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=EXACT_RTOL)
     small = [result["in_axis"][a]["E_small_strain"] for a in "xyz"]
     np.testing.assert_allclose(small, np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=EXACT_RTOL)
-    assert result["warnings"] == []
+    # along X at 5 % the lattice carries 6.7 x its G_ik: past the microbuckling stress, said once
+    assert len(result["warnings"]) == 1 and "microbuckling" in result["warnings"][0]
     assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20, rel=RTOL)
     assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100, rel=RTOL)
     assert "off_axis" not in result or result["off_axis"] is None
@@ -186,7 +187,7 @@ def test_off_axis_without_inner_angles_is_strict_json_with_reasons(tmp_path, cap
     assert off["nrmse"] is None and off["nrmse_reason"] == "needs inner angles strictly between 0 and 90 deg"
     assert off["orthotropic_fit"]["G"] is None and "inner angles" in off["orthotropic_fit"]["reason"]
     assert off["E_hankinson"] == pytest.approx(off["E"])       # eq. 11 meets both ends
-    assert result["warnings"] == []
+    assert [w for w in result["warnings"] if "microbuckling" not in w] == []   # X at 5 %: 6.7 x G_ik
     table = capsys.readouterr().out
     assert "E_hankinson" in table and "nan" not in table   # what is undefined prints "-"
 

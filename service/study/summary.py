@@ -25,6 +25,7 @@ from orthodem.schemas.spec import StudySpec
 from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
 from .constants import constants_summary
 from .specimens import AXES, Run
+from .stability import buckling_warnings
 
 ROTATION_STRAIN_SHARE = 1e-3
 """A rigid rotation theta moves the strain regression along the load by theta^2 / 2 (second order,
@@ -218,6 +219,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
             out["off_axis"] = out["off_axis_planes"]["ij"]
     if spec.tests.shear:
         out["shear"] = shear_summary(spec, records, keep)
+    out["warnings"] += buckling_warnings(spec, records, out.get("shear", {}))
     level = "test" if spec.tests.small_strain is None else "small"
     out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"),
                                  spec.tests.strain if level == "test" else spec.tests.small_strain))
