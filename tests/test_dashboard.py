@@ -275,6 +275,9 @@ def test_nine_constants(page, server):
     result = view(page, server, row, job_id)
 
     c, sd = result["constants"], result["constants_std"]
+    note = page.locator("#constants-strain")
+    assert float(note.get_attribute("data-value")) == result["constants_strain"]
+    assert f"{100 * result['constants_strain']:.3g} % plate strain" in note.inner_text()
     for key in c:
         unit, digits = (1e6, 5) if key[0] in "EG" else (1.0, 4)
         check_cell(page, key, c[key], unit, digits)

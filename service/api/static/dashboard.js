@@ -344,6 +344,10 @@ function renderConstants(res) {
   const c = res.constants, sd = res.constants_std || {}, rec = res.reciprocity || {};
   $("#constants-block").hidden = !c;
   if (!c) return;
+  const strain = res.constants_strain, shear = res.spec.tests.shear_strain;
+  $("#constants-strain").textContent = strain == null ? "" :
+    `E and ν read at ${+(100 * strain).toPrecision(3)} % plate strain, G at ${+(100 * shear).toPrecision(3)} % shear strain`;
+  $("#constants-strain").dataset.value = strain ?? "";
   fillTable("#constants", ["modulus", "value [MPa]", "± std"],
     MODULI.map((k) => tr([th(k), td(fmtMPa(c[k]), k, c[k]), td(fmtMPa(sd[k], 3), `${k}_std`, sd[k])])));
   fillTable("#poisson", ["plane ab", "ν_ab", "± std", "reverse ν_ba", "± std", "reciprocity"],
