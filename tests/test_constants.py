@@ -103,8 +103,8 @@ def test_constants_study_of_a_lattice():
 
 def test_constants_are_read_at_small_strain():
     """With the default small-strain reads the nine constants are the 0.1 % ones, the strain of the
-    shear tests: a 2 mm packing at 5 % plate strain has an in-axis nonlinearity (measured up to
-    about 1 %), which S must not mix with G read at 0.1 %."""
+    shear tests: a 2 mm packing at 5 % plate strain has an in-axis nonlinearity (measured -1.5 %,
+    -0.10 %, +0.58 % along x, y, z), which S must not mix with G read at 0.1 %."""
     spec = {"specimen": {"size": 0.002, "seed": 5}, "bonds": {"law": "hankinson"},
             "tests": {"constants": True}, "solver": {"device": "cpu"}}
     result = run(spec, progress=False).result

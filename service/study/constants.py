@@ -106,7 +106,7 @@ def constants_summary(result: dict, in_axis_runs: list[dict], strain: float) -> 
         c[f"G_{plane}"], sd[f"G_{plane}"] = entry.get("G"), entry.get("G_std")
     for key in NU_KEYS:
         values = _ratio_values(in_axis_runs, key[0], key[1])
-        c[f"nu_{key}"], sd[f"nu_{key}"] = mean_std(values) if values else (None, None)
+        c[f"nu_{key}"], sd[f"nu_{key}"] = mean_std(values)
     out = {"constants": c, "constants_std": sd, "constants_strain": strain}
     if any(v is None for v in c.values()):
         out["compliance_reason"] = "the compliance needs all nine constants: in-axis x, y, z and shear ij, ik, jk"

@@ -220,9 +220,9 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     if spec.tests.shear:
         out["shear"] = shear_summary(spec, records, keep)
     out["warnings"] += buckling_warnings(spec, records, out.get("shear", {}))
-    level = "test" if spec.tests.small_strain is None else "small"
-    out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"),
-                                 spec.tests.strain if level == "test" else spec.tests.small_strain))
+    small = spec.tests.small_strain
+    level, strain = ("test", spec.tests.strain) if small is None else ("small", small)
+    out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"), strain))
     steps = max((r["steps"] for r in records), default=0)
     bond_steps = sum(r["steps"] * r["bonds"] for r in records)
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
