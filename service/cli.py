@@ -72,7 +72,6 @@ def format_summary(result: dict) -> str:
             lines.append(f"NRMSE (eq. 12) = {off['nrmse']:.4g}")
     t = result["timing"]
     lines.append(f"{_fmt(t['wall_s'], '.1f')} s on {t['device']}, {_fmt(t['bond_steps_per_s'], '.3g')} bond-steps/s")
-    lines += [f"warning: {w}" for w in result.get("warnings", [])]
     return "\n".join(lines)
 
 

@@ -39,6 +39,8 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
     np.testing.assert_allclose(small, np.array([1e8, 5e6, 1e6]) * np.pi / 4, rtol=EXACT_RTOL)
     # along X at 5 % the lattice carries 6.7 x its G_ik: past the microbuckling stress, said once
     assert len(result["warnings"]) == 1 and "microbuckling" in result["warnings"][0]
+    printed = capsys.readouterr()
+    assert printed.err.count("warning: ") == 1 and "warning: " not in printed.out   # once, on stderr
     assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20, rel=RTOL)
     assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100, rel=RTOL)
     assert "off_axis" not in result or result["off_axis"] is None
@@ -60,7 +62,7 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
         assert set(g) == {"position", "radius", "bond_pairs", "bond_radius", "bond_young_modulus"}
         assert set(f["runs"]) == {str(k) for k in range(6)}
         assert f["runs/0/force"].shape == f["runs/0/strain"].shape
-    assert "E_x" in capsys.readouterr().out
+    assert "E_x" in printed.out
 
 
 def test_regular_off_axis_study_reports_hankinson_and_nrmse(tmp_path):
