@@ -60,6 +60,14 @@ are the unbiased ones (gap below ``0.25 r_mean``), so the bias only chooses
 among near neighbours and never bonds across a sphere; the number of bonds,
 hence the coordination, is the same, and islands are reattached by their
 smallest true gap as without bias.
+
+Numbering: the bonded packing renumbers its spheres along a Z-order curve and
+sorts its bonds by (i, j) (``in_spatial_order``), so that a bond's two elements
+and consecutive bonds' elements sit close in memory. As compacted, the spheres
+keep the random order they were drawn in (median index span of a bond 0.29 N;
+renumbered 0.022 N at 3 mm). One 10 mm packed world steps 3-12 % faster on a
+CPU (6.2-6.9 against 6.4-7.1 ms per step, one run); the figure that matters is
+the GPU's, where 1,253 worlds far exceed the caches (not yet measured).
 """
 
 import functools
@@ -389,12 +397,44 @@ def compact_specimen(size: float, r_mean: float, spread: float, volume_fraction:
     return compact_specimens(size, r_mean, spread, volume_fraction, [seed], device, cancelled)[0]
 
 
+def _spread_bits(q: np.ndarray) -> np.ndarray:
+    """The 10 low bits of each ``q`` (uint64) spread to every third bit (a Morton code's axis)."""
+    q = q & np.uint64(0x3FF)
+    for shift, mask in ((16, 0x030000FF), (8, 0x0300F00F), (4, 0x030C30C3), (2, 0x09249249)):
+        q = (q | (q << np.uint64(shift))) & np.uint64(mask)
+    return q
+
+
+def morton_order(position: np.ndarray) -> np.ndarray:
+    """The permutation (N,) that sorts centres ``position`` (N, 3) [m] along a Z-order curve of a
+    1024^3 grid over their bounding cube (ties by index)."""
+    lo = position.min(axis=0)
+    extent = float((position.max(axis=0) - lo).max()) or 1.0
+    q = np.floor((position - lo) / extent * 1023.999).astype(np.uint64)
+    code = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
+    return np.argsort(code, kind="stable")
+
+
+def in_spatial_order(position: np.ndarray, radius: np.ndarray, pairs: np.ndarray):
+    """The packing renumbered along a Z-order curve (``morton_order``), its bonds (B, 2), i < j,
+    sorted by (i, j): neighbours then sit close in memory, and so do the two elements of
+    consecutive bonds, which the step reads. Compaction leaves the spheres in the random order
+    they were drawn in, so without it every bond of a packed specimen reads two far-apart elements.
+    Only the numbering changes (the same spheres and bonds)."""
+    order = morton_order(position)
+    new = np.empty(len(order), dtype=np.int64)
+    new[order] = np.arange(len(order))
+    pairs = canonical_pairs(new[pairs])
+    return position[order], radius[order], pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
 def bond_packing(position, radius, size: float, r_mean: float, coordination: float, device="cpu",
                  bonding_bias=(1.0, 1.0, 1.0)) -> Packing:
     """The bonded packing of spheres at ``position`` (N, 3) [m] of ``radius`` (N,) [m] in the
     cube of side ``size`` [m]: closest-gap bonds (``bond_closest_gaps``) and their overlaps
     over the nominal mean radius ``r_mean`` [m]."""
     pairs, reattached = bond_closest_gaps(position, radius, coordination, device, bias=bonding_bias)
+    position, radius, pairs = in_spatial_order(position, radius, pairs)
     d = np.linalg.norm(position[pairs[:, 1]] - position[pairs[:, 0]], axis=1)
     over = np.maximum(radius[pairs[:, 0]] + radius[pairs[:, 1]] - d, 0.0) / r_mean
     vf = float(np.sum(4.0 / 3.0 * np.pi * radius**3) / size**3)

@@ -159,3 +159,26 @@ def test_one_relaxation_step_matches_a_float64_reference(device):
         assert np.abs(mine - want).max() < 1e-5 * R
         assert over.max() > 0.1 * R            # the case has real overlaps to correct
     np.testing.assert_allclose(g_out.numpy(), got + shift[world], atol=1e-6 * R)
+
+
+def test_packing_is_numbered_in_spatial_order():
+    """The bonded packing renumbers the compacted spheres along a Z-order curve: the same spheres
+    and bonds, neighbours close in memory (measured at 3 mm, 312 spheres: the median index span of
+    a bond is 0.29 N as compacted, 0.022 N renumbered)."""
+    from orthodem.kernels.bonds import canonical_pairs
+    from orthodem.kernels.packing import bond_closest_gaps, bond_packing, morton_order
+
+    position, radius = compact_specimen(SIZE, R, 0.05, 0.654, seed=7)
+    pk = bond_packing(position, radius, SIZE, R, 4.53)
+    order = morton_order(position)
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(radius)))
+    np.testing.assert_array_equal(pk.position, position[order])
+    np.testing.assert_array_equal(pk.radius, radius[order])
+    as_compacted, _ = bond_closest_gaps(position, radius, 4.53)
+    same = canonical_pairs(order[pk.bond_pairs])
+    assert {tuple(b) for b in same} == {tuple(b) for b in canonical_pairs(as_compacted)}
+    i, j = pk.bond_pairs.T
+    assert np.all(i < j) and np.all(np.diff(i) >= 0)               # sorted by (i, j)
+    n = len(radius)
+    assert np.median(np.abs(np.diff(as_compacted, axis=1))) > 0.2 * n   # drawn in random order
+    assert np.median(j - i) < 0.05 * n

@@ -289,6 +289,8 @@ def test_bias_makes_the_network_anisotropic_at_the_same_coordination(compaction)
     position, radius = compaction
     plain = bond_packing(position, radius, 0.003, R, 4.53)
     biased = bond_packing(position, radius, 0.003, R, 4.53, bonding_bias=(4.0, 1.0, 1.0))
+    position, radius = plain.position, plain.radius   # renumbered by position alone: shared by both
+    np.testing.assert_array_equal(biased.position, position)
     assert len(biased.bond_pairs) == len(plain.bond_pairs)   # same coordination
     f0, f1 = fabric(position, plain.bond_pairs), fabric(position, biased.bond_pairs)
     t0, t1 = np.array(f0["tensor"]), np.array(f1["tensor"])
@@ -314,7 +316,7 @@ def test_defaults_reproduce_the_papers_bonds_exactly(compaction):
         np.testing.assert_array_equal(bond_packing(position, radius, 0.003, R, 4.53, bonding_bias=bias).bond_pairs,
                                       plain.bond_pairs)
     spec = packed(specimen={"size": 0.003, "seed": 7})
-    pairs = plain.bond_pairs
+    position, radius, pairs = plain.position, plain.radius, plain.bond_pairs
     young = packed_bond_moduli(spec, position, pairs)
     # on-off by hand: the modulus of the axis of the largest direction cosine
     d = np.abs(position[pairs[:, 1]] - position[pairs[:, 0]])
