@@ -353,6 +353,16 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
     )
 
 
+CUDA_MOMENTUM_SLOTS = 32
+"""Rows per world of the rotation constraint's sums on a GPU (``step.py``): one per lane of a warp."""
+
+
+def momentum_slots(device) -> int:
+    """Rows per world of ``world_momentum``: ``CUDA_MOMENTUM_SLOTS`` on a GPU, whose atomics to one
+    address serialise; 1 on a CPU, whose thread adds in element order anyway."""
+    return CUDA_MOMENTUM_SLOTS if wp.get_device(device).is_cuda else 1
+
+
 def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: dict) -> BatchModel:
     """The model arrays of a batch on ``device`` from its host arrays ``h`` (time step and step counts
     still to be set)."""
@@ -361,6 +371,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
     W = len(worlds)
     return BatchModel(
         p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
+        momentum_slots=momentum_slots(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
         bond_elem=up.arr(h["pairs"], wp.vec2i), bond_world=up.i32(h["bond_world"]),
         bond_len0=up.real(h["len0"]), bond_dir=up.real(h["direction"], p.vec3),
@@ -400,7 +411,7 @@ def _data(m: BatchModel, records: int) -> BatchData:
         bond_torque_j=zeros(m.n_bond, p.vec3),
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
         world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
-        world_reaction=zeros((W, 2), wp.float64), world_momentum=zeros((W, 15), wp.float64),
+        world_reaction=zeros((W, 2), wp.float64), world_momentum=zeros((W * m.momentum_slots, 15), wp.float64),
         world_omega=zeros(W, p.vec3), world_alpha=zeros(W, p.vec3), world_alpha_step=zeros(W, p.vec3), world_theta=zeros(W, p.vec3), world_path=zeros((W, N_PATH), wp.float64),
         world_sums=zeros((W, N_SUMS), wp.float64),
         world_result=zeros((W, len(RESULT_FIELDS)), wp.float64),

@@ -33,7 +33,8 @@ def bond_forces(m: BatchModel, d: BatchData) -> None:
 def world_begin(m: BatchModel, d: BatchData) -> None:
     """Advance each world's step counter and plate; the rigid rotation to remove this step."""
     wp.launch(step_kernels(m.p).world_begin, d.live.worlds, device=m.device, inputs=[
-        m.world_dt, m.world_load_steps, m.world_travel, m.world_flags, m.world_inv_j, d.world_active,
+        m.world_dt, m.world_load_steps, m.world_travel, m.world_flags, m.world_inv_j, m.momentum_slots,
+        d.world_active,
     ], outputs=[d.world_step, d.world_plate, d.world_plate_vel, d.world_reaction, d.world_momentum,
                 d.world_omega, d.world_alpha, d.world_alpha_step, d.world_theta])
 
@@ -56,8 +57,8 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
         m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
         m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
-        int(loads), d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
-        d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+        int(loads), m.momentum_slots,
+        d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
                 d.world_momentum])
 

@@ -49,6 +49,13 @@ is a rigid acceleration that the next step's ``omega`` removes; on a held
 element the plate takes the normal part, so that a held element is released
 when bonds and constraint together pull it away: the plate's multiplier of
 the constrained problem);
+These per-world sums are spread over ``momentum_slots`` rows per world
+(element ``i`` adds to row ``w slots + i mod slots``, ``world_begin`` adds the
+rows up and zeroes them): one row takes every element's atomic adds in turn,
+11,500 same-address float64 adds per quantity and step for a paper-size
+packing, which the GPU serialises; 32 rows let the 32 lanes of a warp add to
+32 different rows. A CPU thread adds in turn anyway: one row there
+(``build.momentum_slots``), which keeps its sums in element order;
 ``world_begin`` forms ``omega = J^-1 L``
 and the correction ``d alpha = J^-1 M`` (``J = sum m (|r|^2 1 - r r^T) + I
 1``), added to ``alpha``; the next predict subtracts ``omega x r`` (and
@@ -117,6 +124,7 @@ def _world_begin(p: Precision):
         world_travel: wp.array(dtype=S),
         world_flags: wp.array(dtype=wp.int32),
         world_inv_j: wp.array(dtype=wp.mat33d),
+        momentum_slots: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         # Data out:
@@ -147,20 +155,21 @@ def _world_begin(p: Precision):
         world_reaction_out[w, 0] = wp.float64(0.0)
         world_reaction_out[w, 1] = wp.float64(0.0)
         if world_flags[w] & FLAG_CONSTRAIN != 0:
-            mom = world_momentum_out
-            held = wp.mat33d(mom[w, 6], mom[w, 7], mom[w, 8], mom[w, 7], mom[w, 9], mom[w, 10],
-                             mom[w, 8], mom[w, 10], mom[w, 11])
+            mom = wp.vector(dtype=wp.float64, length=15)
+            for slot in range(w * momentum_slots, (w + 1) * momentum_slots):
+                for c in range(15):
+                    mom[c] = mom[c] + world_momentum_out[slot, c]
+                    world_momentum_out[slot, c] = wp.float64(0.0)
+            held = wp.mat33d(mom[6], mom[7], mom[8], mom[7], mom[9], mom[10], mom[8], mom[10], mom[11])
             inv_j = wp.inverse(wp.inverse(world_inv_j[w]) - held)
-            omega = inv_j * wp.vec3d(mom[w, 0], mom[w, 1], mom[w, 2])
-            d_alpha = inv_j * wp.vec3d(mom[w, 3], mom[w, 4], mom[w, 5])
+            omega = inv_j * wp.vec3d(mom[0], mom[1], mom[2])
+            d_alpha = inv_j * wp.vec3d(mom[3], mom[4], mom[5])
             world_omega_out[w] = vec3(S(omega[0]), S(omega[1]), S(omega[2]))
             step_alpha = vec3(S(d_alpha[0]), S(d_alpha[1]), S(d_alpha[2]))
             world_alpha_step_out[w] = step_alpha
             world_alpha_out[w] = world_alpha_out[w] + step_alpha
-            theta = inv_j * wp.vec3d(mom[w, 12], mom[w, 13], mom[w, 14])
+            theta = inv_j * wp.vec3d(mom[12], mom[13], mom[14])
             world_theta_out[w] = vec3(S(theta[0]), S(theta[1]), S(theta[2]))
-            for c in range(15):
-                mom[w, c] = wp.float64(0.0)
 
     return world_begin
 
@@ -365,6 +374,7 @@ def _elem_correct(p: Precision):
         local_damping: S,
         kick: S,
         loads: int,
+        momentum_slots: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         world_plate_in: wp.array(dtype=S),
@@ -439,19 +449,20 @@ def _elem_correct(p: Precision):
         elem_angvel_out[i] = om
         if flags & FLAG_CONSTRAIN != 0:
             m_i = elem_mass[i]
+            row = w * momentum_slots + i % momentum_slots  # spread over the world's rows (module docstring)
             ang = wp.cross(r, v) * m_i + om / elem_inv_inertia[i]
             rot = rigid_turn(r, elem_disp_in[i], elem_quat_in[i], m_i, elem_inv_inertia[i])
             for k in range(3):
-                wp.atomic_add(world_momentum_out, w, k, wp.float64(ang[k]))
-                wp.atomic_add(world_momentum_out, w, 3 + k, wp.float64(mom[k]))
-                wp.atomic_add(world_momentum_out, w, 12 + k, wp.float64(rot[k]))
+                wp.atomic_add(world_momentum_out, row, k, wp.float64(ang[k]))
+                wp.atomic_add(world_momentum_out, row, 3 + k, wp.float64(mom[k]))
+                wp.atomic_add(world_momentum_out, row, 12 + k, wp.float64(rot[k]))
             if held != FREE:  # its normal coordinate is the plate's: out of the projection's metric
                 e = vec3(S(0.0), S(0.0), S(0.0))
                 e[a] = S(1.0)
                 g = wp.cross(r, e)  # g_k = (e_k x r) . e_a
                 for k in range(3):
                     for c in range(k, 3):  # upper triangle, row by row, in columns 6..11
-                        wp.atomic_add(world_momentum_out, w, 6 + 3 * k - (k * (k - 1)) // 2 + c - k,
+                        wp.atomic_add(world_momentum_out, row, 6 + 3 * k - (k * (k - 1)) // 2 + c - k,
                                       wp.float64(m_i * g[k] * g[c]))
 
     return elem_correct

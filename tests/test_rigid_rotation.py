@@ -12,6 +12,7 @@ tests/test_static_reference.py.
 """
 
 import numpy as np
+import pytest
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
@@ -81,3 +82,23 @@ def test_a_study_warns_when_a_free_specimen_turns():
     spec["solver"]["rotation"] = "suppressed"
     held = run(spec, progress=False).result
     assert held["warnings"] == [] and held["runs"][0]["rotation_deg"] < 1e-3 * rotation_threshold(0.01)
+
+
+def test_the_constraint_sums_spread_over_rows_read_the_same(device, monkeypatch):
+    """The rotation constraint's per-world sums spread over 32 rows per world (the GPU's layout,
+    ``kernels/step.py``) read what one row reads: the same moduli to round-off, the turn removed."""
+    import orthodem.kernels.build as build
+
+    worlds = [cut_world(9, a, E_PAPER, 0.01) for a in (30.0, 60.0)]
+    counts = {}
+    results = {}
+    for slots in (1, 32):
+        monkeypatch.setattr(build, "momentum_slots", lambda device, s=slots: s)
+        batch = Batch(worlds, SolverOptions(), device=device)
+        counts[slots] = batch.data.world_momentum.shape[0]
+        results[slots] = batch.run()
+    assert counts == {1: 2, 32: 64}
+    for one, spread in zip(results[1], results[32]):
+        assert one.converged and spread.converged
+        assert spread.E == pytest.approx(one.E, rel=1e-9)
+        assert spread.rotation_deg < 1e-3 * rotation_threshold(0.01)
