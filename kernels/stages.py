@@ -58,7 +58,8 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
         m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
         m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
         int(loads), m.momentum_slots,
-        d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+        d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
+        d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
                 d.world_momentum])
 
