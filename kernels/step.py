@@ -55,7 +55,7 @@ rows up and zeroes them): one row takes every element's atomic adds in turn,
 11,500 same-address float64 adds per quantity and step for a paper-size
 packing, which the GPU serialises; 32 rows let the 32 lanes of a warp add to
 32 different rows. A CPU thread adds in turn anyway: one row there
-(``build.momentum_slots``), which keeps its sums in element order;
+(``build.momentum_slots``), which keeps its sums in element order. Then
 ``world_begin`` forms ``omega = J^-1 L``
 and the correction ``d alpha = J^-1 M`` (``J = sum m (|r|^2 1 - r r^T) + I
 1``), added to ``alpha``; the next predict subtracts ``omega x r`` (and
