@@ -109,7 +109,7 @@ def anisotropy_summary(in_axis: dict, records: list[dict], keep: bool) -> dict |
     Where a run is left out (uncertified), its replicate lacks that axis and the axes' means would
     cover different packings; the ratios are then those of the means over the replicates that have
     all three axes (paired), so that a stiffer or softer packing missing on one axis does not bias
-    them. With every replicate complete this is the ratio of the ``in_axis`` means.
+    them. With every replicate complete these are the ``in_axis`` means; with none, those are used.
     """
     if any(in_axis[a]["E"] is None for a in AXES):
         return None
@@ -117,10 +117,7 @@ def anisotropy_summary(in_axis: dict, records: list[dict], keep: bool) -> dict |
     for r in selected_runs(records, keep, test="in_axis"):
         by_rep.setdefault(r["replicate"], {})[r["axis"]] = r["E"]
     complete = [e for e in by_rep.values() if len(e) == 3]
-    if complete and len(complete) < len(by_rep):
-        out = anisotropy(*(mean_std([e[a] for e in complete])[0] for a in AXES))
-    else:
-        out = anisotropy(*(in_axis[a]["E"] for a in AXES))
+    out = anisotropy(*(mean_std([e[a] for e in complete])[0] if complete else in_axis[a]["E"] for a in AXES))
     ratios = [anisotropy(*(e[a] for a in AXES)) for e in complete]
     if len(ratios) > 1:
         out["std"] = {k: mean_std([r[k] for r in ratios])[1] for k in ratios[0]}
