@@ -17,7 +17,9 @@ from orthodem.kernels.lattice import PLANES, lattice_shear_modulus, rotated_cut_
 from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.packing import pack_specimen
 from orthodem.kernels.types import SolverOptions, World
+from orthodem.schemas.spec import StudySpec
 from orthodem.service.python_api import run
+from orthodem.service.study.stability import buckling_warnings
 from orthodem.service.study.constants import compliance_matrix, reciprocity
 from tests.helpers import E_PAPER, R
 from tests.reference_static import static_modulus
@@ -72,6 +74,26 @@ def test_a_lattice_past_its_microbuckling_stress_is_flagged(strain, warned):
         assert found[0].startswith("1 in-axis run(s)") and f"G_ik = {g / 1e6:.3g} MPa" in found[0]
         stress = result["in_axis"]["x"]["E"] * strain
         assert f"{stress / g:.3g} x (x: {stress / 1e6:.3g} MPa" in found[0]
+
+
+def test_an_off_axis_cut_past_the_microbuckling_stress_of_its_chains_is_flagged():
+    """An off-axis run in ij carries sigma cos^2 theta along its i-chains and sigma sin^2 theta along
+    its j-chains (``stability.chain_stresses``), each against the smallest closed-form G of a plane
+    containing that axis (i: G_ik = 0.58 MPa, j: G_jk). Hand-set readings of the regular lattice:
+    34.6 MPa at 10 deg at 5 % (2.88 x G_ik: warned), 8 MPa at 45 deg (0.34 x: not), and the same
+    10 deg cut at 0.1 % (0.06 x: not)."""
+    spec = StudySpec.model_validate({"specimen": {"arrangement": "regular", "size": 5 * 2 * R},
+                                     "tests": {"off_axis_deg": [10, 45], "strain": 0.05}})
+    run_at = lambda angle, e, strain: {"test": "off_axis", "axis": "x", "plane": "ij", "angle_deg": angle,  # noqa: E731
+                                       "strain_level": "test", "plate_strain": strain, "E": e}
+    g_ik = closed_form_shear_modulus(E_PAPER[0], E_PAPER[2])
+    records = [run_at(10.0, 34.6e6, 0.05), run_at(45.0, 8.0e6, 0.05)]
+    found = buckling_warnings(spec, records, {})
+    ratio = 34.6e6 * 0.05 * np.cos(np.radians(10.0)) ** 2 / g_ik
+    assert ratio == pytest.approx(2.88, abs=0.01)
+    assert len(found) == 1 and found[0].startswith("1 off-axis run(s)")
+    assert f"up to {ratio:.3g} x (10 deg in ij, along i:" in found[0] and f"G_ik = {g_ik / 1e6:.3g} MPa" in found[0]
+    assert buckling_warnings(spec, [run_at(10.0, 34.6e6, 0.001), run_at(45.0, 8.0e6, 0.05)], {}) == []
 
 
 def test_constants_study_of_a_lattice():

@@ -1,4 +1,4 @@
-"""Whether an in-axis reading at the test strain is past the shear-microbuckling stress.
+"""Whether a reading at the test strain is past the shear-microbuckling stress of its chains.
 
 A lattice (or a fibre composite) compressed along its stiff chains carries an
 axial stress ``sigma = E eps``; once it exceeds the shear modulus G of a plane
@@ -22,11 +22,23 @@ else for a regular lattice of Euler-Bernoulli beams with a law other than a
 table the closed form ``kernels.lattice.lattice_shear_modulus`` from the
 bonds' moduli and radius ratios along the axes; no warning where neither is
 known (a packing without shear tests).
+
+Off-axis runs (our reading; the method is silent): a cut at angle theta in
+the material plane ab, loaded along a, carries ``sigma cos^2 theta`` along its
+a-chains and ``sigma sin^2 theta`` along its b-chains (the normal stress
+resolved on the material axes). Each is compared with the smallest known G of
+a plane containing that axis, as an in-axis run's whole stress is (theta = 0
+is the in-axis test). Measured on the CPU and one H100: the paper-size regular
+cut at 10 deg in ij at 5 % has two certified equilibria (26.0 and 34.6 MPa,
+carrying 2.2 and 2.9 x G_ik along i) that round-off chooses between; the
+small-strain read is unique.
 """
 
 from __future__ import annotations
 
-from orthodem.kernels.lattice import lattice_shear_modulus
+import math
+
+from orthodem.kernels.lattice import PLANES, lattice_shear_modulus
 from orthodem.schemas.spec import StudySpec
 
 PLANES_ALONG = {"x": ("ij", "ik"), "y": ("ij", "jk"), "z": ("ik", "jk")}
@@ -47,25 +59,48 @@ def known_shear_moduli(spec: StudySpec, shear: dict) -> dict[str, tuple[float, s
     return out
 
 
+def chain_stresses(r: dict) -> list[tuple[str, float]]:
+    """The normal stress [Pa] along each material axis ("x", "y", "z" for i, j, k) of a run's chains:
+    ``E x plate strain`` along an in-axis run's load, resolved by ``cos^2`` and ``sin^2`` of the cut
+    angle on the two axes of an off-axis run's plane (module docstring)."""
+    stress = r["E"] * r["plate_strain"]
+    if r["test"] == "in_axis":
+        return [(r["axis"], stress)]
+    a, b = PLANES[r["plane"]]
+    t = math.radians(r["angle_deg"])
+    return [("xyz"[a], stress * math.cos(t) ** 2), ("xyz"[b], stress * math.sin(t) ** 2)]
+
+
 def buckling_warnings(spec: StudySpec, records: list[dict], shear: dict) -> list[str]:
-    """One warning when an in-axis run at the test strain carries ``E x plate strain`` above the
-    shear modulus of a plane along its load (module docstring); [] otherwise."""
+    """One warning per kind of test (in-axis, off-axis) when a run at the test strain carries a stress
+    along its chains above the shear modulus of a plane along them (module docstring); [] otherwise."""
     g = known_shear_moduli(spec, shear)
-    past = []
+    past = {"in_axis": [], "off_axis": []}
     for r in records:
-        if r["test"] != "in_axis" or r["strain_level"] != "test" or not r["E"]:
+        if r["test"] not in past or r["strain_level"] != "test" or not r["E"]:
             continue
-        planes = [p for p in PLANES_ALONG[r["axis"]] if p in g]
-        if planes:
-            plane = min(planes, key=lambda p: g[p][0])
-            past.append((r["E"] * r["plate_strain"] / g[plane][0], r, plane))
-    past = [x for x in past if x[0] > 1.0]
-    if not past:
-        return []
-    ratio, r, plane = max(past, key=lambda x: x[0])
-    stress, (modulus, source) = r["E"] * r["plate_strain"], g[plane]
-    return [f"{len(past)} in-axis run(s) carry an axial stress E x strain above the shear modulus of a plane "
-            f"along their load, up to {ratio:.3g} x ({r['axis']}: {stress / 1e6:.3g} MPa at {r['plate_strain']:g} "
-            f"strain against G_{plane} = {modulus / 1e6:.3g} MPa, {source}): past the microbuckling stress the "
-            f"straight path read here may be unstable, and a longer hold can read a buckled branch (README, "
-            f"'Buckling past the shear modulus'); the small-strain read is the material's modulus"]
+        worst = []
+        for axis, stress in chain_stresses(r):
+            planes = [p for p in PLANES_ALONG[axis] if p in g]
+            if planes:
+                plane = min(planes, key=lambda p: g[p][0])
+                worst.append((stress / g[plane][0], r, axis, stress, plane))
+        if worst:
+            past[r["test"]].append(max(worst, key=lambda x: x[0]))
+    out = []
+    for test, found in past.items():
+        found = [x for x in found if x[0] > 1.0]
+        if not found:
+            continue
+        ratio, r, axis, stress, plane = max(found, key=lambda x: x[0])
+        modulus, source = g[plane]
+        where = r["axis"] if test == "in_axis" else f"{r['angle_deg']:g} deg in {r['plane']}, along {'ijk'['xyz'.index(axis)]}"
+        what = "an axial stress E x strain" if test == "in_axis" else "a stress along their chains (E x strain x cos^2)"
+        out.append(
+            f"{len(found)} {test.replace('_', '-')} run(s) carry {what} above the shear modulus of a plane "
+            f"along {'their load' if test == 'in_axis' else 'the chains'}, up to {ratio:.3g} x ({where}: "
+            f"{stress / 1e6:.3g} MPa at {r['plate_strain']:g} strain against G_{plane} = {modulus / 1e6:.3g} MPa, "
+            f"{source}): past the microbuckling stress the straight path read here may be unstable, and a longer "
+            f"hold can read a buckled branch (README, 'Buckling past the shear modulus'); the small-strain read "
+            f"is the material's modulus")
+    return out
