@@ -156,6 +156,23 @@ def first_period(world: World, area: float, length: float) -> float:
     return 2.0 * length / math.sqrt(e_est / rho)
 
 
+def slowest_period(world: World) -> float:
+    """The longest first axial period [s] of ``world``'s specimen over the three world axes
+    (``first_period`` along each, axes without a bond component left out): its slowest compression
+    mode, the one a mass damping is tuned to (``world_setup``)."""
+
+    def compute() -> float:
+        periods = []
+        for axis in range(3):
+            length, _, _, area = cross_section(world.position, world.radius, axis)
+            if modulus_estimate(replace(world, axis=axis), area * length) > 0.0:
+                periods.append(first_period(replace(world, axis=axis), area, length))
+        return max(periods)
+
+    return _MEMO.get((world.position, world.radius, world.bonds.stiff), (np.asarray(world.frame, float).tobytes(),
+                                                                          float(world.density)), compute)
+
+
 def duration_key(world: World) -> float:
     """A cheap proxy of a world's step count, to order a batch longest first:
     first-mode period times the frequency ``sqrt(k_max / m_min)`` of its stiffest
@@ -284,7 +301,8 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
             s.travel[w] = world.strain * ext[world.axis]
             s.period[w] = first_period(world, s.area[w], ext[world.axis])
             s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
-        s.drag[w] = 2.0 * opt.mass_damping * (2.0 * math.pi / s.period[w]) if s.period[w] > 0 else 0.0
+        if opt.mass_damping > 0 and s.period[w] > 0:  # at the slowest mode (a shear test's period is its own)
+            s.drag[w] = 2.0 * opt.mass_damping * 2.0 * math.pi / (s.period[w] if shear else slowest_period(world))
     return s
 
 
@@ -433,7 +451,7 @@ first mode is that of the stiffest bond times omega_1 / omega_max, so the slow m
 many periods. Measured on the CI suite of ``tests/test_relaxation.py`` (a 2 mm packing x 4 laws
 x X, Y, Z, 45 deg): read over one period, bond damping alone (the paper's relaxation) was up to
 0.24 % from the tight reference, over two 0.066 %. The default (local damping) reads 0.020 %
-over one period and 0.018 % over two, but a longer window is not free: held two periods, the
+over one period and 0.018 % over two (measured with the local damping, the default then), but a longer window is not free: held two periods, the
 paper-size lattice compressed 5 % along its stiff chains leaves the unstable fundamental path
 before it is read (18.09 MPa, the buckled branch, instead of 78.54; README, "Buckling past the
 shear modulus"), so the default keeps one."""

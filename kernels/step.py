@@ -74,10 +74,11 @@ removed: the plates exert no moment about the load axis at all and cannot
 hold the other two against the couple of the asperities. ``"free"`` is the
 paper's literal set-up.
 
-Optional mass-proportional damping (``SolverOptions.mass_damping``): a drag
-``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world; it vanishes
-at rest. It replaces the local damping, not adds to it: measured with the
-rotation constraint, the two together grow a rigid mode without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
+Mass-proportional damping (``SolverOptions.mass_damping``, the default): a drag
+``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world (``build.world_setup``:
+at the specimen's slowest axial mode); it vanishes at rest. It replaces the local damping,
+not adds to it: measured with the rotation constraint, the two together grow a rigid mode
+without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
 alpha, Cundall's "local damping" of PFC): every force and torque component
 gets ``-alpha |f_k| sign(v_k)``; it removes the same fraction of energy per
 cycle from every mode, vanishes with the out-of-balance force (so the static

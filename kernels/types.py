@@ -126,8 +126,9 @@ class SolverOptions:
     constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
     stiffness as a multiple of the world's stiffest bond ``E S / L0``;
     rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
-    ``step.py``) or ``"free"``; mass_damping: damping ratio of an added
-    mass-proportional damping at the estimated first-mode frequency (0: off);
+    ``step.py``) or ``"free"``; mass_damping: damping ratio of a
+    mass-proportional damping at the specimen's slowest estimated first axial mode (0: off;
+    ``build.slowest_period``);
     time_step: ``"bound"`` (method.md §3, Gershgorin bound of ``omega_max``) or
     ``"power"`` (``omega_max`` and the damping ratio of its mode measured by
     power iteration, ``spectrum.py``); local_damping: alpha of the local

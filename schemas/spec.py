@@ -366,8 +366,8 @@ class Solver(_Strict):
     rotation: Annotated[Literal["suppressed", "free"] | None, Field(description=(
         "the specimen's rigid rotation between frictionless plates: 'suppressed' (projected out) or 'free'"))] = None
     mass_damping: Annotated[float | None, Field(ge=0, le=10, description=(
-        "optional mass-proportional damping, as a damping ratio at the estimated first-mode frequency; "
-        "at most 1 with time_step 'power'"))] = None
+        "mass-proportional damping, as a damping ratio at the specimen's slowest estimated first axial "
+        "mode (the default's relaxation, 0.7); at most 1 with time_step 'power'"))] = None
     time_step: Annotated[Literal["bound", "power"] | None, Field(description=(
         "'bound': the stable step from a Gershgorin bound (method.md section 3); 'power': the same "
         "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = None
@@ -382,6 +382,8 @@ class Solver(_Strict):
                 setattr(self, name, value)
         if "mass_damping" in chosen and self.mass_damping > 0 and "local_damping" not in chosen:
             self.local_damping = 0.0  # mass damping asked for replaces the preset's local damping
+        if "local_damping" in chosen and self.local_damping > 0 and "mass_damping" not in chosen:
+            self.mass_damping = 0.0  # and local damping asked for the preset's mass damping
         if self.mass_damping > 0 and self.local_damping > 0:
             raise ValueError("solver.mass_damping and solver.local_damping must not both be > 0: they are two "
                              "relaxations, choose one (set the other to 0)")

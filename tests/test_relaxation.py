@@ -62,7 +62,7 @@ def reference(device):
     ("default", SolverOptions()),
     ("half step", SolverOptions(safety=0.45)),
     ("paper relaxation", SolverOptions(time_step="bound", local_damping=0.0, max_steps=400_000)),
-    ("mass damping", SolverOptions(mass_damping=0.5, local_damping=0.0)),
+    ("local damping", SolverOptions(local_damping=0.5, mass_damping=0.0)),
 ])
 def test_reading_does_not_depend_on_numerical_devices(device, reference, label, options):
     names, worlds, tight = reference

@@ -30,11 +30,14 @@ FEW_TESTS = {"in_axis": ["x", "y", "z"], "off_axis_deg": [], "small_strain": Non
 
 
 def lattice_search(**search) -> dict:
-    """A 4^3 regular lattice from isotropic-ish bond moduli to E_i/E_j = 20, E_i/E_k = 100, E_i = 50 MPa."""
+    """A 4^3 regular lattice from isotropic-ish bond moduli to E_i/E_j = 20, E_i/E_k = 100, E_i = 50 MPa,
+    read at 0.05 % strain: every candidate of the ranges (E_bi / E_bk up to 1e3) then stays below its
+    microbuckling stress (E_i strain / G_ik <= 0.67), so the lattice is read on its stable straight path
+    (at 5 % one candidate, E_bi / E_bk = 466, left it and never came to rest)."""
     return {"name": "lattice", "specimen": {"arrangement": "regular", "size": 4 * 2 * R},
             "bonds": {"target": {"Ei_Ej": 20.0, "Ei_Ek": 100.0, "E_i": 5.0e7},
                       "young_modulus": {"i": 1.0e7, "j": 1.0e7, "k": 1.0e6}},
-            "tests": FEW_TESTS, "solver": {"device": "cpu"}, "tolerance": 0.01,
+            "tests": {**FEW_TESTS, "strain": 5e-4}, "solver": {"device": "cpu"}, "tolerance": 0.01,
             "search": {"parameters": ["young_modulus.i", "young_modulus.j"], "popsize": 6, "budget": 300,
                        "ranges": {"young_modulus.i": [1.0, 1.0e3], "young_modulus.j": [1.0, 1.0e3]}, **search}}
 

@@ -53,7 +53,7 @@ def merged(patch: dict, base: dict = TINY) -> dict:
     ({"solver": {"max_steps": 3_000_000_000}}, "solver.max_steps must be <= 100000000"),
     ({"solver": {"max_steps": 90_000_000, "check_every": 50}}, "solver.max_steps / solver.check_every must be <= 1000000"),
     ({"solver": {"mass_damping": 2}}, "solver.mass_damping must be <= 1 with time_step 'power'"),
-    ({"solver": {"damping": 0, "local_damping": 0}}, "must not all be 0"),
+    ({"solver": {"damping": 0, "mass_damping": 0}}, "must not all be 0"),
     ({"solver": {"device": "cuda:123456789"}}, "solver.device must match"),
     ({"solver": {"precision": "float32"}, "bonds": {"young_modulus": {"i": 1e9, "j": 1e9, "k": 1e9}},
       "specimen": {"element_radius": 1e-6, "size": 1e-5, "density": 1e-2}}, "with solver.precision float32"),

@@ -1,10 +1,11 @@
 """Solver presets: the one source of the numerical settings of a study (contract.md, "Converged answers").
 
 ``converged`` (the default) reads a certified converged modulus: the step
-from a power iteration of the bond stiffness, Cundall's local damping, rigid
-plates (an exact unilateral constraint), the specimen's rigid rotation
-suppressed, and a reading only once kinetic/elastic energy, out-of-balance
-force and the change of E over a first-mode period are all small
+from a power iteration of the bond stiffness, a mass-proportional damping at
+0.7 of critical for the specimen's slowest axial mode, rigid plates (an exact
+unilateral constraint), the specimen's rigid rotation suppressed, and a
+reading only once kinetic/elastic energy, out-of-balance force and the
+change of E over a first-mode period are all small
 (``orthodem.kernels.measure``). ``paper`` is the paper's literal method:
 the Gershgorin step, bond damping alone, penalty plates, a free specimen,
 read at kinetic/elastic energy below 1e-4 (``None``: a figure not checked).
@@ -14,7 +15,7 @@ The kernels' ``SolverOptions`` defaults are ``converged``; the study spec's
 
 SOLVER_PRESETS = {
     "converged": {
-        "time_step": "power", "local_damping": 0.5, "mass_damping": 0.0, "safety": 0.9,
+        "time_step": "power", "local_damping": 0.0, "mass_damping": 0.7, "safety": 0.9,
         "tolerance": 1.0e-6, "residual_tol": 1.0e-3, "e_change_tol": 1.0e-4,
         "contact": "rigid", "contact_stiffness": 1.0, "rotation": "suppressed",
         "load_periods": 3.0, "check_every": 50,
