@@ -94,3 +94,25 @@ def test_penalty_plates_tend_to_the_rigid_plates(device):
         # within the devices' tolerance: each read is certified to about 0.02 %, the extrapolation
         # weighs them 1.5 and 0.5, and the 1/k^2 term left is about 0.05 % at x10 (measured 0.11 %)
         assert (30.0 * e30 - 10.0 * e10) / 20.0 == pytest.approx(r.E, rel=DEVICE_RTOL)
+
+
+def test_the_mass_damping_is_tuned_to_the_slowest_axial_mode():
+    """The default drag ``c = 2 zeta omega_1`` takes omega_1 of the specimen's slowest axial mode
+    whatever the load axis: for a 5^3 lattice (E_b 100 / 5 / 1 MPa) the period along Z,
+    ``2 L / sqrt(E_z / rho)`` with the affine estimate E_z = E_bk pi / 4 x 4 / 5 (eq. 2 with the
+    n - 1 = 4 bonds of a chain over its n = 5 diameters) and rho the spheres' mass over the cube,
+    for loads along X and along Z alike."""
+    import math
+
+    import numpy as np
+
+    from orthodem.kernels.bonds import element_mass
+    from orthodem.kernels.build import world_setup
+
+    opt = SolverOptions()
+    worlds = [lattice_world(5, axis=0), lattice_world(5, axis=2)]
+    drag = world_setup(worlds, opt, bound_step=False).drag
+    side = 5 * 2 * R
+    rho = element_mass(worlds[0].radius, worlds[0].density)[0].sum() / side**3
+    period = 2.0 * side / math.sqrt(E_PAPER[2] * math.pi / 4 * 4 / 5 / rho)
+    np.testing.assert_allclose(drag, 2.0 * opt.mass_damping * 2.0 * math.pi / period, rtol=1e-9)
