@@ -450,8 +450,8 @@ first mode within about a period, two with bond damping alone, whose damping rat
 first mode is that of the stiffest bond times omega_1 / omega_max, so the slow modes creep for
 many periods. Measured on the CI suite of ``tests/test_relaxation.py`` (a 2 mm packing x 4 laws
 x X, Y, Z, 45 deg): read over one period, bond damping alone (the paper's relaxation) was up to
-0.24 % from the tight reference, over two 0.066 %. The default (local damping) reads 0.020 %
-over one period and 0.018 % over two (measured with the local damping, the default then), but a longer window is not free: held two periods, the
+0.24 % from the tight reference, over two 0.066 %. The local damping (the default then) read
+0.020 % over one period and 0.018 % over two, but a longer window is not free: held two periods, the
 paper-size lattice compressed 5 % along its stiff chains leaves the unstable fundamental path
 before it is read (18.09 MPa, the buckled branch, instead of 78.54; README, "Buckling past the
 shear modulus"), so the default keeps one."""

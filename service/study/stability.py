@@ -29,9 +29,9 @@ a-chains and ``sigma sin^2 theta`` along its b-chains (the normal stress
 resolved on the material axes). Each is compared with the smallest known G of
 a plane containing that axis, as an in-axis run's whole stress is (theta = 0
 is the in-axis test). Measured on the CPU and one H100: the paper-size regular
-cut at 10 deg in ij at 5 % has two certified equilibria (26.0 and 34.6 MPa,
-carrying 2.2 and 2.9 x G_ik along i) that round-off chooses between; the
-small-strain read is unique.
+cut at 10 deg in ij at 5 % has at least three certified equilibria (26.0,
+34.6 and 47.0 MPa, carrying 2.2 to 3.9 x G_ik along i) that round-off and
+the relaxation choose between; the small-strain read is unique.
 """
 
 from __future__ import annotations
