@@ -164,9 +164,10 @@ def slowest_period(world: World) -> float:
     def compute() -> float:
         periods = []
         for axis in range(3):
+            along = replace(world, axis=axis)
             length, _, _, area = cross_section(world.position, world.radius, axis)
-            if modulus_estimate(replace(world, axis=axis), area * length) > 0.0:
-                periods.append(first_period(replace(world, axis=axis), area, length))
+            if modulus_estimate(along, area * length) > 0.0:
+                periods.append(first_period(along, area, length))
         return max(periods)
 
     return _MEMO.get((world.position, world.radius, world.bonds.stiff), (np.asarray(world.frame, float).tobytes(),

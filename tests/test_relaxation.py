@@ -14,10 +14,14 @@ tight reference (kinetic/elastic energy below 1e-9, out-of-balance force below
   its stiffness grows (the rigid plates are its limit, without a stiffness).
 """
 
+import math
+
+import numpy as np
 import pytest
 
 from orthodem.kernels.batch import Batch
-from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.bonds import build_bonds, element_mass
+from orthodem.kernels.build import world_setup
 from orthodem.kernels.lattice import rotated_cut_lattice, rotation_z
 from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.packing import pack_specimen
@@ -102,13 +106,6 @@ def test_the_mass_damping_is_tuned_to_the_slowest_axial_mode():
     ``2 L / sqrt(E_z / rho)`` with the affine estimate E_z = E_bk pi / 4 x 4 / 5 (eq. 2 with the
     n - 1 = 4 bonds of a chain over its n = 5 diameters) and rho the spheres' mass over the cube,
     for loads along X and along Z alike."""
-    import math
-
-    import numpy as np
-
-    from orthodem.kernels.bonds import element_mass
-    from orthodem.kernels.build import world_setup
-
     opt = SolverOptions()
     worlds = [lattice_world(5, axis=0), lattice_world(5, axis=2)]
     drag = world_setup(worlds, opt, bound_step=False).drag

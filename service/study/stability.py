@@ -94,7 +94,8 @@ def buckling_warnings(spec: StudySpec, records: list[dict], shear: dict) -> list
             continue
         ratio, r, axis, stress, plane = max(found, key=lambda x: x[0])
         modulus, source = g[plane]
-        where = r["axis"] if test == "in_axis" else f"{r['angle_deg']:g} deg in {r['plane']}, along {'ijk'['xyz'.index(axis)]}"
+        material_axis = "ijk"["xyz".index(axis)]
+        where = r["axis"] if test == "in_axis" else f"{r['angle_deg']:g} deg in {r['plane']}, along {material_axis}"
         what = "an axial stress E x strain" if test == "in_axis" else "a stress along their chains (E x strain x cos^2)"
         out.append(
             f"{len(found)} {test.replace('_', '-')} run(s) carry {what} above the shear modulus of a plane "
