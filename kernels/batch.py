@@ -70,6 +70,10 @@ class Batch:
         self.timing = dict(self.model.timing)
         """Wall times [s] of the phases: ``host_build``, ``upload``, ``step_estimate`` (``build_batch``),
         ``stepping`` and ``read_back`` (``run``)."""
+        self.launches = {"launched_bond_steps": 0.0, "running_bond_steps": 0.0, "tail_s": 0.0}
+        """Where ``run``'s stepping went: bond-steps launched (running worlds and the finished ones still
+        inside the launch), bond-steps of running worlds, and the wall time [s] of the chunks that began
+        with less than half the batch's bonds running (the tail)."""
 
     @property
     def dt(self) -> np.ndarray:
@@ -120,10 +124,17 @@ class Batch:
         t0 = time.perf_counter()
         graph = _ChunkGraph(m, d) if m.device.is_cuda and self.options.cuda_graph else None
         expected = np.minimum(m.n_max, (1.3 * m.n_load + 2 * self.options.check_every)).astype(float)
+        world_bonds = np.diff(np.asarray(m.bond_offset))
+        running = float(world_bonds[d.world_active.numpy() != 0].sum())
+        t_chunk = t0
         try:
             while True:
+                launched = d.live.bonds
                 graph.launch() if graph else stages.chunk(m, d)
                 active = d.world_active.numpy()
+                now = time.perf_counter()
+                self._count_chunk(launched, running, now - t_chunk)
+                running, t_chunk = float(world_bonds[active != 0].sum()), now
                 if progress is not None:
                     progress(float(run_fraction(d.world_step.numpy(), expected, active).mean()))
                 if not active.any():
@@ -138,6 +149,15 @@ class Batch:
         out = self.results()
         self.timing.update(stepping=t1 - t0, read_back=time.perf_counter() - t1)
         return out
+
+    def _count_chunk(self, launched: int, running: float, seconds: float) -> None:
+        """Add one chunk to ``launches``: every world running at its start runs all its steps (worlds stop
+        only at the check)."""
+        n = self.options.check_every
+        self.launches["launched_bond_steps"] += float(launched) * n
+        self.launches["running_bond_steps"] += running * n
+        if running < 0.5 * self.model.n_bond:
+            self.launches["tail_s"] += seconds
 
     def results(self) -> list[WorldResult]:
         """The outcome of every world, as it stands."""

@@ -224,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=21, help="lattice spheres per side")
     p.add_argument("--steps", type=int, default=200, help="steps per kernel timing")
     p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
+    p.add_argument("--packed", action="store_true", help="kernel figures on copies of a paper-size packed on-off "
+                   "specimen (X) instead of the regular lattice")
     p.add_argument("--precision", default="float64", choices=["float32", "float64"])
     p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the default solver)")
     p.add_argument("--certificate", action="store_true", help="default and paper preset against a tight read at "

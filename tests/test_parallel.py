@@ -34,6 +34,8 @@ def test_two_cpu_processes_give_the_one_process_answer():
     runner = ProcessRunner(["cpu", "cpu"])
     two = run_studies(specs, device="cpu", runner=runner)
     assert runner.phases["processes"] == 2.0
+    running = sum(r["steps"] * r["bonds"] for o in two for r in o.result["runs"])  # summed over the processes
+    assert runner.launches["running_bond_steps"] == running == one[0].result["timing"]["launches"]["running_bond_steps"]
     assert _records(two) == _records(one)  # bitwise: a world's answer does not depend on its batch
     assert [o.result["in_axis"] for o in two] == [o.result["in_axis"] for o in one]
 

@@ -11,13 +11,21 @@ lattice, 26,460 bonds each, loaded along X):
   device's peak (CUDA: memory clock x bus width from the driver; both: a
   plain device-to-device copy measured here, the bandwidth a kernel can reach
   in practice);
+- ``stage_ms``: one launch of each stage of a step (``world_begin``,
+  ``elem_predict``, ``bond_forces``, ``elem_correct``) and of a check's sums
+  (``measure``), each repeated alone;
 - ``answer``: wall time [s] to a certified answer of the complete in-axis X
   compression test of all K worlds (modules already compiled) with the
   default solver (preset ``converged``) and with the paper's literal method
   (preset ``paper``), their steps and E over the closed form.
 
+``--packed`` measures the kernel figures on K copies of a paper-size packed
+on-off specimen loaded along X instead (no time-to-answer).
+
 ``--sweep`` adds the time-to-answer of the paper's full sweep
-(``service/study/sweep.py``: 1,253 runs read at 5 %) with the default solver;
+(``service/study/sweep.py``: 1,253 runs read at 5 %) with the default solver
+and where its stepping went (``Batch.launches``: bond-steps launched against
+those of running worlds, the wall time of the tail);
 ``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU,
 ``--sweep-small-strain`` adds each run's small-strain read (2,506 runs).
 
@@ -68,6 +76,42 @@ def paper_worlds(k: int, n: int) -> list[World]:
     lat = cubic_lattice(n, PAPER_RADIUS)
     bonds = build_bonds(lat.position, lat.radius, lat.bond_pairs, PAPER_E[lat.bond_axis])
     return [World(lat.position, lat.radius, bonds, axis=0) for _ in range(k)]
+
+
+def packed_worlds(k: int, size: float = 0.01, device: str = "cpu") -> list[World]:
+    """``k`` copies of the X test of one packed on-off specimen of side ``size`` [m] (the paper's packing,
+    numbered in Z-order, rigid plates and the rotation constraint as in the sweep)."""
+    from orthodem.schemas.spec import parse_spec
+    from orthodem.service.study.specimens import plan_packed
+
+    spec = parse_spec({"name": "bench packed", "specimen": {"arrangement": "packed", "size": size},
+                       "bonds": {"law": "on_off"}, "tests": {"in_axis": ["x"], "small_strain": None}})
+    _, runs = plan_packed(spec, device)
+    return [runs[0].world for _ in range(k)]
+
+
+STAGES = ("world_begin", "elem_predict", "bond_forces", "elem_correct", "measure")
+
+
+def stage_times(batch: Batch, steps: int, device: str) -> dict:
+    """Wall time [ms] of one launch of each stage of a step (and of a check's sums), over ``steps`` launches
+    (a CUDA graph of them on GPU). Each stage is repeated alone, so the state drifts: a timing, not a run."""
+    m, d = batch.model, batch.data
+    calls = {"world_begin": lambda: stages.world_begin(m, d), "elem_predict": lambda: stages.elem_predict(m, d),
+             "bond_forces": lambda: stages.bond_forces(m, d), "elem_correct": lambda: stages.elem_correct(m, d, 0.5),
+             "measure": lambda: stages.measure(m, d)}
+    out = {}
+    for name in STAGES:
+        def repeat(call=calls[name]):
+            for _ in range(steps):
+                call()
+        if m.device.is_cuda:
+            with wp.ScopedCapture(device=m.device) as cap:
+                repeat()
+            out[name] = 1e3 * _timed(lambda: wp.capture_launch(cap.graph), device) / steps
+        else:
+            out[name] = 1e3 * _timed(repeat, device) / steps
+    return out
 
 
 def traffic_bytes(scalar_bytes: int, n_bond: int, n_elem: int) -> tuple[int, int]:
@@ -124,9 +168,11 @@ def _timed(fn, device) -> float:
     return time.perf_counter() - t0
 
 
-def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: str = "float64") -> dict:
+def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: str = "float64",
+            packed: list[World] | None = None) -> dict:
+    """Kernel figures of ``k`` paper lattices of ``n`` per side (or of ``packed``: worlds of a packing)."""
     options = SolverOptions(precision=precision)
-    batch = Batch(paper_worlds(k, n), options, device=device)
+    batch = Batch(packed or paper_worlds(k, n), options, device=device)
     m, d = batch.model, batch.data
     batch.steps(2)  # compile and load every module
 
@@ -146,13 +192,14 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
     bytes_kernel, bytes_step = traffic_bytes(m.p.np_dtype().itemsize, m.n_bond, m.n_elem)
     out = {
         "device": device, "worlds": k, "bonds": m.n_bond, "elements": m.n_elem, "precision": precision,
+        "specimen": "packed" if packed else "regular", "stage_ms": stage_times(batch, steps, device),
         "bond_kernel_bond_steps_per_s": m.n_bond * steps / t_kernel,
         "full_step_bond_steps_per_s": m.n_bond * steps / t_step,
         "step_ms": 1e3 * t_step / steps,
         "bond_kernel_bandwidth": bytes_kernel * steps / t_kernel,
         "full_step_bandwidth": bytes_step * steps / t_step,
     }
-    if answer:
+    if answer and not packed:
         for label, preset in (("", "converged"), ("paper_", "paper")):
             t0 = time.perf_counter()
             fresh = Batch(paper_worlds(k, n), SolverOptions.preset(preset, precision=precision), device=device)
@@ -222,6 +269,7 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
             "sweep_max_steps": max(r["steps"] for r in runs),
             "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs)),
             "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
+            "sweep_launches": dict(outcomes[0].result["timing"].get("launches", {})),
             "sweep_moduli": [r["E"] for r in runs]}
 
 
@@ -233,7 +281,17 @@ def format_sweep(row: dict, peak: float | None, copy: float) -> str:
             f"{row['sweep_max_steps']} steps, {row['sweep_bond_steps']:.3g} bond-steps)\n        phases [s]: "
             + ", ".join(f"{k} {v:.2f}" for k, v in ph.items())
             + f"\n        stepping moves {row['sweep_step_bandwidth'] / 1e9:.0f} GB/s, "
-              f"{100 * row['sweep_step_bandwidth'] / ref:.0f} % of {name}")
+              f"{100 * row['sweep_step_bandwidth'] / ref:.0f} % of {name}" + format_launches(row.get("sweep_launches")))
+
+
+def format_launches(launches: dict | None) -> str:
+    """Where stepping went (``Batch.launches``): launched against running bond-steps, and the tail."""
+    if not launches or not launches.get("launched_bond_steps"):
+        return ""
+    launched, running = launches["launched_bond_steps"], launches["running_bond_steps"]
+    return (f"\n        launches: {launched:.3g} bond-steps launched for {running:.3g} running "
+            f"({100 * running / launched:.0f} %); {launches['tail_s']:.2f} s in chunks with under half "
+            f"the batch's bonds running")
 
 
 def measure_search(device: str, size: float, replicates: int, popsize: int, generations: int) -> dict:
@@ -277,8 +335,10 @@ def main(args) -> int:
     for device in devices:
         peak, copy = peak_bandwidth(device), copy_bandwidth(device, 1024 if device.startswith("cuda") else 256)
         print(f"{device:>6}  copy bandwidth {copy / 1e9:.0f} GB/s" + (f", peak {peak / 1e9:.0f} GB/s" if peak else ""))
+        packing = packed_worlds(1, device=device) if getattr(args, "packed", False) else None
         for k in ([1] if device == "cpu" else worlds):
-            row = measure(device, k, args.n, args.steps, not args.skip_answer, args.precision)
+            row = measure(device, k, args.n, args.steps, not args.skip_answer, args.precision,
+                          packing and packing * k)
             row.update(copy_bandwidth=copy, peak_bandwidth=peak)
             rows.append(row)
             print(format_row(row), flush=True)
@@ -313,12 +373,15 @@ def main(args) -> int:
 
 def format_row(r: dict) -> str:
     ref = r["peak_bandwidth"] or r["copy_bandwidth"]
-    s = (f"{r['device']:>6}  K={r['worlds']:<3d} bonds={r['bonds']:<8d} {r['precision']}  "
+    s = (f"{r['device']:>6}  K={r['worlds']:<3d} {r.get('specimen', 'regular')} bonds={r['bonds']:<8d} "
+         f"{r['precision']}  "
          f"bond kernel {r['bond_kernel_bond_steps_per_s']:.3e} bond-steps/s "
          f"({r['bond_kernel_bandwidth'] / 1e9:.0f} GB/s, {100 * r['bond_kernel_bandwidth'] / ref:.0f} % of "
          f"{'peak' if r['peak_bandwidth'] else 'copy'})   "
          f"full step {r['full_step_bond_steps_per_s']:.3e} bond-steps/s ({r['step_ms']:.3f} ms/step, "
          f"{r['full_step_bandwidth'] / 1e9:.0f} GB/s)")
+    if "stage_ms" in r:
+        s += "\n        one launch [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items())
     if "answer_s" in r:
         s += (f"\n        certified answer: default {r['answer_s']:.2f} s ({r['answer_steps']} steps, "
               f"E/exact {r['answer_E_over_exact']:.6f}, {r['answer_converged']}/{r['worlds']} certified), "

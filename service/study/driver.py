@@ -133,5 +133,6 @@ def run_studies(
     phases = {"specimens": t_plan, **getattr(runner, "phases", {})}
     for o in outcomes:
         o.result["timing"]["phases"] = phases
+        o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
     report(1.0, "done")
     return outcomes

@@ -89,7 +89,7 @@ def _serve(device: str, conn) -> None:
             conn.send(("progress", f))
 
     try:
-        conn.send(("done", runner.run(worlds, options, progress, None), runner.phases))
+        conn.send(("done", runner.run(worlds, options, progress, None), runner.phases, runner.launches))
     except Exception as exc:  # the parent re-raises it
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
 
@@ -102,6 +102,8 @@ class ProcessRunner:
         self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
         self.poll_s = poll_s
         self.phases: dict[str, float] = {}
+        self.launches: dict[str, float] = {}
+        """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
@@ -134,6 +136,9 @@ class ProcessRunner:
                                 results[k] = res
                             for name, t in msg[2].items():  # the slowest process's phase times
                                 self.phases[name] = max(self.phases.get(name, 0.0), t)
+                            for name, x in msg[3].items():
+                                merge = max if name == "tail_s" else (lambda a, b: a + b)
+                                self.launches[name] = merge(self.launches.get(name, 0.0), x)
                             done[g], fraction[g] = True, 1.0
                     if not done[g] and not procs[g].is_alive() and not conn.poll():
                         raise RuntimeError(f"the process on {self.devices[g]} ended without an answer "

@@ -53,6 +53,8 @@ class LocalRunner:
         self.max_batch_elements = max_batch_elements or batch_elements_for(device)
         self.phases: dict[str, float] = {}
         """Wall times [s] of the batches' phases (``Batch.timing``), summed over every batch run."""
+        self.launches: dict[str, float] = {}
+        """``Batch.launches`` summed over every batch run."""
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
@@ -78,5 +80,7 @@ class LocalRunner:
                     results[k] = res
                 for name, t in batch.timing.items():
                     self.phases[name] = self.phases.get(name, 0.0) + t
+                for name, x in batch.launches.items():
+                    self.launches[name] = self.launches.get(name, 0.0) + x
                 done += share
         return results
