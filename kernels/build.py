@@ -376,6 +376,26 @@ CUDA_MOMENTUM_SLOTS = 32
 """Rows per world of the rotation constraint's sums on a GPU (``step.py``): one per lane of a warp."""
 
 
+CUDA_ELEMENT_BLOCK = 256
+"""Threads per block of ``elem_correct`` on a GPU: a block of one world's elements adds its plate
+reactions and constraint sums once per block (``step.py``)."""
+BLOCK_SUMS = True
+"""Whether ``elem_correct`` sums within a block of one world's elements on a GPU (False: every element
+adds its own; kept for the benchmark's A/B). Never on a CPU, whose one-lane blocks gain nothing from
+it (measured: the block path made ``elem_correct`` 40 % slower there)."""
+
+
+def element_block(device) -> int:
+    """Threads per block of ``elem_correct``: ``CUDA_ELEMENT_BLOCK`` on a GPU, 1 on a CPU (a CPU
+    thread runs one lane per block: every element adds its own sums, in element order)."""
+    return CUDA_ELEMENT_BLOCK if wp.get_device(device).is_cuda else 1
+
+
+def block_sums(device) -> bool:
+    """Whether ``elem_correct`` sums within blocks on ``device`` (``BLOCK_SUMS``, on a GPU only)."""
+    return BLOCK_SUMS and wp.get_device(device).is_cuda
+
+
 def momentum_slots(device) -> int:
     """Rows per world of ``world_momentum``: ``CUDA_MOMENTUM_SLOTS`` on a GPU, whose atomics to one
     address serialise; 1 on a CPU, whose thread adds in element order anyway."""
@@ -390,7 +410,8 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
     W = len(worlds)
     return BatchModel(
         p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
-        momentum_slots=momentum_slots(device),
+        momentum_slots=momentum_slots(device), elem_block=element_block(device),
+        block_sums=block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
         bond_elem=up.arr(h["pairs"], wp.vec2i), bond_world=up.i32(h["bond_world"]),
         bond_len0=up.real(h["len0"]), bond_dir=up.real(h["direction"], p.vec3),

@@ -53,11 +53,13 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
     """Gather bond forces, add plate contact and damping, kick by ``kick`` x dt.
 
     loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
-    wp.launch(step_kernels(m.p).elem_correct, d.live.elems, device=m.device, inputs=[
+    block = m.elem_block
+    wp.launch(step_kernels(m.p).elem_correct, ((d.live.elems + block - 1) // block, block), block_dim=block,
+              device=m.device, inputs=[
         m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
         m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
-        int(loads), m.momentum_slots,
+        int(loads), m.momentum_slots, d.live.elems, block, int(m.block_sums),
         d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
         d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,

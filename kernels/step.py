@@ -49,13 +49,18 @@ is a rigid acceleration that the next step's ``omega`` removes; on a held
 element the plate takes the normal part, so that a held element is released
 when bonds and constraint together pull it away: the plate's multiplier of
 the constrained problem);
-These per-world sums are spread over ``momentum_slots`` rows per world
-(element ``i`` adds to row ``w slots + i mod slots``, ``world_begin`` adds the
-rows up and zeroes them): one row takes every element's atomic adds in turn,
-11,500 same-address float64 adds per quantity and step for a paper-size
-packing, which the GPU serialises; 32 rows let the 32 lanes of a warp add to
-32 different rows. A CPU thread adds in turn anyway: one row there
-(``build.momentum_slots``), which keeps its sums in element order. Then
+These per-world sums, and the plate reactions, would take every element's
+atomic adds in turn on one address: 11,500 same-address float64 adds per
+quantity and step for a paper-size packing, which the GPU serialises. On a
+GPU ``elem_correct`` runs in blocks of ``build.CUDA_ELEMENT_BLOCK`` threads; a
+block whose elements all belong to one world sums them in the block (a tile
+reduction) and adds each sum once, a block that straddles two worlds adds per
+element. The sums are also spread over ``momentum_slots`` rows per world
+(a block adds to row ``w slots + blk mod slots``, an element to ``w slots + i
+mod slots``; ``world_begin`` adds the rows up and zeroes them). A CPU thread
+adds in turn anyway: blocks of one lane and one row there
+(``build.element_block``, ``build.momentum_slots``), which keeps its sums in
+element order. Then
 ``world_begin`` forms ``omega = J^-1 L``
 and the correction ``d alpha = J^-1 M`` (``J = sum m (|r|^2 1 - r r^T) + I
 1``), added to ``alpha``; the next predict subtracts ``omega x r`` (and
@@ -96,6 +101,10 @@ import warp as wp
 from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
 from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
+
+
+Sums = wp.types.vector(length=15, dtype=wp.float64)
+"""One element's share of a world's constraint sums (the columns of ``world_momentum``)."""
 
 
 class StepKernels(NamedTuple):
@@ -376,6 +385,9 @@ def _elem_correct(p: Precision):
         kick: S,
         loads: int,
         momentum_slots: int,
+        n_elem: int,
+        block: int,
+        block_sums: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         world_plate_in: wp.array(dtype=S),
@@ -395,75 +407,101 @@ def _elem_correct(p: Precision):
         world_reaction_out: wp.array2d(dtype=wp.float64),
         world_momentum_out: wp.array2d(dtype=wp.float64),
     ):
-        """``loads`` = 0 leaves out plates, damping and the constraint (bond forces alone: the power iteration)."""
-        i = wp.tid()
-        w = elem_world[i]
-        if world_active_in[w] == 0:
-            return
-        f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in, bond_torque_j_in)
-        v = elem_vel_out[i]
-        om = elem_angvel_out[i]
+        """Launched as (blocks, ``block``) threads with ``block_dim = block``: element ``i = blk block +
+        lane`` of the ``n_elem`` live ones. ``loads`` = 0 leaves out plates, damping and the constraint
+        (bond forces alone: the power iteration). A block whose elements all belong to one world (and
+        ``block_sums`` = 1) sums their plate reactions and constraint sums in the block and adds each sum
+        once (module docstring); another adds per element."""
+        blk, lane = wp.tid()
+        i = blk * block + lane
+        first = elem_world[blk * block]
+        one_world = block_sums != 0 and elem_world[wp.min(blk * block + block, n_elem) - 1] == first
+        sums = Sums()  # this element's share of the constraint's sums (columns of world_momentum)
+        react = wp.vec2d(wp.float64(0.0), wp.float64(0.0))  # and of the plate reactions
+        live = False
+        w = first
+        if i < n_elem:
+            w = elem_world[i]
+            live = world_active_in[w] != 0
         flags = world_flags[w] * loads
-        a = world_axis[w]
-        held = FREE
-        r = elem_pos0[i] - world_com[w]
-        if flags & FLAG_CONSTRAIN != 0:  # the rotation constraint's force (module docstring)
-            fc, tc = constraint_load(world_alpha_in[w], r, elem_mass[i], elem_inv_inertia[i])
-            f = f + fc
-            t = t + tc
-        if flags & FLAG_PLATES != 0:
-            if contact_model == CONTACT_RIGID:
-                held = elem_contact_out[i]
-                reaction = rigid_reaction(held, f[a])
-                if reaction >= S(0.0):
-                    f[a] = S(0.0)
-                    wp.atomic_add(world_reaction_out, w, held - 1, wp.float64(reaction))
+        if live:
+            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
+                                bond_torque_j_in)
+            v = elem_vel_out[i]
+            om = elem_angvel_out[i]
+            a = world_axis[w]
+            held = FREE
+            r = elem_pos0[i] - world_com[w]
+            if flags & FLAG_CONSTRAIN != 0:  # the rotation constraint's force (module docstring)
+                fc, tc = constraint_load(world_alpha_in[w], r, elem_mass[i], elem_inv_inertia[i])
+                f = f + fc
+                t = t + tc
+            if flags & FLAG_PLATES != 0:
+                if contact_model == CONTACT_RIGID:
+                    held = elem_contact_out[i]
+                    reaction = rigid_reaction(held, f[a])
+                    if reaction >= S(0.0):
+                        f[a] = S(0.0)
+                        react[held - 1] = wp.float64(reaction)
+                    else:
+                        held = FREE
+                    elem_contact_out[i] = held
                 else:
-                    held = FREE
-                elem_contact_out[i] = held
-            else:
-                gap0 = elem_gap0[i]
-                u_a = elem_disp_in[i][a]
-                kc = world_k_contact[w]
-                f_lo, f_hi = penalty_forces(gap0[0] + u_a, gap0[1] - u_a - world_plate_in[w], v[a],
-                                            world_plate_vel_in[w], kc,
-                                            S(2.0) * world_eta[w] * wp.sqrt(kc * elem_mass[i]))
-                f[a] = f[a] + f_lo - f_hi
-                if f_lo > S(0.0):
-                    wp.atomic_add(world_reaction_out, w, 0, wp.float64(f_lo))
-                if f_hi > S(0.0):
-                    wp.atomic_add(world_reaction_out, w, 1, wp.float64(f_hi))
-        mom = wp.cross(r, f) + t  # of the net elastic force: the constraint's correction (not the damping's)
-        if loads != 0:
-            drag = world_drag[w]
-            f, t = damped(f, t, v, om, drag * elem_mass[i], drag / elem_inv_inertia[i], local_damping)
-        if held != FREE:
-            f[a] = S(0.0)  # a held element follows its plate
-        if flags & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
-            f = vec3(S(0.0), S(0.0), S(0.0))  # its translation is prescribed
-        elem_force_out[i] = f
-        elem_torque_out[i] = t
-        h = kick * world_dt[w]
-        v = v + f * (elem_inv_mass[i] * h)
-        om = om + t * (elem_inv_inertia[i] * h)
-        elem_vel_out[i] = v
-        elem_angvel_out[i] = om
-        if flags & FLAG_CONSTRAIN != 0:
-            m_i = elem_mass[i]
-            row = w * momentum_slots + i % momentum_slots  # spread over the world's rows (module docstring)
-            ang = wp.cross(r, v) * m_i + om / elem_inv_inertia[i]
-            rot = rigid_turn(r, elem_disp_in[i], elem_quat_in[i], m_i, elem_inv_inertia[i])
-            for k in range(3):
-                wp.atomic_add(world_momentum_out, row, k, wp.float64(ang[k]))
-                wp.atomic_add(world_momentum_out, row, 3 + k, wp.float64(mom[k]))
-                wp.atomic_add(world_momentum_out, row, 12 + k, wp.float64(rot[k]))
-            if held != FREE:  # its normal coordinate is the plate's: out of the projection's metric
-                e = vec3(S(0.0), S(0.0), S(0.0))
-                e[a] = S(1.0)
-                g = wp.cross(r, e)  # g_k = (e_k x r) . e_a
+                    gap0 = elem_gap0[i]
+                    u_a = elem_disp_in[i][a]
+                    kc = world_k_contact[w]
+                    f_lo, f_hi = penalty_forces(gap0[0] + u_a, gap0[1] - u_a - world_plate_in[w], v[a],
+                                                world_plate_vel_in[w], kc,
+                                                S(2.0) * world_eta[w] * wp.sqrt(kc * elem_mass[i]))
+                    f[a] = f[a] + f_lo - f_hi
+                    react = wp.vec2d(wp.float64(wp.max(f_lo, S(0.0))), wp.float64(wp.max(f_hi, S(0.0))))
+            mom = wp.cross(r, f) + t  # of the net elastic force: the constraint's correction (not the damping's)
+            if loads != 0:
+                drag = world_drag[w]
+                f, t = damped(f, t, v, om, drag * elem_mass[i], drag / elem_inv_inertia[i], local_damping)
+            if held != FREE:
+                f[a] = S(0.0)  # a held element follows its plate
+            if flags & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
+                f = vec3(S(0.0), S(0.0), S(0.0))  # its translation is prescribed
+            elem_force_out[i] = f
+            elem_torque_out[i] = t
+            h = kick * world_dt[w]
+            v = v + f * (elem_inv_mass[i] * h)
+            om = om + t * (elem_inv_inertia[i] * h)
+            elem_vel_out[i] = v
+            elem_angvel_out[i] = om
+            if flags & FLAG_CONSTRAIN != 0:
+                m_i = elem_mass[i]
+                ang = wp.cross(r, v) * m_i + om / elem_inv_inertia[i]
+                rot = rigid_turn(r, elem_disp_in[i], elem_quat_in[i], m_i, elem_inv_inertia[i])
                 for k in range(3):
-                    for c in range(k, 3):  # upper triangle, row by row, in columns 6..11
-                        wp.atomic_add(world_momentum_out, row, 6 + 3 * k - (k * (k - 1)) // 2 + c - k,
-                                      wp.float64(m_i * g[k] * g[c]))
+                    sums[k] = wp.float64(ang[k])
+                    sums[3 + k] = wp.float64(mom[k])
+                    sums[12 + k] = wp.float64(rot[k])
+                if held != FREE:  # its normal coordinate is the plate's: out of the projection's metric
+                    e = vec3(S(0.0), S(0.0), S(0.0))
+                    e[a] = S(1.0)
+                    g = wp.cross(r, e)  # g_k = (e_k x r) . e_a
+                    for k in range(3):
+                        for c in range(k, 3):  # upper triangle, row by row, in columns 6..11
+                            sums[6 + 3 * k - (k * (k - 1)) // 2 + c - k] = wp.float64(m_i * g[k] * g[c])
+        if one_world:  # every thread of the block takes this branch or none does
+            if world_active_in[first] != 0 and flags & FLAG_PLATES != 0:
+                block_react = wp.tile_sum(wp.tile(react), axis=1)
+                wp.tile_atomic_add(world_reaction_out, wp.tile_reshape(block_react, shape=(1, 2)), offset=(first, 0))
+            if world_active_in[first] != 0 and flags & FLAG_CONSTRAIN != 0:
+                block_constraint = wp.tile_sum(wp.tile(sums), axis=1)
+                block_row = first * momentum_slots + blk % momentum_slots
+                wp.tile_atomic_add(world_momentum_out, wp.tile_reshape(block_constraint, shape=(1, 15)),
+                                   offset=(block_row, 0))
+        elif live:
+            for k in range(2):
+                if react[k] > wp.float64(0.0):
+                    wp.atomic_add(world_reaction_out, w, k, react[k])
+            if flags & FLAG_CONSTRAIN != 0:
+                row = w * momentum_slots + i % momentum_slots  # spread over the world's rows (module docstring)
+                for c in range(15):
+                    if sums[c] != wp.float64(0.0):
+                        wp.atomic_add(world_momentum_out, row, c, sums[c])
 
     return elem_correct

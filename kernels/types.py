@@ -369,6 +369,10 @@ class BatchModel:
     """host: wall times [s] of the build's phases (``host_build``, ``upload``, ``step_estimate``)."""
     momentum_slots: int = 1
     """Rows of ``world_momentum`` per world (``step.py``: the constraint's sums spread over rows)."""
+    elem_block: int = 1
+    """Threads per block of ``elem_correct`` (``build.element_block``)."""
+    block_sums: bool = True
+    """Whether ``elem_correct`` sums within a block of one world's elements (``build.BLOCK_SUMS``)."""
 
 
 @dataclass

@@ -102,3 +102,29 @@ def test_the_constraint_sums_spread_over_rows_read_the_same(device, monkeypatch)
         assert one.converged and spread.converged
         assert spread.E == pytest.approx(one.E, rel=1e-9)
         assert spread.rotation_deg < 1e-3 * rotation_threshold(0.01)
+
+
+def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeypatch):
+    """``elem_correct``'s block sums (a block of one world's elements adds its plate reactions and
+    constraint sums once, ``kernels/step.py``) read what per-element atomics read: the same moduli to
+    round-off. Blocks of 8 lanes (Warp's CPU blocks turned on for this test), so that 9^3-sphere cuts
+    have blocks of one world and blocks that straddle two."""
+    import warp as wp
+
+    import orthodem.kernels.build as build
+
+    worlds = [cut_world(9, a, E_PAPER, 0.01) for a in (30.0, 60.0)]
+    assert len(worlds[0].radius) % 8 != 0
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    results = {}
+    for on in (False, True):
+        monkeypatch.setattr(build, "element_block", lambda device: 8)
+        monkeypatch.setattr(build, "block_sums", lambda device, on=on: on)
+        batch = Batch(worlds, SolverOptions(), device=device)
+        assert batch.model.elem_block == 8 and batch.model.block_sums == on
+        results[on] = batch.run()
+    for each, block in zip(results[False], results[True]):
+        assert each.converged and block.converged
+        assert block.E == pytest.approx(each.E, rel=1e-9)
+        assert block.force == pytest.approx(each.force, rel=1e-9)  # the plate reactions
+        assert block.rotation_deg < 1e-3 * rotation_threshold(0.01)
