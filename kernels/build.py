@@ -379,6 +379,9 @@ CUDA_MOMENTUM_SLOTS = 32
 CUDA_ELEMENT_BLOCK = 256
 """Threads per block of ``elem_correct`` on a GPU: a block of one world's elements adds its plate
 reactions and constraint sums once per block (``step.py``)."""
+CUDA_SUMS_BLOCK = 128
+"""Threads per block of a check's ``elem_sums`` on a GPU (``measure.py``): its 27 float64 columns per
+thread are reduced in shared memory, 27.6 kB for 128 threads (256 would pass the 48 kB a block has)."""
 BLOCK_SUMS = True
 """Whether ``elem_correct`` sums within a block of one world's elements on a GPU (False: every element
 adds its own; kept for the benchmark's A/B). Never on a CPU, whose one-lane blocks gain nothing from
@@ -389,6 +392,11 @@ def element_block(device) -> int:
     """Threads per block of ``elem_correct``: ``CUDA_ELEMENT_BLOCK`` on a GPU, 1 on a CPU (a CPU
     thread runs one lane per block: every element adds its own sums, in element order)."""
     return CUDA_ELEMENT_BLOCK if wp.get_device(device).is_cuda else 1
+
+
+def sums_block(device) -> int:
+    """Threads per block of ``elem_sums``: ``CUDA_SUMS_BLOCK`` on a GPU, 1 on a CPU."""
+    return CUDA_SUMS_BLOCK if wp.get_device(device).is_cuda else 1
 
 
 def block_sums(device) -> bool:
@@ -411,7 +419,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
     return BatchModel(
         p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
         momentum_slots=momentum_slots(device), elem_block=element_block(device),
-        block_sums=block_sums(device),
+        sums_block=sums_block(device), block_sums=block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
         bond_elem=up.arr(h["pairs"], wp.vec2i), bond_world=up.i32(h["bond_world"]),
         bond_len0=up.real(h["len0"]), bond_dir=up.real(h["direction"], p.vec3),

@@ -5,7 +5,9 @@ penalty contacts' energy, the sums of the strain regression over the
 elements not in contact with a plate, the out-of-balance force, the
 specimen's rigid rotation, the moment of the plates' forces and the
 rotation constraint's reaction couple. The bond energy
-comes from ``beam.py``.
+comes from ``beam.py``. Like ``step.elem_correct`` it runs in blocks on a GPU
+(``build.CUDA_SUMS_BLOCK``): a block of one world's elements sums its row in
+the block and adds it once, instead of 24 same-address adds per element.
 
 ``world_check`` turns the sums into strain, Poisson ratios and modulus
 ``E = F / (S eps)``, records a history row, and stops a world once its
@@ -132,12 +134,6 @@ def regression_slope(sums: wp.array2d(dtype=wp.float64), w: int, c: int, n: wp.f
     return slope
 
 
-@wp.func
-def add_vec(sums: wp.array2d(dtype=wp.float64), w: int, c: int, x: wp.vec3d):
-    for k in range(3):
-        wp.atomic_add(sums, w, c + k, x[k])
-
-
 @functools.cache
 def _to64(p: Precision):
     vec3 = p.vec3
@@ -149,6 +145,10 @@ def _to64(p: Precision):
     return to64
 
 
+Row = wp.types.vector(length=int(N_SUMS), dtype=wp.float64)
+"""One element's share of its world's ``world_sums`` row."""
+
+
 @functools.cache
 def _elem_sums(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
@@ -156,6 +156,12 @@ def _elem_sums(p: Precision):
     gather_bonds, constraint_load, rigid_turn = ef.gather_bonds, ef.constraint_load, ef.rigid_turn
     penalty_forces = contact_funcs(p).penalty_forces
     to64 = _to64(p)
+
+    @wp.func
+    def put_vec(row: Row, c: int, x: wp.vec3d):
+        for k in range(3):
+            row[c + k] = x[k]
+        return row
 
     @wp.kernel(module="unique")
     def elem_sums(
@@ -176,6 +182,9 @@ def _elem_sums(p: Precision):
         elem_role: wp.array(dtype=wp.int32),
         world_axis_b: wp.array(dtype=wp.int32),
         contact_model: int,
+        n_elem: int,
+        block: int,
+        block_sums: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         world_plate_in: wp.array(dtype=S),
@@ -191,71 +200,87 @@ def _elem_sums(p: Precision):
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
-        i = wp.tid()
-        w = elem_world[i]
-        if world_active_in[w] == 0:
-            return
-        m = elem_mass[i]
-        v = elem_vel_in[i]
-        om = elem_angvel_in[i]
-        ke = S(0.5) * m * wp.dot(v, v) + S(0.5) * wp.dot(om, om) / elem_inv_inertia[i]
-        wp.atomic_add(world_sums_out, w, SUM_KINETIC, wp.float64(ke))
-        a = world_axis[w]
-        u = elem_disp_in[i]
-        f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in, bond_torque_j_in)
-        r = elem_pos0[i] - world_com[w]
-        fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
-        tc = vec3(S(0.0), S(0.0), S(0.0))
-        if world_flags[w] & FLAG_CONSTRAIN != 0:
-            fc, tc = constraint_load(world_alpha_in[w], r, m, elem_inv_inertia[i])
-        plate = vec3(S(0.0), S(0.0), S(0.0))  # the plates' force
-        touching = False
-        if world_flags[w] & FLAG_PLATES != 0:
-            if contact_model == CONTACT_PENALTY:
-                gap0 = elem_gap0[i]
-                kc = world_k_contact[w]
-                f_lo, f_hi = penalty_forces(gap0[0] + u[a], gap0[1] - u[a] - world_plate_in[w], S(0.0), S(0.0),
-                                            kc, S(0.0))
-                plate[a] = f_lo - f_hi
-                touching = f_lo > S(0.0) or f_hi > S(0.0)
-                if touching:
-                    wp.atomic_add(world_sums_out, w, SUM_CONTACT_ENERGY,
-                                  wp.float64(S(0.5) * (f_lo * f_lo + f_hi * f_hi) / kc))
-            elif elem_contact_in[i] != FREE:  # held: the plate takes the normal force, the constraint's too
-                plate[a] = -(f[a] + fc[a])
-                touching = True
-        net = f + plate + fc
-        if world_flags[w] & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
-            net = vec3(S(0.0), S(0.0), S(0.0))  # the drive balances it
-        wp.atomic_add(world_sums_out, w, SUM_RESIDUAL, wp.float64(wp.length(net) + wp.length(t + tc) / elem_radius[i]))
-        add_vec(world_sums_out, w, SUM_MOMENT, to64(wp.cross(r, plate)))
-        if touching and contact_model != CONTACT_PENALTY:
-            fc[a] = S(0.0)  # taken by the plate, not by the specimen
-        add_vec(world_sums_out, w, SUM_COUPLE, to64(wp.cross(r, fc) + tc))
-        rel0 = elem_pos0[i] - world_center[w]
-        shear = world_flags[w] & FLAG_SHEAR != 0
-        if shear and elem_role[i] != ROLE_INTERIOR:
-            touching = True  # driven, or in a free-face layer: not the shear test's interior
-        if not touching:  # the strain regression's elements (eqs. 9-10)
-            wp.atomic_add(world_sums_out, w, SUM_COUNT, wp.float64(1.0))
-            for k in range(3):
-                c = a + k
-                if c > 2:
-                    c = c - 3
-                col = SUM_X0 + 4 * k  # k = 0: along the load; 1, 2: lateral (axis + 1, axis + 2)
-                y0 = wp.float64(rel0[c])
-                uy = wp.float64(u[c])
-                if shear:  # k = 0: u_a against x_b; k = 1: u_b against x_a (shear.py)
-                    ab = wp.vec2i(a, world_axis_b[w])
-                    if k < 2:
-                        y0 = wp.float64(rel0[ab[1 - k]])
-                        uy = wp.float64(u[ab[k]])
-                wp.atomic_add(world_sums_out, w, col, y0)
-                wp.atomic_add(world_sums_out, w, col + 1, uy)
-                wp.atomic_add(world_sums_out, w, col + 2, y0 * uy)
-                wp.atomic_add(world_sums_out, w, col + 3, y0 * y0)
-        add_vec(world_sums_out, w, SUM_ROTATION,
-                to64(rigid_turn(r, u, elem_quat_in[i], m, elem_inv_inertia[i])))
+        """Launched as (blocks, ``block``) threads like ``step.elem_correct``: a block of one world's
+        elements adds its row once (``block_sums`` = 1), another adds per element."""
+        blk, lane = wp.tid()
+        i = blk * block + lane
+        first = elem_world[blk * block]
+        one_world = block_sums != 0 and elem_world[wp.min(blk * block + block, n_elem) - 1] == first
+        row = Row()
+        live = False
+        w = first
+        if i < n_elem:
+            w = elem_world[i]
+            live = world_active_in[w] != 0
+        if live:
+            m = elem_mass[i]
+            v = elem_vel_in[i]
+            om = elem_angvel_in[i]
+            row[SUM_KINETIC] = wp.float64(S(0.5) * m * wp.dot(v, v) + S(0.5) * wp.dot(om, om) / elem_inv_inertia[i])
+            a = world_axis[w]
+            u = elem_disp_in[i]
+            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
+                                bond_torque_j_in)
+            r = elem_pos0[i] - world_com[w]
+            fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
+            tc = vec3(S(0.0), S(0.0), S(0.0))
+            if world_flags[w] & FLAG_CONSTRAIN != 0:
+                fc, tc = constraint_load(world_alpha_in[w], r, m, elem_inv_inertia[i])
+            plate = vec3(S(0.0), S(0.0), S(0.0))  # the plates' force
+            touching = False
+            if world_flags[w] & FLAG_PLATES != 0:
+                if contact_model == CONTACT_PENALTY:
+                    gap0 = elem_gap0[i]
+                    kc = world_k_contact[w]
+                    f_lo, f_hi = penalty_forces(gap0[0] + u[a], gap0[1] - u[a] - world_plate_in[w], S(0.0),
+                                                S(0.0), kc, S(0.0))
+                    plate[a] = f_lo - f_hi
+                    touching = f_lo > S(0.0) or f_hi > S(0.0)
+                    if touching:
+                        row[SUM_CONTACT_ENERGY] = wp.float64(S(0.5) * (f_lo * f_lo + f_hi * f_hi) / kc)
+                elif elem_contact_in[i] != FREE:  # held: the plate takes the normal force, the constraint's too
+                    plate[a] = -(f[a] + fc[a])
+                    touching = True
+            net = f + plate + fc
+            if world_flags[w] & FLAG_SHEAR != 0 and elem_role[i] == ROLE_DRIVEN:
+                net = vec3(S(0.0), S(0.0), S(0.0))  # the drive balances it
+            row[SUM_RESIDUAL] = wp.float64(wp.length(net) + wp.length(t + tc) / elem_radius[i])
+            row = put_vec(row, SUM_MOMENT, to64(wp.cross(r, plate)))
+            if touching and contact_model != CONTACT_PENALTY:
+                fc[a] = S(0.0)  # taken by the plate, not by the specimen
+            row = put_vec(row, SUM_COUPLE, to64(wp.cross(r, fc) + tc))
+            rel0 = elem_pos0[i] - world_center[w]
+            shear = world_flags[w] & FLAG_SHEAR != 0
+            if shear and elem_role[i] != ROLE_INTERIOR:
+                touching = True  # driven, or in a free-face layer: not the shear test's interior
+            if not touching:  # the strain regression's elements (eqs. 9-10)
+                row[SUM_COUNT] = wp.float64(1.0)
+                for k in range(3):
+                    c = a + k
+                    if c > 2:
+                        c = c - 3
+                    col = SUM_X0 + 4 * k  # k = 0: along the load; 1, 2: lateral (axis + 1, axis + 2)
+                    y0 = wp.float64(rel0[c])
+                    uy = wp.float64(u[c])
+                    if shear:  # k = 0: u_a against x_b; k = 1: u_b against x_a (shear.py)
+                        ab = wp.vec2i(a, world_axis_b[w])
+                        if k < 2:
+                            y0 = wp.float64(rel0[ab[1 - k]])
+                            uy = wp.float64(u[ab[k]])
+                    row[col] = y0
+                    row[col + 1] = uy
+                    row[col + 2] = y0 * uy
+                    row[col + 3] = y0 * y0
+            row = put_vec(row, SUM_ROTATION, to64(rigid_turn(r, u, elem_quat_in[i], m, elem_inv_inertia[i])))
+        if one_world:  # every thread of the block takes this branch or none does
+            if world_active_in[first] != 0:
+                block_row = wp.tile_sum(wp.tile(row), axis=1)
+                wp.tile_atomic_add(world_sums_out, wp.tile_reshape(block_row, shape=(1, N_SUMS)),
+                                   offset=(first, 0))
+        elif live:
+            for c in range(N_SUMS):
+                if row[c] != wp.float64(0.0):
+                    wp.atomic_add(world_sums_out, w, c, row[c])
 
     return elem_sums
 

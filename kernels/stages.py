@@ -81,10 +81,12 @@ def measure(m: BatchModel, d: BatchData) -> None:
         m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
         m.world_axis, m.world_axis_b, d.world_active, d.elem_disp, d.elem_quat, d.bond_force_j,
     ], outputs=[d.world_sums])
-    wp.launch(measure_kernels(m.p).elem_sums, d.live.elems, device=m.device, inputs=[
+    block = m.sums_block
+    wp.launch(measure_kernels(m.p).elem_sums, ((d.live.elems + block - 1) // block, block), block_dim=block,
+              device=m.device, inputs=[
         m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
-        m.elem_role, m.world_axis_b, _contact_model(m),
+        m.elem_role, m.world_axis_b, _contact_model(m), d.live.elems, block, int(m.block_sums),
         d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
         d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.world_sums])

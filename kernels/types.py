@@ -371,8 +371,10 @@ class BatchModel:
     """Rows of ``world_momentum`` per world (``step.py``: the constraint's sums spread over rows)."""
     elem_block: int = 1
     """Threads per block of ``elem_correct`` (``build.element_block``)."""
+    sums_block: int = 1
+    """Threads per block of a check's ``elem_sums`` (``build.sums_block``)."""
     block_sums: bool = True
-    """Whether ``elem_correct`` sums within a block of one world's elements (``build.BLOCK_SUMS``)."""
+    """Whether ``elem_correct`` and ``elem_sums`` sum within a block of one world's elements (``build.BLOCK_SUMS``)."""
 
 
 @dataclass

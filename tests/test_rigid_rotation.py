@@ -105,10 +105,10 @@ def test_the_constraint_sums_spread_over_rows_read_the_same(device, monkeypatch)
 
 
 def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeypatch):
-    """``elem_correct``'s block sums (a block of one world's elements adds its plate reactions and
-    constraint sums once, ``kernels/step.py``) read what per-element atomics read: the same moduli to
-    round-off. Blocks of 8 lanes (Warp's CPU blocks turned on for this test), so that 9^3-sphere cuts
-    have blocks of one world and blocks that straddle two."""
+    """Block sums (a block of one world's elements adds its plate reactions and constraint sums once,
+    ``kernels/step.py``, and a check's sums, ``kernels/measure.py``) read what per-element atomics
+    read: the same moduli to round-off. Blocks of 8 and 4 lanes (Warp's CPU blocks turned on for this
+    test), so that 9^3-sphere cuts have blocks of one world and blocks that straddle two."""
     import warp as wp
 
     import orthodem.kernels.build as build
@@ -119,12 +119,15 @@ def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeyp
     results = {}
     for on in (False, True):
         monkeypatch.setattr(build, "element_block", lambda device: 8)
+        monkeypatch.setattr(build, "sums_block", lambda device: 4)
         monkeypatch.setattr(build, "block_sums", lambda device, on=on: on)
         batch = Batch(worlds, SolverOptions(), device=device)
-        assert batch.model.elem_block == 8 and batch.model.block_sums == on
+        assert batch.model.elem_block == 8 and batch.model.sums_block == 4 and batch.model.block_sums == on
         results[on] = batch.run()
     for each, block in zip(results[False], results[True]):
         assert each.converged and block.converged
         assert block.E == pytest.approx(each.E, rel=1e-9)
         assert block.force == pytest.approx(each.force, rel=1e-9)  # the plate reactions
         assert block.rotation_deg < 1e-3 * rotation_threshold(0.01)
+        assert block.steps == each.steps and block.residual == pytest.approx(each.residual, rel=1e-6)
+        assert block.poisson == pytest.approx(each.poisson, rel=1e-6, abs=1e-12)
