@@ -251,6 +251,9 @@ def _bond_energy(p: Precision):
         world_flags: wp.array(dtype=wp.int32),
         world_axis: wp.array(dtype=wp.int32),
         world_axis_b: wp.array(dtype=wp.int32),
+        n_bond: int,
+        block: int,
+        block_sums: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
@@ -260,27 +263,47 @@ def _bond_energy(p: Precision):
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
         """Elastic energy of every bond and, for a shear test, its share of the interior virial
-        ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends)."""
-        b = wp.tid()
-        w = bond_world[b]
-        if world_active_in[w] == 0:
-            return
-        e = bond_elem[b]
-        if world_flags[w] & FLAG_SHEAR != 0:
-            inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
-            if inside > 0:
-                d = bond_dir[b] * bond_len0[b] + elem_disp_in[e[1]] - elem_disp_in[e[0]]
-                f = bond_force_j_in[b]
-                x = world_axis[w]
-                y = world_axis_b[w]
-                wp.atomic_add(world_sums_out, w, SUM_VIRIAL,
-                              wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x])))
-        n, length, ext, th_i, th_j, tw = beam_deformation(
-            elem_disp_in[e[0]], elem_disp_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
-            bond_len0[b], bond_dir[b], bond_ref[b],
-        )
-        k = bond_stiff[b]
-        u = beam_energy(ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
-        wp.atomic_add(world_sums_out, w, SUM_BOND_ENERGY, wp.float64(u))
+        ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends).
+        Launched as (blocks, ``block``) threads like ``step.elem_correct``: a block of one world's
+        bonds adds each sum once (``block_sums`` = 1), another adds per bond."""
+        blk, lane = wp.tid()
+        b = blk * block + lane
+        first = bond_world[blk * block]
+        one_world = block_sums != 0 and bond_world[wp.min(blk * block + block, n_bond) - 1] == first
+        energy = wp.float64(0.0)
+        virial = wp.float64(0.0)
+        live = False
+        w = first
+        if b < n_bond:
+            w = bond_world[b]
+            live = world_active_in[w] != 0
+        shear = world_flags[w] & FLAG_SHEAR != 0
+        if live:
+            e = bond_elem[b]
+            if shear:
+                inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
+                if inside > 0:
+                    d = bond_dir[b] * bond_len0[b] + elem_disp_in[e[1]] - elem_disp_in[e[0]]
+                    f = bond_force_j_in[b]
+                    x = world_axis[w]
+                    y = world_axis_b[w]
+                    virial = wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x]))
+            n, length, ext, th_i, th_j, tw = beam_deformation(
+                elem_disp_in[e[0]], elem_disp_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
+                bond_len0[b], bond_dir[b], bond_ref[b],
+            )
+            k = bond_stiff[b]
+            energy = wp.float64(beam_energy(ext, th_i, th_j, tw, k[0], k[1], k[2], k[3]))
+        if one_world:  # every thread of the block takes this branch or none does
+            if world_active_in[first] != 0:
+                block_energy = wp.tile_reshape(wp.tile_sum(wp.tile(energy)), shape=(1, 1))
+                wp.tile_atomic_add(world_sums_out, block_energy, offset=(first, SUM_BOND_ENERGY))
+                if shear:
+                    block_virial = wp.tile_reshape(wp.tile_sum(wp.tile(virial)), shape=(1, 1))
+                    wp.tile_atomic_add(world_sums_out, block_virial, offset=(first, SUM_VIRIAL))
+        elif live:
+            if shear:
+                wp.atomic_add(world_sums_out, w, SUM_VIRIAL, virial)
+            wp.atomic_add(world_sums_out, w, SUM_BOND_ENERGY, energy)
 
     return bond_energy

@@ -77,9 +77,11 @@ def step(m: BatchModel, d: BatchData) -> None:
 def measure(m: BatchModel, d: BatchData) -> None:
     """Add energies, the strain regression's sums and the certificate's sums of every live world to
     ``d.world_sums``."""
-    wp.launch(beam_kernels(m.p).bond_energy, d.live.bonds, device=m.device, inputs=[
+    block = m.elem_block
+    wp.launch(beam_kernels(m.p).bond_energy, ((d.live.bonds + block - 1) // block, block), block_dim=block,
+              device=m.device, inputs=[
         m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
-        m.world_axis, m.world_axis_b, d.world_active, d.elem_disp, d.elem_quat, d.bond_force_j,
+        m.world_axis, m.world_axis_b, d.live.bonds, block, int(m.block_sums), d.world_active, d.elem_disp, d.elem_quat, d.bond_force_j,
     ], outputs=[d.world_sums])
     block = m.sums_block
     wp.launch(measure_kernels(m.p).elem_sums, ((d.live.elems + block - 1) // block, block), block_dim=block,

@@ -106,14 +106,18 @@ def test_the_constraint_sums_spread_over_rows_read_the_same(device, monkeypatch)
 
 def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeypatch):
     """Block sums (a block of one world's elements adds its plate reactions and constraint sums once,
-    ``kernels/step.py``, and a check's sums, ``kernels/measure.py``) read what per-element atomics
-    read: the same moduli to round-off. Blocks of 8 and 4 lanes (Warp's CPU blocks turned on for this
-    test), so that 9^3-sphere cuts have blocks of one world and blocks that straddle two."""
+    ``kernels/step.py``; a check's sums, ``kernels/measure.py`` and ``beam.py``) read what per-element
+    atomics read: the same moduli, and shear modulus, to round-off. Blocks of 8 and 4 lanes (Warp's
+    CPU blocks turned on for this test), so that 9^3-sphere cuts have blocks of one world and blocks
+    that straddle two."""
     import warp as wp
 
     import orthodem.kernels.build as build
 
-    worlds = [cut_world(9, a, E_PAPER, 0.01) for a in (30.0, 60.0)]
+    slab = rotated_cut_lattice(9 * 2 * R, R, 0.0, layers=1)  # a shear test: the virial is summed in blocks
+    shear = World(slab.position, slab.radius, build_bonds(slab.position, slab.radius, slab.bond_pairs,
+                  np.asarray(E_PAPER)[slab.bond_axis]), axis=0, shear_axis=1, test="shear", strain=1e-3)
+    worlds = [cut_world(9, a, E_PAPER, 0.01) for a in (30.0, 60.0)] + [shear]
     assert len(worlds[0].radius) % 8 != 0
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
     results = {}
@@ -125,9 +129,10 @@ def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeyp
         assert batch.model.elem_block == 8 and batch.model.sums_block == 4 and batch.model.block_sums == on
         results[on] = batch.run()
     for each, block in zip(results[False], results[True]):
-        assert each.converged and block.converged
+        assert each.converged and block.converged and block.E > 0
         assert block.E == pytest.approx(each.E, rel=1e-9)
         assert block.force == pytest.approx(each.force, rel=1e-9)  # the plate reactions
-        assert block.rotation_deg < 1e-3 * rotation_threshold(0.01)
         assert block.steps == each.steps and block.residual == pytest.approx(each.residual, rel=1e-6)
         assert block.poisson == pytest.approx(each.poisson, rel=1e-6, abs=1e-12)
+    for block in results[True][:2]:
+        assert block.rotation_deg < 1e-3 * rotation_threshold(0.01)
