@@ -383,9 +383,10 @@ CUDA_SUMS_BLOCK = 128
 """Threads per block of a check's ``elem_sums`` on a GPU (``measure.py``): its 27 float64 columns per
 thread are reduced in shared memory, 27.6 kB for 128 threads (256 would pass the 48 kB a block has)."""
 BLOCK_SUMS = True
-"""Whether ``elem_correct`` sums within a block of one world's elements on a GPU (False: every element
-adds its own; kept for the benchmark's A/B). Never on a CPU, whose one-lane blocks gain nothing from
-it (measured: the block path made ``elem_correct`` 40 % slower there)."""
+"""Whether ``elem_correct``, ``elem_sums`` and ``bond_energy`` sum within a block of one world's elements
+(bonds) on a GPU (False: every element adds its own; kept for the benchmark's A/B). Never on a CPU,
+whose one-lane blocks gain nothing from it (measured: the block path made ``elem_correct`` 40 % slower
+there)."""
 
 
 def element_block(device) -> int:
@@ -400,7 +401,7 @@ def sums_block(device) -> int:
 
 
 def block_sums(device) -> bool:
-    """Whether ``elem_correct`` sums within blocks on ``device`` (``BLOCK_SUMS``, on a GPU only)."""
+    """Whether the per-world sums are reduced within blocks on ``device`` (``BLOCK_SUMS``, on a GPU only)."""
     return BLOCK_SUMS and wp.get_device(device).is_cuda
 
 

@@ -374,7 +374,8 @@ class BatchModel:
     sums_block: int = 1
     """Threads per block of a check's ``elem_sums`` (``build.sums_block``)."""
     block_sums: bool = True
-    """Whether ``elem_correct`` and ``elem_sums`` sum within a block of one world's elements (``build.BLOCK_SUMS``)."""
+    """Whether ``elem_correct``, ``elem_sums`` and ``bond_energy`` sum within a block of one world's
+    elements or bonds (``build.BLOCK_SUMS``)."""
 
 
 @dataclass
