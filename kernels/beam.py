@@ -62,6 +62,7 @@ from typing import Callable, NamedTuple
 
 import warp as wp
 
+from .blocks import block_item
 from .precision import Precision
 from .types import FLAG_SHEAR, ROLE_INTERIOR, SUM_BOND_ENERGY, SUM_VIRIAL
 
@@ -264,19 +265,12 @@ def _bond_energy(p: Precision):
     ):
         """Elastic energy of every bond and, for a shear test, its share of the interior virial
         ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends).
-        Launched as (blocks, ``block``) threads like ``step.elem_correct``: a block of one world's
+        Launched as (blocks, ``block``) threads (``blocks.py``): a block of one world's
         bonds adds each sum once (``block_sums`` = 1), another adds per bond."""
         blk, lane = wp.tid()
-        b = blk * block + lane
-        first = bond_world[blk * block]
-        one_world = block_sums != 0 and bond_world[wp.min(blk * block + block, n_bond) - 1] == first
+        b, w, live, first, one_world = block_item(bond_world, world_active_in, blk, lane, block, n_bond, block_sums)
         energy = wp.float64(0.0)
         virial = wp.float64(0.0)
-        live = False
-        w = first
-        if b < n_bond:
-            w = bond_world[b]
-            live = world_active_in[w] != 0
         shear = world_flags[w] & FLAG_SHEAR != 0
         if live:
             e = bond_elem[b]

@@ -45,6 +45,7 @@ from typing import NamedTuple
 
 import warp as wp
 
+from .blocks import block_item
 from .contacts import FREE, contact_funcs
 from .precision import Precision
 from .step import element_funcs
@@ -200,18 +201,11 @@ def _elem_sums(p: Precision):
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
-        """Launched as (blocks, ``block``) threads like ``step.elem_correct``: a block of one world's
+        """Launched as (blocks, ``block``) threads (``blocks.py``): a block of one world's
         elements adds its row once (``block_sums`` = 1), another adds per element."""
         blk, lane = wp.tid()
-        i = blk * block + lane
-        first = elem_world[blk * block]
-        one_world = block_sums != 0 and elem_world[wp.min(blk * block + block, n_elem) - 1] == first
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
         row = Row()
-        live = False
-        w = first
-        if i < n_elem:
-            w = elem_world[i]
-            live = world_active_in[w] != 0
         if live:
             m = elem_mass[i]
             v = elem_vel_in[i]

@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from .beam import beam_kernels
+from .blocks import launch_blocked
 from .measure import measure_kernels
 from .step import step_kernels
 from .types import CONTACT_PENALTY, CONTACT_RIGID, BatchData, BatchModel
@@ -53,13 +54,11 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
     """Gather bond forces, add plate contact and damping, kick by ``kick`` x dt.
 
     loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
-    block = m.elem_block
-    wp.launch(step_kernels(m.p).elem_correct, ((d.live.elems + block - 1) // block, block), block_dim=block,
-              device=m.device, inputs=[
+    launch_blocked(step_kernels(m.p).elem_correct, d.live.elems, m.elem_block, m.device, inputs=[
         m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
         m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
-        int(loads), m.momentum_slots, d.live.elems, block, int(m.block_sums),
+        int(loads), m.momentum_slots, d.live.elems, m.elem_block, int(m.block_sums),
         d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
         d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
@@ -77,18 +76,15 @@ def step(m: BatchModel, d: BatchData) -> None:
 def measure(m: BatchModel, d: BatchData) -> None:
     """Add energies, the strain regression's sums and the certificate's sums of every live world to
     ``d.world_sums``."""
-    block = m.elem_block
-    wp.launch(beam_kernels(m.p).bond_energy, ((d.live.bonds + block - 1) // block, block), block_dim=block,
-              device=m.device, inputs=[
+    launch_blocked(beam_kernels(m.p).bond_energy, d.live.bonds, m.elem_block, m.device, inputs=[
         m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
-        m.world_axis, m.world_axis_b, d.live.bonds, block, int(m.block_sums), d.world_active, d.elem_disp, d.elem_quat, d.bond_force_j,
+        m.world_axis, m.world_axis_b, d.live.bonds, m.elem_block, int(m.block_sums), d.world_active, d.elem_disp,
+        d.elem_quat, d.bond_force_j,
     ], outputs=[d.world_sums])
-    block = m.sums_block
-    wp.launch(measure_kernels(m.p).elem_sums, ((d.live.elems + block - 1) // block, block), block_dim=block,
-              device=m.device, inputs=[
+    launch_blocked(measure_kernels(m.p).elem_sums, d.live.elems, m.sums_block, m.device, inputs=[
         m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
         m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
-        m.elem_role, m.world_axis_b, _contact_model(m), d.live.elems, block, int(m.block_sums),
+        m.elem_role, m.world_axis_b, _contact_model(m), d.live.elems, m.sums_block, int(m.block_sums),
         d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
         d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
     ], outputs=[d.world_sums])

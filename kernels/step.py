@@ -98,6 +98,7 @@ from typing import NamedTuple
 
 import warp as wp
 
+from .blocks import block_item
 from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
 from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
@@ -413,16 +414,9 @@ def _elem_correct(p: Precision):
         ``block_sums`` = 1) sums their plate reactions and constraint sums in the block and adds each sum
         once (module docstring); another adds per element."""
         blk, lane = wp.tid()
-        i = blk * block + lane
-        first = elem_world[blk * block]
-        one_world = block_sums != 0 and elem_world[wp.min(blk * block + block, n_elem) - 1] == first
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
         sums = Sums()  # this element's share of the constraint's sums (columns of world_momentum)
         react = wp.vec2d(wp.float64(0.0), wp.float64(0.0))  # and of the plate reactions
-        live = False
-        w = first
-        if i < n_elem:
-            w = elem_world[i]
-            live = world_active_in[w] != 0
         flags = world_flags[w] * loads
         if live:
             f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
