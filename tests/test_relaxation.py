@@ -7,9 +7,9 @@ tight reference (kinetic/elastic energy below 1e-9, out-of-balance force below
 
 - the default certificate itself (KE/E < 1e-6, residual < 1e-3, e_change < 1e-4);
 - half the time step (``safety`` 0.45);
-- the paper's relaxation (the Gershgorin step, bond damping alone) and a
-  mass-proportional damping instead of the local one, both read at the
-  default certificate;
+- the paper's relaxation (the Gershgorin step, bond damping alone) and
+  Cundall's local damping instead of the default mass-proportional one, both
+  read at the default certificate;
 - the plate penalty: the paper's penalty contact tends to the rigid plates as
   its stiffness grows (the rigid plates are its limit, without a stiffness).
 """
