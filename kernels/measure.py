@@ -22,10 +22,13 @@ answers") holds three figures, all checked after the loading ramp:
   plate is its reaction, not an imbalance) over the plate force ``F``,
   below ``residual_tol``: the whole specimen's imbalance as a share of the
   load it carries;
-- ``e_change``: the largest relative change of E over the last first-mode
-  period, two with bond damping alone (``world_window`` checks,
-  ``build.E_CHANGE_PERIODS``), below ``e_change_tol``: a specimen that
-  still creeps shows it here even when its kinetic energy is small.
+- ``e_change``: how far E may still be from where it settles, read from
+  its history over windows of a first-mode period, two with bond damping
+  alone (``world_window`` checks, ``build.E_CHANGE_PERIODS``): the largest
+  change over the last window, or the change still to come of a creep
+  extrapolated from the last two, or undefined while a creep turns
+  (``e_change``), below ``e_change_tol``: a specimen that still creeps shows
+  it here even when its kinetic energy is small.
 
 A reading also needs a strain: interior elements at two or more positions
 along the load, a positive strain and a positive plate force; a world that
@@ -279,19 +282,90 @@ def _elem_sums(p: Precision):
     return elem_sums
 
 
+MAX_CREEP_WINDOWS = 100.0
+"""Most windows of creep ``e_change`` counts still to come: the geometric sum ``r / (1 - r)`` of a
+creep whose change per window falls by ``r``, capped here for a creep that does not slow down
+(r >= 1, or r so close to 1 that two windows cannot tell it from one that does not)."""
+TURN_FLOOR = 0.1
+"""A change of E between two checks below this share of ``e_change_tol`` over the checks of a window
+(relative to E) has no direction for ``e_change``: too small to matter were it kept up for a
+whole window, like the noise of a settled reading."""
+TURN_SPAN = 4
+"""Windows of history ``e_change`` reads for the one-way runs of E before a turn: a turn anywhere in
+the last two windows with the run before it counted up to more than a window."""
+
+
+@wp.func
+def hist_e(history: wp.array3d(dtype=wp.float64), w: int, k: int, rec: int, modulus: wp.float64):
+    """E at check k [Pa]: the history's row, or this check's ``modulus`` for k = rec."""
+    if k == rec:
+        return modulus
+    return history[w, k, HIST_E]
+
+
+@wp.func
+def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: int, modulus: wp.float64,
+             tol: wp.float64):
+    """How far E [-, relative] may still be from where it settles, read from the history of E.
+
+    Windows of ``window`` checks (one first-mode period each, ``build.E_CHANGE_PERIODS``) end at
+    this check, ``rec``; a change of E between two checks below ``TURN_FLOOR`` x ``tol`` /
+    ``window`` has no direction (noise). The figure is at least the largest change of E between
+    this check and the last ``window`` ones (the amplitude of what still oscillates), and:
+
+    - where E moved one way over the last two windows (no turn), by d1 then d2, the change still
+      to come of a geometric creep with ratio ``r = d2 / d1`` per window, ``|d2| r / (1 - r)``
+      (capped at ``MAX_CREEP_WINDOWS`` windows of ``|d2|``): a specimen creeping along a slow
+      overdamped mode by little per period but for many periods moves E by far more than one
+      window shows (measured on 5 mm packings along X at 5 %: read 0.2-0.4 % early on the window
+      change alone, within 1e-4 with this);
+    - where E turned within the last two windows after going one way for more than a window
+      (the last ``TURN_SPAN`` windows read): ``INFINITE``, a creep reversing (two modes of opposite
+      signs; at the turn E stands still for a window: measured 0.18 % from where it settles on a
+      5 mm packing), not readable until the extrapolation sees it go one way for two windows;
+    - where it turned after shorter runs, an oscillation: its largest change alone.
+
+    ``INFINITE`` until the history holds a window, or without a modulus; with less than two windows
+    the largest change alone (a specimen so small that its ramp is shorter than two windows, the
+    window raised to ``build.MIN_WINDOW`` checks: read at once, a 5^3 lattice with E_i / E_j = 1e6
+    at 5 % comes to rest within a window and buckles in the next).
+    """
+    if rec < window or modulus == wp.float64(0.0):
+        return wp.float64(INFINITE)
+    change = wp.float64(0.0)
+    for k in range(rec - window, rec):
+        change = wp.max(change, wp.abs(modulus - history[w, k, HIST_E]))
+    if rec < 2 * window:
+        return change / wp.abs(modulus)
+    floor = wp.float64(TURN_FLOOR) * tol * wp.abs(modulus) / wp.float64(window)
+    turns = int(0)
+    run = int(0)
+    direction = wp.float64(0.0)
+    for k in range(wp.max(1, rec - TURN_SPAN * window), rec + 1):
+        step = hist_e(history, w, k, rec, modulus) - history[w, k - 1, HIST_E]
+        if wp.abs(step) > floor:
+            if step * direction < wp.float64(0.0):
+                if k > rec - 2 * window:
+                    turns += 1
+                    if run > window:
+                        return wp.float64(INFINITE)
+                run = 0
+            direction = step
+            run += 1
+    d2 = modulus - history[w, rec - window, HIST_E]
+    d1 = history[w, rec - window, HIST_E] - history[w, rec - 2 * window, HIST_E]
+    if turns == 0 and d1 * d2 > wp.float64(0.0):
+        r = d2 / d1
+        ahead = wp.float64(MAX_CREEP_WINDOWS)
+        if r < wp.float64(MAX_CREEP_WINDOWS / (1.0 + MAX_CREEP_WINDOWS)):
+            ahead = r / (wp.float64(1.0) - r)
+        change = wp.max(change, wp.abs(d2) * ahead)
+    return change / wp.abs(modulus)
+
+
 @functools.cache
 def _world_check(p: Precision):
     S = p.scalar
-
-    @wp.func
-    def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: int, modulus: wp.float64):
-        """Largest relative change of E [-] between this check and the last ``window`` ones."""
-        if rec < window or modulus == wp.float64(0.0):
-            return wp.float64(INFINITE)
-        change = wp.float64(0.0)
-        for k in range(rec - window, rec):
-            change = wp.max(change, wp.abs(modulus - history[w, k, HIST_E]))
-        return change / wp.abs(modulus)
 
     @wp.func
     def path_works(path: wp.array2d(dtype=wp.float64), w: int, plate: wp.float64, force: wp.float64,
@@ -366,7 +440,7 @@ def _world_check(p: Precision):
         if eel > wp.float64(0.0):
             ke_ratio = ke / eel
         rec = world_nrec_out[w]
-        change = e_change(world_history_out, w, rec, world_window[w], modulus)
+        change = e_change(world_history_out, w, rec, world_window[w], modulus, tolerance[2])
         plate = wp.float64(world_plate_in[w])
         rotation = world_inv_j[w] * wp.vec3d(sums[w, SUM_ROTATION], sums[w, SUM_ROTATION + 1], sums[w, SUM_ROTATION + 2])
         moment = wp.vec3d(sums[w, SUM_MOMENT], sums[w, SUM_MOMENT + 1], sums[w, SUM_MOMENT + 2])

@@ -118,8 +118,9 @@ class SolverOptions:
     safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
     below which a world may be read; residual_tol: out-of-balance force of the
     elements over the plate force (``measure.py``) below which it may be read;
-    e_change_tol: relative change of E over the last first-mode period (two with bond damping alone) below
-    which it may be read (a world is read when all three hold after the loading
+    e_change_tol: how far E may still be from where it settles (relative; its largest change over the
+    last first-mode period, two with bond damping alone, or the change still to come of a creep
+    extrapolated from two such windows: ``measure.e_change``) below which it may be read (a world is read when all three hold after the loading
     ramp); check_every: steps between device checks; load_periods: ramp length
     in periods of the first axial mode; max_steps: step budget per world (None:
     ``10 * load_steps + 50000``); contact: ``"rigid"`` (exact unilateral
@@ -199,7 +200,7 @@ class WorldResult:
     taken, status (``Status``), time step dt [s], section area [m^2], history
     (records, ``HISTORY_FIELDS``), final positions (N, 3) [m]; the certificate:
     kinetic/elastic energy, residual (out-of-balance force over the plate
-    force) and e_change (relative change of E over the last first-mode period, two with bond damping alone);
+    force) and e_change (how far E may still be from where it settles: ``measure.e_change``);
     poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3) for load axis a, lateral
     expansion over axial compression by the same regression; rotation (3,)
     [rad]: the specimen's rigid rotation about X, Y, Z (mass-weighted, elements'

@@ -353,8 +353,9 @@ class Solver(_Strict):
     residual_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
         "out-of-balance force over the plate force below which E may be read; null: not checked"))] = None
     e_change_tol: Annotated[float | None, Field(gt=0, lt=1, description=(
-        "relative change of E over the last first-mode period (two with bond damping alone) below which "
-        "E may be read; null: not checked"))] = None
+        "how far E may still be from where it settles, relative: its largest change over the last "
+        "first-mode period (two with bond damping alone) or the change still to come of a creep, "
+        "extrapolated from two such windows; below it E may be read; null: not checked"))] = None
     load_periods: Annotated[float | None, Field(gt=0, le=100)] = None
     check_every: Annotated[int | None, Field(ge=10, le=10000, description="steps between checks (history rows)")] = None
     max_steps: Annotated[int | None, Field(ge=1, le=MAX_STEPS, description=(
