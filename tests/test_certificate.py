@@ -7,6 +7,7 @@ window reads ``1 - R`` of it (a slow creep, R near 1, read by that alone looks s
 it is). An oscillation is read by its largest change over the window; a creep that does not slow
 down by ``MAX_CREEP_WINDOWS`` windows of its change; a creep that turns (two modes of opposite
 signs, E standing still at the turn) is not readable until it has gone one way for two windows.
+And on a creeping 5 mm packing, against a tight read.
 """
 
 import math
@@ -15,8 +16,22 @@ import numpy as np
 import pytest
 import warp as wp
 
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.measure import INFINITE, MAX_CREEP_WINDOWS, TURN_FLOOR, e_change
-from orthodem.kernels.types import HIST_E, HISTORY_FIELDS
+from orthodem.kernels.packing import pack_specimen
+from orthodem.kernels.types import (
+    HIST_E,
+    HIST_ELASTIC,
+    HIST_KINETIC,
+    HIST_RESIDUAL,
+    HIST_STEP,
+    HISTORY_FIELDS,
+    SolverOptions,
+    World,
+)
+from tests.helpers import E_PAPER, R
 
 E_INF = 100.0e6    # [Pa]
 WINDOW = 8         # checks in one window
@@ -133,3 +148,39 @@ def test_a_turn_after_a_long_run_is_a_creep_reversing_a_short_one_an_oscillation
     quiet = E_INF * (1.0 + 0.25 * step * triangle(WINDOW // 2, 4 * WINDOW))
     assert read(device, [long_run])[0] == pytest.approx(INFINITE)
     np.testing.assert_allclose(read(device, [short, quiet]), [window_change(short), window_change(quiet)], rtol=EXACT)
+
+
+def window_change_read(result, window: int, load_steps: int, opt: SolverOptions) -> tuple[float, int]:
+    """(E [Pa], step) where the largest change over one window alone, the certificate before the creep's
+    extrapolation, would have read ``result``'s history (with the same energy and residual limits)."""
+    h = result.history
+    e = h[:, HIST_E]
+    for k in range(window, len(h)):
+        at_rest = (h[k, HIST_STEP] >= load_steps and h[k, HIST_KINETIC] <= opt.tolerance * h[k, HIST_ELASTIC]
+                   and h[k, HIST_RESIDUAL] <= opt.residual_tol)
+        if at_rest and np.abs(e[k] - e[k - window:k]).max() <= opt.e_change_tol * abs(e[k]):
+            return float(e[k]), int(h[k, HIST_STEP])
+    raise AssertionError("the window change alone never reads it")
+
+
+def test_a_creeping_packing_is_read_where_it_settles(device):
+    """A 5 mm on-off packing (E_b 100 / 5 / 1 MPa) compressed 5 % along its stiff axis creeps along a slow
+    overdamped mode by about 1e-4 of E a period for tens of periods (measured: the window change alone
+    reads it at 2,600 steps, +0.35 % from the tight read). The default reads it within 2e-4 of the tight
+    read (KE/E 1e-9, residual 1e-6, e_change 1e-7), and the window change alone on the same history is
+    more than 0.2 % off: the extrapolation is what reads it."""
+    pk = pack_specimen(0.005, R, 0.05, 0.654, 4.53, seed=1)
+    branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
+    young = law_modulus(direction_cosines(branch, np.eye(3)), E_PAPER, "on_off")
+    world = World(pk.position, pk.radius, build_bonds(pk.position, pk.radius, pk.bond_pairs, young), axis=0,
+                  strain=0.05)
+    opt = SolverOptions()
+    batch = Batch([world], opt, device=device)
+    default = batch.run()[0]
+    tight = Batch([world], SolverOptions(tolerance=1e-9, residual_tol=1e-6, e_change_tol=1e-7), device=device).run()[0]
+    early, step = window_change_read(default, int(batch.model.world_window.numpy()[0]), int(batch.model.n_load[0]), opt)
+    print(f"default {default.E / tight.E - 1:+.2e} ({default.steps} steps), window change alone "
+          f"{early / tight.E - 1:+.2e} ({step}), tight {tight.steps} steps")
+    assert default.converged and tight.converged
+    assert default.E == pytest.approx(tight.E, rel=2e-4)
+    assert abs(early / tight.E - 1) > 2e-3 and step < default.steps
