@@ -115,14 +115,14 @@ class SolverOptions:
     """Numerical settings shared by all worlds of a batch; the defaults read a certified
     converged modulus (``PAPER_OPTIONS``: the paper's literal method).
 
-    safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio
-    below which a world may be read; residual_tol: out-of-balance force of the
-    elements over the plate force (``measure.py``) below which it may be read;
-    e_change_tol: how far E may still be from where it settles (relative; its largest change over the
-    last first-mode period, two with bond damping alone, or the change still to come of a creep
-    extrapolated from two such windows: ``measure.e_change``) below which it may be read (a world
-    is read when all three hold after the loading ramp); check_every: steps between device
-    checks; load_periods: ramp length in periods of the first axial mode; max_steps: step budget per world (None:
+    safety: fraction of the stable step; tolerance: kinetic/elastic energy ratio below which a world
+    may be read; residual_tol: out-of-balance force of the elements over the plate force
+    (``measure.py``) below which it may be read; e_change_tol: how far E may still be from where it
+    settles (relative; its largest change over the last first-mode period, two with bond damping
+    alone, or the change still to come of a creep extrapolated from two such windows:
+    ``measure.e_change``) below which it may be read (a world is read when all three hold after the
+    loading ramp); check_every: steps between device checks; load_periods: ramp length in periods of
+    the first axial mode; max_steps: step budget per world (None:
     ``10 * load_steps + 50000``); contact: ``"rigid"`` (exact unilateral
     constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
     stiffness as a multiple of the world's stiffest bond ``E S / L0``;
