@@ -33,7 +33,7 @@ def test_two_cpu_processes_give_the_one_process_answer():
     one = run_studies(specs, device="cpu", processes=1)
     runner = ProcessRunner(["cpu", "cpu"])
     two = run_studies(specs, device="cpu", runner=runner)
-    assert runner.phases["processes"] == 2.0
+    assert runner.processes == 2 and two[0].result["timing"]["processes"] == 2 and "processes" not in runner.phases
     running = sum(r["steps"] * r["bonds"] for o in two for r in o.result["runs"])  # summed over the processes
     assert runner.launches["running_bond_steps"] == running == one[0].result["timing"]["launches"]["running_bond_steps"]
     assert _records(two) == _records(one)  # bitwise: a world's answer does not depend on its batch

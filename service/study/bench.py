@@ -270,6 +270,7 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
             "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs)),
             "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
             "sweep_launches": dict(outcomes[0].result["timing"].get("launches", {})),
+            "sweep_processes": outcomes[0].result["timing"].get("processes", 1),
             "sweep_moduli": [r["E"] for r in runs]}
 
 
@@ -277,7 +278,8 @@ def format_sweep(row: dict, peak: float | None, copy: float) -> str:
     ph = row["sweep_phases"]
     ref, name = (peak, "peak") if peak else (copy, "copy")
     return (f"{row['device']:>6}  full sweep ({row['sweep_precision']}): {row['sweep_runs']} runs in "
-            f"{row['sweep_s']:.1f} s + {ph['start']:.1f} s start ({row['sweep_converged']} certified, at most "
+            f"{row['sweep_s']:.1f} s + {ph['start']:.1f} s start ({row.get('sweep_processes', 1)} process(es); "
+            f"{row['sweep_converged']} certified, at most "
             f"{row['sweep_max_steps']} steps, {row['sweep_bond_steps']:.3g} bond-steps)\n        phases [s]: "
             + ", ".join(f"{k} {v:.2f}" for k, v in ph.items())
             + f"\n        stepping moves {row['sweep_step_bandwidth'] / 1e9:.0f} GB/s, "

@@ -134,5 +134,6 @@ def run_studies(
     for o in outcomes:
         o.result["timing"]["phases"] = phases
         o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
+        o.result["timing"]["processes"] = getattr(runner, "processes", 1)
     report(1.0, "done")
     return outcomes

@@ -102,6 +102,7 @@ class ProcessRunner:
         self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
         self.poll_s = poll_s
         self.phases: dict[str, float] = {}
+        self.processes = 0  # how many stepped the last run
         self.launches: dict[str, float] = {}
         """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
 
@@ -155,7 +156,7 @@ class ProcessRunner:
                 proc.join(timeout=5)
             for conn in conns:
                 conn.close()
-        self.phases["processes"] = float(len(groups))
+        self.processes = len(groups)
         return results
 
 
