@@ -338,7 +338,7 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
     if rec < 2 * window:
         return change / wp.abs(modulus)
     floor = wp.float64(TURN_FLOOR) * tol * wp.abs(modulus) / wp.float64(window)
-    turns = int(0)
+    turned = bool(False)  # within the last two windows
     run = int(0)
     direction = wp.float64(0.0)
     for k in range(wp.max(1, rec - TURN_SPAN * window), rec + 1):
@@ -346,7 +346,7 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
         if wp.abs(step) > floor:
             if step * direction < wp.float64(0.0):
                 if k > rec - 2 * window:
-                    turns += 1
+                    turned = True
                     if run > window:
                         return wp.float64(INFINITE)
                 run = 0
@@ -354,7 +354,7 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
             run += 1
     d2 = modulus - history[w, rec - window, HIST_E]
     d1 = history[w, rec - window, HIST_E] - history[w, rec - 2 * window, HIST_E]
-    if turns == 0 and d1 * d2 > wp.float64(0.0):
+    if not turned and d1 * d2 > wp.float64(0.0):
         r = d2 / d1
         ahead = wp.float64(MAX_CREEP_WINDOWS)
         if r < wp.float64(MAX_CREEP_WINDOWS / (1.0 + MAX_CREEP_WINDOWS)):
