@@ -122,8 +122,9 @@ class Batch:
         """
         m, d = self.model, self.data
         t0 = time.perf_counter()
+        stages.affine_start(m, d)
         graph = _ChunkGraph(m, d) if m.device.is_cuda and self.options.cuda_graph else None
-        expected = np.minimum(m.n_max, (1.3 * m.n_load + 2 * self.options.check_every)).astype(float)
+        expected = m.n_expected.astype(float)
         world_bonds = np.diff(np.asarray(m.bond_offset))
         running = float(world_bonds[d.world_active.numpy() != 0].sum())
         t_chunk = t0

@@ -30,6 +30,7 @@ from .spectrum import power_time_step
 from .stages import identity_quaternions
 from .types import (
     CONTACTS,
+    FLAG_AFFINE,
     FLAG_CONSTRAIN,
     FLAG_PLATES,
     FLAG_SHEAR,
@@ -38,6 +39,7 @@ from .types import (
     N_SUMS,
     RESULT_FIELDS,
     ROTATIONS,
+    STARTS,
     TESTS,
     BatchData,
     BatchModel,
@@ -301,7 +303,8 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
         elif world.plates:
             s.travel[w] = world.strain * ext[world.axis]
             s.period[w] = first_period(world, s.area[w], ext[world.axis])
-            s.flags[w] = FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
+            s.flags[w] = (FLAG_PLATES | (FLAG_CONSTRAIN if opt.rotation == "suppressed" else 0)
+                          | (FLAG_AFFINE if opt.start == "affine" else 0))
         if opt.mass_damping > 0 and s.period[w] > 0:  # at the slowest mode (a shear test's period is its own)
             s.drag[w] = 2.0 * opt.mass_damping * 2.0 * math.pi / (s.period[w] if shear else slowest_period(world))
     return s
@@ -441,7 +444,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
         world_k_contact=up.real(s.k_contact),
         world_eta=up.real(h["eta"]), world_drag=up.real(s.drag),
         world_area=up.arr(s.area, wp.float64),
-        dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
+        dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period, flags=s.flags,
         n_load=np.ones(W, dtype=np.int64), n_max=np.ones(W, dtype=np.int64),
     )
 
@@ -493,11 +496,18 @@ MAX_WINDOW = 128
 
 
 def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
-    """Ramp steps, step budgets and the ``e_change`` window of every world from its step and first period."""
-    m.n_load = np.ones(m.n_world, dtype=np.int64)
+    """Ramp steps, step budgets and the ``e_change`` window of every world from its step and first period.
+
+    A world that starts affine (``FLAG_AFFINE``) has a ramp of one step (the plate at its travel from the
+    first); its budget is the one its ramp would give, so that the start does not change it."""
+    ramp = np.ones(m.n_world, dtype=np.int64)
     plated = m.period > 0.0
-    m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
-    m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
+    ramp[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
+    affine = (m.flags & FLAG_AFFINE) != 0
+    m.n_load = np.where(affine, 1, ramp)
+    m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * ramp + 50000
+    # measured (step.py, "Loading"): read at 0.5-0.8 of the ramp's length after an affine start
+    m.n_expected = np.minimum(m.n_max, np.where(affine, 1.0, 1.3) * ramp + 2 * opt.check_every).astype(np.int64)
     window = np.full(m.n_world, MIN_WINDOW, dtype=np.int64)
     periods = E_CHANGE_PERIODS["damped" if opt.local_damping > 0 or opt.mass_damping > 0 else "bond damping alone"]
     window[plated] = np.ceil(periods * m.period[plated] / m.dt[plated] / opt.check_every)
@@ -520,7 +530,8 @@ def prepare_batch(worlds: list[World], options: SolverOptions, dt: float | None 
     another batch steps (``LocalRunner``): numpy releases the interpreter for the array copies."""
     if not worlds:
         raise ValueError("a batch needs at least one world")
-    for name, allowed in (("time_step", ("bound", "power")), ("contact", CONTACTS), ("rotation", ROTATIONS)):
+    for name, allowed in (("time_step", ("bound", "power")), ("contact", CONTACTS), ("rotation", ROTATIONS),
+                          ("start", STARTS)):
         if getattr(options, name) not in allowed:
             raise ValueError(f"{name} must be one of {allowed}, not {getattr(options, name)!r}")
     if options.mass_damping > 0 and options.local_damping > 0:

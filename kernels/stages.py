@@ -117,6 +117,13 @@ def identity_quaternions(n: int, dtype) -> np.ndarray:
     return quat
 
 
+def affine_start(m: BatchModel, d: BatchData) -> None:
+    """Put every world that starts affine and has not stepped yet at its affine compression (``step.py``)."""
+    wp.launch(step_kernels(m.p).affine_start, m.n_elem, device=m.device, inputs=[
+        m.elem_world, m.elem_gap0, m.world_axis, m.world_travel, m.world_flags, d.world_step,
+    ], outputs=[d.elem_disp])
+
+
 def reset_to_rest(m: BatchModel, d: BatchData) -> None:
     """No displacement, rest orientations, no velocities, forces or plate contacts."""
     d.elem_quat.assign(identity_quaternions(m.n_elem, m.p.np_dtype))

@@ -20,11 +20,30 @@ the ramp's fraction); their rotations are free.
 After step 4 displacements and velocities are synchronous, so energies and
 the strain regression measured then belong to one instant (``measure.py``).
 
-Loading profile (method.md §6 says "slowly enough to be quasi-static"): the
-moving plate travels ``U (tau - sin(2 pi tau) / (2 pi))``, ``tau = step /
-load_steps`` in [0, 1], whose velocity and acceleration both start and end at
-zero, then holds. It leaves a residual vibration of order ``(P / T)^3`` of a
-mode of period ``P`` after a ramp of duration ``T``.
+Loading (method.md §6 says "slowly enough to be quasi-static"; ``SolverOptions.start``):
+
+- ``"ramp"`` (the paper preset): from rest, the moving plate travels ``U (tau -
+  sin(2 pi tau) / (2 pi))``, ``tau = step / load_steps`` in [0, 1], whose velocity
+  and acceleration both start and end at zero, then holds. It leaves a residual
+  vibration of order ``(P / T)^3`` of a mode of period ``P`` after a ramp of
+  duration ``T``.
+- ``"affine"`` (the default): the plate is at its travel ``U`` from the first
+  step and the specimen starts, at rest, from the affine compression between
+  the plates (``affine_start``): ``u_a = -U s``, ``s = gap_lo / (gap_lo +
+  gap_hi)`` the element's place between its gaps to the two plates (0 on the
+  fixed plate, 1 on the moving one, so the extreme elements touch them and no
+  element passes one). The relaxation then only has to find the non-affine
+  part (lateral expansion, the packing's local fluctuations, an off-axis
+  cut's shear), not carry the load through the specimen: measured on the CPU
+  (10 mm, default relaxation) the regular lattice along X, Y, Z read at 150,
+  450 and 950 steps instead of 650, 1,950 and 4,350 (the exact ``E_b pi /
+  4`` at once: the affine state is its equilibrium), a Hankinson packing at
+  X / Y / Z / 10 / 45 / 80 deg at 1,350 to 2,300 steps instead of 1,800 to
+  4,900, every modulus within 3e-5 of the ramp's. The equilibrium of a
+  linear elastic specimen with unilateral plates is unique (a convex energy),
+  so the start does not choose it; past the microbuckling stress it can
+  (``service/study/stability.py``): there the two starts may read different
+  certified equilibria, and the study warns.
 
 Rigid rotation suppressed (``rotation="suppressed"``, the default; method.md
 §6): a specimen with jagged faces touches frictionless plates at a few
@@ -101,7 +120,7 @@ import warp as wp
 from .blocks import block_item
 from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
-from .types import CONTACT_RIGID, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
+from .types import CONTACT_RIGID, FLAG_AFFINE, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
 
 
 Sums = wp.types.vector(length=15, dtype=wp.float64)
@@ -114,12 +133,48 @@ class StepKernels(NamedTuple):
     world_begin: wp.Kernel
     elem_predict: wp.Kernel
     elem_correct: wp.Kernel
+    affine_start: wp.Kernel
 
 
 @functools.cache
 def step_kernels(p: Precision) -> StepKernels:
     """The integration kernels for precision ``p``."""
-    return StepKernels(_world_begin(p), _elem_predict(p), _elem_correct(p))
+    return StepKernels(_world_begin(p), _elem_predict(p), _elem_correct(p), _affine_start(p))
+
+
+@functools.cache
+def _affine_start(p: Precision):
+    S, vec2, vec3 = p.scalar, p.vec2, p.vec3
+
+    @wp.kernel(module="unique")
+    def affine_start(
+        # Model:
+        elem_world: wp.array(dtype=wp.int32),
+        elem_gap0: wp.array(dtype=vec2),
+        world_axis: wp.array(dtype=wp.int32),
+        world_travel: wp.array(dtype=S),
+        world_flags: wp.array(dtype=wp.int32),
+        # Data in:
+        world_step_in: wp.array(dtype=wp.int32),
+        # Data out:
+        elem_disp_out: wp.array(dtype=vec3),
+    ):
+        """The affine compression between the plates (module docstring) of every element of a world that
+        starts affine and has not stepped yet; its velocity and rotation stay at rest."""
+        i = wp.tid()
+        w = elem_world[i]
+        if world_step_in[w] != 0 or world_flags[w] & FLAG_AFFINE == 0:
+            return
+        gap = elem_gap0[i]
+        span = gap[0] + gap[1]
+        share = S(0.0)
+        if span > S(0.0):
+            share = gap[0] / span
+        u = vec3(S(0.0), S(0.0), S(0.0))
+        u[world_axis[w]] = -world_travel[w] * share
+        elem_disp_out[i] = u
+
+    return affine_start
 
 
 @functools.cache

@@ -68,6 +68,10 @@ FLAG_CONSTRAIN = wp.constant(2)
 """World flag: its rigid rotations are projected out (``rotation="suppressed"``)."""
 FLAG_SHEAR = wp.constant(4)
 """World flag: a direct shear test (``shear.py``), its boundary layer driven, no plates."""
+FLAG_AFFINE = wp.constant(8)
+"""World flag: between plates, it starts from the affine compression with the plate at its travel
+(``SolverOptions.start="affine"``, ``step.py``); without it the plate ramps from rest."""
+STARTS = ("affine", "ramp")
 TESTS = ("compression", "shear")
 ROLE_INTERIOR, ROLE_DRIVEN, ROLE_SURFACE = wp.constant(0), wp.constant(1), wp.constant(2)
 """``elem_role`` values: measured interior, driven boundary layer of a shear test (``shear.py``), and a
@@ -121,9 +125,11 @@ class SolverOptions:
     settles (relative; its largest change over the last first-mode period, two with bond damping
     alone, or the change still to come of a creep extrapolated from two such windows:
     ``measure.e_change``) below which it may be read (a world is read when all three hold after the
-    loading ramp); check_every: steps between device checks; load_periods: ramp length in periods of
-    the first axial mode; max_steps: step budget per world (None:
-    ``10 * load_steps + 50000``); contact: ``"rigid"`` (exact unilateral
+    loading ramp); check_every: steps between device checks; start: ``"affine"``
+    (a compression starts from the affine compression between the plates, the plate at its travel)
+    or ``"ramp"`` (from rest, the plate ramped over ``load_periods``; ``step.py``, "Loading");
+    load_periods: ramp length in periods of the first axial mode; max_steps: step budget per world
+    (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's whatever the start); contact: ``"rigid"`` (exact unilateral
     constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
     stiffness as a multiple of the world's stiffest bond ``E S / L0``;
     rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
@@ -142,6 +148,7 @@ class SolverOptions:
     e_change_tol: float = _CONVERGED["e_change_tol"]
     check_every: int = _CONVERGED["check_every"]
     load_periods: float = _CONVERGED["load_periods"]
+    start: str = _CONVERGED["start"]
     max_steps: int | None = None
     contact: str = _CONVERGED["contact"]
     contact_stiffness: float = _CONVERGED["contact_stiffness"]
@@ -358,10 +365,14 @@ class BatchModel:
     """host (W,) [N/m]."""
     period: np.ndarray = field(repr=False)
     """host (W,) [s]: estimated first axial period (0 without plates)."""
+    flags: np.ndarray = field(repr=False)
+    """host (W,) int: ``FLAG_*`` of every world."""
     n_load: np.ndarray = field(repr=False)
-    """host (W,) int: ramp steps."""
+    """host (W,) int: ramp steps (1 for a world that starts affine)."""
     n_max: np.ndarray = field(repr=False)
     """host (W,) int: step budgets."""
+    n_expected: np.ndarray | None = field(default=None, repr=False)
+    """host (W,) int: the steps a run is expected to take (for progress)."""
     omega_max: np.ndarray | None = field(default=None, repr=False)
     """host (W,) [rad/s]: measured highest frequency (``time_step="power"``), else None."""
     zeta_max: np.ndarray | None = field(default=None, repr=False)

@@ -356,7 +356,11 @@ class Solver(_Strict):
         "how far E may still be from where it settles, relative: its largest change over the last "
         "first-mode period (two with bond damping alone) or the change still to come of a creep, "
         "extrapolated from two such windows; below it E may be read; null: not checked"))] = None
-    load_periods: Annotated[float | None, Field(gt=0, le=100)] = None
+    start: Annotated[Literal["affine", "ramp"] | None, Field(description=(
+        "how a compression starts: 'affine' (the specimen compressed affinely between the plates, the plate "
+        "at its travel; the default) or 'ramp' (from rest, the plate ramped over load_periods; the paper's)"))] = None
+    load_periods: Annotated[float | None, Field(gt=0, le=100, description=(
+        "length of the plate's ramp in first axial periods (start 'ramp'; also sets the step budget)"))] = None
     check_every: Annotated[int | None, Field(ge=10, le=10000, description="steps between checks (history rows)")] = None
     max_steps: Annotated[int | None, Field(ge=1, le=MAX_STEPS, description=(
         "step budget per run (default 10 x ramp + 50,000)"))] = None

@@ -114,11 +114,13 @@ def test_finished_tail_drops_off_the_launches(device):
     """Longest first (duration_key), the launches shrink to the running prefix
     once the finished worlds at the end hold a quarter of the elements; every
     world still gives its answer alone; ``launches`` counts the bond-steps
-    launched and those of running worlds."""
+    launched and those of running worlds. The plate ramps (an affine start reads every in-axis lattice
+    at once: its affine compression is its equilibrium)."""
+    ramp = SolverOptions(start="ramp")
     worlds = [lattice_world(4, axis=2), lattice_world(4, axis=1)] + [lattice_world(4, axis=0) for _ in range(4)]
     keys = [duration_key(w) for w in worlds]
     assert keys[0] > keys[1] > keys[2] == keys[-1]  # Z (softest) > Y > X
-    batch = Batch(worlds, SolverOptions(), device=device)
+    batch = Batch(worlds, ramp, device=device)
     sizes = []
     together = batch.run(progress=lambda f: sizes.append(batch.data.live.elems))
     assert min(sizes) == 64 < max(sizes) == 6 * 64  # only the Z world left at the end
@@ -129,12 +131,12 @@ def test_finished_tail_drops_off_the_launches(device):
     assert batch.launches["running_bond_steps"] == per_world * sum(t.steps for t in together)
     assert batch.launches["launched_bond_steps"] == per_world * every * sum(sizes) // 64
     assert 0.0 < batch.launches["tail_s"] < batch.timing["stepping"]  # only the Z world runs at the end
-    short_first = Batch([worlds[2], worlds[0]], SolverOptions(), device=device)  # X done, still launched
+    short_first = Batch([worlds[2], worlds[0]], ramp, device=device)  # X done, still launched
     x, z = short_first.run()
     assert short_first.launches["launched_bond_steps"] == per_world * 2 * z.steps
     assert short_first.launches["running_bond_steps"] == per_world * (x.steps + z.steps)
     for w, t in zip(worlds[:3], together):
-        alone = Batch([w], SolverOptions(), device=device).run()[0]
+        alone = Batch([w], ramp, device=device).run()[0]
         assert alone.steps == t.steps
         assert t.E == pytest.approx(alone.E, rel=BATCH_RTOL)
 

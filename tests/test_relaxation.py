@@ -10,6 +10,7 @@ tight reference (kinetic/elastic energy below 1e-9, out-of-balance force below
 - the paper's relaxation (the Gershgorin step, bond damping alone) and
   Cundall's local damping instead of the default mass-proportional one, both
   read at the default certificate;
+- the plate ramped from rest instead of the default's affine start;
 - the plate penalty: the paper's penalty contact tends to the rigid plates as
   its stiffness grows (the rigid plates are its limit, without a stiffness).
 """
@@ -67,6 +68,7 @@ def reference(device):
     ("half step", SolverOptions(safety=0.45)),
     ("paper relaxation", SolverOptions(time_step="bound", local_damping=0.0, max_steps=400_000)),
     ("local damping", SolverOptions(local_damping=0.5, mass_damping=0.0)),
+    ("ramp start", SolverOptions(start="ramp")),
 ])
 def test_reading_does_not_depend_on_numerical_devices(device, reference, label, options):
     names, worlds, tight = reference
