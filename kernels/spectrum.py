@@ -33,12 +33,13 @@ import numpy as np
 import warp as wp
 
 from . import stages
+from .blocks import block_item, launch_blocked
 from .precision import Precision
 from .types import BatchData, BatchModel, World
 
 # world_power columns: u.Au, |Au|^2, u.Cu
 POWER_UAU, POWER_AU2, POWER_UCU = wp.constant(0), wp.constant(1), wp.constant(2)
-N_POWER = 3
+N_POWER = wp.constant(3)
 
 
 class SpectrumKernels(NamedTuple):
@@ -101,6 +102,7 @@ def _power_state(p: Precision):
 @functools.cache
 def _power_apply(p: Precision):
     S, vec3 = p.scalar, p.vec3
+    Row = wp.types.vector(length=N_POWER, dtype=wp.float64)
 
     @wp.kernel(module="unique")
     def power_apply(
@@ -110,7 +112,11 @@ def _power_apply(p: Precision):
         elem_inv_inertia: wp.array(dtype=S),
         world_eps: wp.array(dtype=S),
         column: wp.int32,
+        n_elem: int,
+        block: int,
+        block_sums: int,
         # Data in:
+        world_active_in: wp.array(dtype=wp.int32),
         u_t_in: wp.array(dtype=vec3),
         u_r_in: wp.array(dtype=vec3),
         elem_force_in: wp.array(dtype=vec3),
@@ -120,17 +126,29 @@ def _power_apply(p: Precision):
         au_r_out: wp.array(dtype=vec3),
         world_power_out: wp.array2d(dtype=wp.float64),
     ):
-        """``A u = -M^-1/2 f / eps``; adds ``u . A u`` to ``column`` and, for column 0, ``|A u|^2`` to 1."""
-        i = wp.tid()
-        w = elem_world[i]
-        scale = S(-1.0) / world_eps[w]
-        a_t = elem_force_in[i] * (wp.sqrt(elem_inv_mass[i]) * scale)
-        a_r = elem_torque_in[i] * (wp.sqrt(elem_inv_inertia[i]) * scale)
-        au_t_out[i] = a_t
-        au_r_out[i] = a_r
-        wp.atomic_add(world_power_out, w, column, wp.float64(wp.dot(u_t_in[i], a_t) + wp.dot(u_r_in[i], a_r)))
-        if column == POWER_UAU:
-            wp.atomic_add(world_power_out, w, POWER_AU2, wp.float64(wp.dot(a_t, a_t) + wp.dot(a_r, a_r)))
+        """``A u = -M^-1/2 f / eps`` of the running worlds; adds ``u . A u`` to ``column`` and, for
+        column 0, ``|A u|^2`` to 1. Launched as (blocks, ``block``) threads (``blocks.py``): a block of
+        one world's elements adds its sums once, another adds per element."""
+        blk, lane = wp.tid()
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
+        row = Row()
+        if live:
+            scale = S(-1.0) / world_eps[w]
+            a_t = elem_force_in[i] * (wp.sqrt(elem_inv_mass[i]) * scale)
+            a_r = elem_torque_in[i] * (wp.sqrt(elem_inv_inertia[i]) * scale)
+            au_t_out[i] = a_t
+            au_r_out[i] = a_r
+            row[column] = wp.float64(wp.dot(u_t_in[i], a_t) + wp.dot(u_r_in[i], a_r))
+            if column == POWER_UAU:
+                row[POWER_AU2] = wp.float64(wp.dot(a_t, a_t) + wp.dot(a_r, a_r))
+        if one_world:  # every thread of the block takes this branch or none does
+            if world_active_in[first] != 0:
+                block_row = wp.tile_sum(wp.tile(row), axis=1)
+                wp.tile_atomic_add(world_power_out, wp.tile_reshape(block_row, shape=(1, N_POWER)), offset=(first, 0))
+        elif live:
+            for c in range(N_POWER):
+                if row[c] != wp.float64(0.0):
+                    wp.atomic_add(world_power_out, w, c, row[c])
 
     return power_apply
 
@@ -181,13 +199,23 @@ def _start_vectors(m: BatchModel, worlds: list[World], mass: np.ndarray, rel: fl
     return u0, eps, m_min
 
 
+def spectrum_representatives(worlds: list[World]) -> np.ndarray:
+    """For every world (W,), the first world of the list with the same bonds, spheres and density: the
+    same ``A`` and the same seeded start (one per element count), hence the same estimate, computed
+    once (the in-axis X, Y and Z runs of a specimen, and their small-strain reads, share their bonds)."""
+    first: dict = {}
+    return np.array([first.setdefault((id(w.bonds), id(w.radius), float(w.density)), k)
+                     for k, w in enumerate(worlds)], dtype=np.int64)
+
+
 def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.ndarray, iterations: int = 100,
                     seed: int = 0) -> np.ndarray:
     """Stable step [s] per world (W,) from a power-iteration estimate of ``omega_max``;
     mass: (N,) element masses [kg] of the batch. Sets ``m.omega_max`` and ``m.zeta_max``.
 
     Bonds only (plates and mass drag off), all worlds at once, from a seeded
-    random start; the state ``d`` is reset to rest afterwards.
+    random start, once per set of worlds with the same bonds (``spectrum_representatives``: the others
+    are held off the launches); the state ``d`` is reset to rest afterwards.
     """
     p, dev = m.p, m.device
     if any(len(w.bonds.len0) == 0 for w in worlds):
@@ -208,9 +236,13 @@ def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.n
         wp.launch(kern.power_state, m.n_elem, device=dev, inputs=state + [velocity_mode, u_t, u_r], outputs=data_out)
         stages.bond_forces(m, d)
         stages.elem_correct(m, d, 0.0, loads=False)
-        wp.launch(kern.power_apply, m.n_elem, device=dev, inputs=applied + [2 * velocity_mode, u_t, u_r,
-                  d.elem_force, d.elem_torque], outputs=[au_t, au_r, sums])
+        launch_blocked(kern.power_apply, m.n_elem, m.sums_block, dev, inputs=applied + [
+            2 * velocity_mode, m.n_elem, m.sums_block, int(m.block_sums), d.world_active, u_t, u_r, d.elem_force,
+            d.elem_torque], outputs=[au_t, au_r, sums])
 
+    rep = spectrum_representatives(worlds)
+    active = d.world_active.numpy().copy()
+    d.world_active.assign((rep == np.arange(m.n_world)).astype(np.int32))  # the others are copies
     for _ in range(iterations):
         sums.zero_()
         apply(0)
@@ -223,8 +255,10 @@ def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.n
     world_eps.assign((eps * np.sqrt(lam_bonds)).astype(p.np_dtype))
     apply(1)
     s = sums.numpy()
+    d.world_active.assign(active)
+    lam_bonds = lam_bonds[rep]
     omega = np.sqrt(lam_bonds + m.k_contact / m_min)
-    zeta = s[:, POWER_UCU] / (2.0 * omega)
+    zeta = s[rep, POWER_UCU] / (2.0 * omega)
     stages.reset_to_rest(m, d)
     m.omega_max, m.zeta_max = omega, zeta
     return m.options.safety * 2.0 / omega * (np.sqrt(1.0 + zeta**2) - zeta)

@@ -3,6 +3,8 @@ omega_max against the largest eigenvalue of the independently assembled
 stiffness (tests/reference_static.py, scipy eigsh), and the Verlet stability
 limit omega dt = 2 it implies."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -79,3 +81,21 @@ def test_power_step_does_not_depend_on_the_batch(device):
     alone = Batch([b], SolverOptions(time_step="power"), device=device).dt[0]
     together = Batch([a, b], SolverOptions(time_step="power"), device=device).dt[1]
     assert together == pytest.approx(alone, rel=1e-9)  # CUDA sums by atomics: round-off only
+
+
+def test_worlds_with_the_same_bonds_share_one_estimate(device):
+    """Loads along X and Y of one specimen (the same bonds) are estimated once, the other world held off
+    the launches: every world still gets its own step, as alone (the penalty plates' k_c / m_min too),
+    and a specimen with other bonds is estimated for itself."""
+    from orthodem.kernels.spectrum import spectrum_representatives
+
+    b = packed_world()
+    x, y, lattice = replace(b, axis=0), replace(b, axis=1), lattice_world(4)
+    assert spectrum_representatives([x, lattice, y]).tolist() == [0, 1, 0]
+    for options in (SolverOptions(time_step="power"), SolverOptions(time_step="power", contact="penalty")):
+        together = Batch([x, lattice, y], options, device=device)
+        alone = [Batch([w], options, device=device) for w in (x, lattice, y)]
+        np.testing.assert_allclose(together.dt, [a.dt[0] for a in alone], rtol=1e-9)
+        np.testing.assert_allclose(together.model.omega_max, [a.model.omega_max[0] for a in alone], rtol=1e-9)
+        np.testing.assert_allclose(together.model.omega_max[[0, 2]], reference_omega(b, options.contact == "penalty"),
+                                   rtol=OMEGA_RTOL)
