@@ -498,16 +498,13 @@ MAX_WINDOW = 128
 def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
     """Ramp steps, step budgets and the ``e_change`` window of every world from its step and first period.
 
-    A world that starts affine (``FLAG_AFFINE``) has a ramp of one step (the plate at its travel from the
-    first); its budget is the one its ramp would give, so that the start does not change it."""
-    ramp = np.ones(m.n_world, dtype=np.int64)
+    A world that starts affine (``FLAG_AFFINE``) has its plate at its travel from the first step and is
+    held the ramp's steps before it may be read (``step.py``, "Loading")."""
+    m.n_load = np.ones(m.n_world, dtype=np.int64)
     plated = m.period > 0.0
-    ramp[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
-    affine = (m.flags & FLAG_AFFINE) != 0
-    m.n_load = np.where(affine, 1, ramp)
-    m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * ramp + 50000
-    # measured (step.py, "Loading"): read at 0.5-0.8 of the ramp's length after an affine start
-    m.n_expected = np.minimum(m.n_max, np.where(affine, 1.0, 1.3) * ramp + 2 * opt.check_every).astype(np.int64)
+    m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
+    m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
+    m.n_expected = np.minimum(m.n_max, 1.3 * m.n_load + 2 * opt.check_every).astype(np.int64)
     window = np.full(m.n_world, MIN_WINDOW, dtype=np.int64)
     periods = E_CHANGE_PERIODS["damped" if opt.local_damping > 0 or opt.mass_damping > 0 else "bond damping alone"]
     window[plated] = np.ceil(periods * m.period[plated] / m.dt[plated] / opt.check_every)

@@ -323,7 +323,13 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
       (the last ``TURN_SPAN`` windows read): ``INFINITE``, a creep reversing (two modes of opposite
       signs; at the turn E stands still for a window: measured 0.18 % from where it settles on a
       5 mm packing), not readable until the extrapolation sees it go one way for two windows;
-    - where it turned after shorter runs, an oscillation: its largest change alone.
+    - where E turned within the last two windows and has gone one way since for more than half a
+      window: ``INFINITE`` too, a creep that has just turned (a fast transient and a slow creep of
+      opposite signs, the transient over within a window: measured on a 5 mm packing along X at
+      5 % from the affine start, E rose for three checks, fell for two and crept back for good,
+      read 0.16 % off on the largest change of a two-check window), read once it has gone that way
+      for two windows (the extrapolation then sees it);
+    - where it turned after shorter runs both ways, an oscillation: its largest change alone.
 
     ``INFINITE`` until the history holds a window, or without a modulus; with less than two windows
     the largest change alone (a specimen so small that its ramp is shorter than two windows, the
@@ -352,6 +358,8 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
                 run = 0
             direction = step
             run += 1
+    if turned and 2 * run > window:
+        return wp.float64(INFINITE)
     d2 = modulus - history[w, rec - window, HIST_E]
     d1 = history[w, rec - window, HIST_E] - history[w, rec - 2 * window, HIST_E]
     if not turned and d1 * d2 > wp.float64(0.0):

@@ -29,12 +29,18 @@ Loading (method.md §6 says "slowly enough to be quasi-static"; ``SolverOptions.
   duration ``T``.
 - ``"affine"`` (the default): the plate is at its travel ``U`` from the first
   step and the specimen starts, at rest, from the affine compression between
-  the plates (``affine_start``): ``u_a = -U s``, ``s = gap_lo / (gap_lo +
+  the plates (``affine_start``), held at least ``load_steps`` (the ramp's
+  length) before it may be read: ``u_a = -U s``, ``s = gap_lo / (gap_lo +
   gap_hi)`` the element's place between its gaps to the two plates (0 on the
   fixed plate, 1 on the moving one, so the extreme elements touch them and no
   element passes one). The relaxation then only has to find the non-affine
   part (lateral expansion, the packing's local fluctuations, an off-axis
-  cut's shear), not carry the load through the specimen: measured on the CPU
+  cut's shear), not carry the load through the specimen. The hold is not
+  for the load but for the certificate (``measure.e_change``): every slow mode
+  starts from rest, and a mode starting from rest leaves E standing still
+  for a while; read as early as the certificate allowed (a window of
+  history), 5 mm packings along X at 5 % read up to 0.16 % off, the creep
+  that followed not yet begun. Measured on the CPU
   (10 mm, default relaxation) the regular lattice along X, Y, Z read at 150,
   450 and 950 steps instead of 650, 1,950 and 4,350 (the exact ``E_b pi /
   4`` at once: the affine state is its equilibrium), a Hankinson packing at
@@ -211,6 +217,8 @@ def _world_begin(p: Precision):
         world_step_out[w] = step
         n_load = world_load_steps[w]
         tau = wp.min(float(step) / float(n_load), 1.0)
+        if world_flags[w] & FLAG_AFFINE != 0:
+            tau = 1.0  # the plate at its travel from the first step
         ramp = tau - wp.sin(two_pi * tau) / two_pi
         rate = (1.0 - wp.cos(two_pi * tau)) / float(n_load)  # d ramp / d step
         if tau >= 1.0:

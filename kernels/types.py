@@ -129,7 +129,7 @@ class SolverOptions:
     (a compression starts from the affine compression between the plates, the plate at its travel)
     or ``"ramp"`` (from rest, the plate ramped over ``load_periods``; ``step.py``, "Loading");
     load_periods: ramp length in periods of the first axial mode; max_steps: step budget per world
-    (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's whatever the start); contact: ``"rigid"`` (exact unilateral
+    (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's, which an affine start holds); contact: ``"rigid"`` (exact unilateral
     constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
     stiffness as a multiple of the world's stiffest bond ``E S / L0``;
     rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
@@ -368,7 +368,7 @@ class BatchModel:
     flags: np.ndarray = field(repr=False)
     """host (W,) int: ``FLAG_*`` of every world."""
     n_load: np.ndarray = field(repr=False)
-    """host (W,) int: ramp steps (1 for a world that starts affine)."""
+    """host (W,) int: ramp steps (an affine start's plate is at its travel at once, held as long)."""
     n_max: np.ndarray = field(repr=False)
     """host (W,) int: step budgets."""
     n_expected: np.ndarray | None = field(default=None, repr=False)

@@ -5,7 +5,7 @@ The start state against its closed form on a jagged 30 deg cut (every element at
 none past one, nothing lateral), left alone where the plate ramps or the world
 has stepped; and the in-axis lattice, whose affine compression is its
 equilibrium, read at eq. (2) ``E_b pi / 4`` at the first check the certificate
-allows instead of after the ramp. That the start does not change a reading is
+and the hold allow, before the ramp's read. That the start does not change a reading is
 a case of ``tests/test_relaxation.py`` (the ramp against the tight reference).
 """
 
@@ -50,7 +50,8 @@ def test_affine_start_is_the_affine_compression_between_the_plates(device):
     assert np.all(u[on_fixed, 0] == 0.0)
     np.testing.assert_allclose(gap_hi[on_moving] - u[on_moving, 0] - travel, 0.0, atol=EXACT * travel)
     assert np.all(gap_lo + u[:, 0] >= -EXACT * travel) and np.all(gap_hi - u[:, 0] - travel >= -EXACT * travel)
-    assert batch.model.n_load[0] == 1
+    batch.steps(1)
+    assert batch.data.world_plate.numpy()[0] == pytest.approx(travel, rel=EXACT)  # at its travel at once
 
 
 def test_a_ramp_or_a_started_world_is_left_alone(device):
@@ -65,8 +66,8 @@ def test_a_ramp_or_a_started_world_is_left_alone(device):
 
 def test_the_lattice_reads_eq_2_at_once(device):
     """The in-axis lattice's affine compression is its equilibrium: read at the first check the
-    certificate allows (one window, a first-mode period, of history), against the ramp's three periods
-    and its relaxation (measured 200, 450, 1,200 steps against 150, 150, 300)."""
+    certificate allows (a window, one first-mode period, of history, and the hold of the ramp's
+    length), where the ramp needs its three periods and a relaxation."""
     worlds = [lattice_world(5, axis=a, strain=0.002) for a in range(3)]
     affine_batch = Batch(worlds, SolverOptions(), device=device)
     window = affine_batch.model.world_window.numpy()
@@ -77,4 +78,6 @@ def test_the_lattice_reads_eq_2_at_once(device):
     for a, (f, g) in enumerate(zip(affine, ramp)):
         assert f.converged and g.converged
         assert f.E == pytest.approx(E_PAPER[a] * np.pi / 4, rel=EQ2_RTOL)
-        assert f.steps == every * (window[a] + 1) < g.steps
+        first = every * max(window[a] + 1, -(-affine_batch.model.n_load[a] // every))
+        print(f"{'xyz'[a]}: affine {f.steps} steps, ramp {g.steps}")
+        assert f.steps == first < g.steps

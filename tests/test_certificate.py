@@ -184,3 +184,19 @@ def test_a_creeping_packing_is_read_where_it_settles(device):
     assert default.converged and tight.converged
     assert default.E == pytest.approx(tight.E, rel=2e-4)
     assert abs(early / tight.E - 1) > 2e-3 and step < default.steps
+
+
+def test_a_creep_that_has_just_turned_is_not_read(device):
+    """A fast transient and a slow creep of opposite signs, the transient over within a window: E (the
+    recorded history of a 5 mm packing along X at 5 % from the affine start, W = 2 checks, relative to
+    its tight read) rose for three checks, fell for two and creeps back up. Its largest change over
+    the window is below the tolerance while E is still 0.16 % off: not readable (INFINITE) until it has
+    gone up for two windows; a zigzag turning every half window still reads its largest change."""
+    recorded = np.array([-4.700e-3, -3.014e-3, -1.923e-3, -1.673e-3, -1.718e-3, -1.727e-3, -1.695e-3,
+                         -1.660e-3, -1.620e-3])
+    e = E_INF * (1.0 + recorded)
+    assert np.abs(e[-1] - e[-3:-1]).max() / e[-1] < TOL < abs(recorded[-1])
+    assert read(device, [e], window=2)[0] == pytest.approx(INFINITE)
+    step = 4 * TURN_FLOOR * TOL / WINDOW
+    zigzag = E_INF * (1.0 + step * triangle(WINDOW // 2, 4 * WINDOW + 2))
+    np.testing.assert_allclose(read(device, [zigzag])[0], window_change(zigzag), rtol=EXACT)

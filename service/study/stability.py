@@ -30,8 +30,10 @@ resolved on the material axes). Each is compared with the smallest known G of
 a plane containing that axis, as an in-axis run's whole stress is (theta = 0
 is the in-axis test). Measured on the CPU and one H100: the paper-size regular
 cut at 10 deg in ij at 5 % has at least three certified equilibria (26.0,
-34.6 and 47.0 MPa, carrying 2.2 to 3.9 x G_ik along i) that round-off and
-the relaxation choose between; the small-strain read is unique.
+34.6 and 47.0 MPa, carrying 2.2 to 3.9 x G_ik along i) that round-off, the
+relaxation and the start choose between (the default's affine start reads
+34.6, the ramp 26.0: ``kernels/step.py``, "Loading"); the small-strain read
+is unique.
 """
 
 from __future__ import annotations
