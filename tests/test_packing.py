@@ -182,3 +182,21 @@ def test_packing_is_numbered_in_spatial_order():
     n = len(radius)
     assert np.median(np.abs(np.diff(as_compacted, axis=1))) > 0.2 * n   # drawn in random order
     assert np.median(j - i) < 0.05 * n
+
+
+def test_a_study_bonds_its_replicates_as_each_alone(device):
+    """A packed study's replicates are compacted in one batch and bonded in threads
+    (``specimens.bond_replicates``): each replicate's spheres and bonds are bit for bit the packing
+    of its seed alone."""
+    from orthodem.schemas.spec import parse_spec
+    from orthodem.service.study.specimens import plan_packed
+
+    spec = parse_spec({"name": "replicates", "specimen": {"arrangement": "packed", "size": 0.0015, "replicates": 4},
+                       "tests": {"in_axis": ["x"], "off_axis_deg": []}, "solver": {"device": device}})
+    specimens, _ = plan_packed(spec, device)
+    sp = spec.specimen
+    for k, s in enumerate(specimens):
+        alone = pack_specimen(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction, sp.coordination,
+                              sp.seed + k, device=device)
+        np.testing.assert_array_equal(s.position, alone.position)
+        np.testing.assert_array_equal(s.bond_pairs, alone.bond_pairs)

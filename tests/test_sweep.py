@@ -25,16 +25,16 @@ PACKED = {"specimen": {"arrangement": "packed", "size": 0.0015, "replicates": 2}
 def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
     specs = [parse_spec(REGULAR), parse_spec(dict(PACKED, name="a", bonds={"law": "hankinson"})),
              parse_spec(dict(PACKED, name="b", bonds={"law": "linear"}))]
-    calls = []
-    real = specimens.packed_specimen
+    bonded = []
+    real = specimens.bond_packing
 
-    def counting(spec, replicate, device="cpu", cancelled=None, packings=None):
-        calls.append(packings is not None and specimens.packing_key(spec, replicate) in packings)
-        return real(spec, replicate, device, cancelled, packings)
+    def counting(position, *args):
+        bonded.append(len(position))
+        return real(position, *args)
 
-    monkeypatch.setattr(specimens, "packed_specimen", counting)
+    monkeypatch.setattr(specimens, "bond_packing", counting)
     together = run_studies(specs)
-    assert calls == [False, False, True, True]  # the second packed study reuses both packings
+    assert len(bonded) == 2  # the two replicates, bonded once: the second packed study reuses both packings
     for spec, outcome in zip(specs, together):
         alone = run_study(spec).result
         assert [r["E"] for r in outcome.result["runs"]] == pytest.approx([r["E"] for r in alone["runs"]], rel=1e-12)

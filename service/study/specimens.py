@@ -16,6 +16,8 @@ share one compaction; a study's replicates are compacted in one batch.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -198,14 +200,11 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     packings: optional cache of packings shared by the studies of a set (the
     packing depends on the geometry, bonding and seed only, not on the bonds'
     values; its compaction on the geometry and seed only)."""
-    sp = spec.specimen
     cache = packings if packings is not None else {}
     key = packing_key(spec, replicate)
-    bias = key[-2]
     if key not in cache:
         compact_replicates(spec, [replicate], device, cancelled, cache)
-        position, radius = cache[compaction_key(spec, replicate)]
-        cache[key] = bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device, bias)
+        bond_replicates(spec, [replicate], device, cache)
         poll(cancelled)  # the bonding after the compaction does not poll
     pk = cache[key]
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
@@ -229,6 +228,28 @@ def compact_replicates(spec: StudySpec, replicates, device: str, cancelled, cach
         done = compact_specimens(sp.size, sp.element_radius, sp.radius_spread, sp.volume_fraction,
                                  [sp.seed + r for r in missing], device=device, cancelled=cancelled)
         cache.update({compaction_key(spec, r): c for r, c in zip(missing, done)})
+
+
+def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> None:
+    """Bond every compacted one of ``replicates`` not yet in ``cache`` (``bond_packing``) into ``cache``
+    under ``packing_key``: the first here, the others in threads. A bonding is numpy, scipy and device
+    work that releases the interpreter (measured on 2 cores: two paper-size packings in 0.32 s against
+    0.58 s one after the other) and depends on its own compaction alone, so each packing is the one it
+    gets bonded alone; the first, alone, loads the kernels once."""
+    sp = spec.specimen
+    missing = [r for r in replicates if packing_key(spec, r) not in cache]
+
+    def bond(replicate: int):
+        position, radius = cache[compaction_key(spec, replicate)]
+        return bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device,
+                            packing_key(spec, replicate)[-2])
+
+    if missing:
+        cache[packing_key(spec, missing[0])] = bond(missing[0])
+    if len(missing) > 1:
+        with ThreadPoolExecutor(max_workers=min(len(missing) - 1, os.cpu_count() or 1)) as pool:
+            for replicate, packing in zip(missing[1:], pool.map(bond, missing[1:])):
+                cache[packing_key(spec, replicate)] = packing
 
 
 def keep_compactions(packings: dict) -> None:
@@ -263,6 +284,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
     bond geometry of each, are computed once)."""
     cache = packings if packings is not None else {}
     compact_replicates(spec, range(spec.specimen.replicates), device, cancelled, cache)
+    bond_replicates(spec, range(spec.specimen.replicates), device, cache)
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
         poll(cancelled)
