@@ -24,6 +24,7 @@ import numpy as np
 import warp as wp
 
 from .bonds import element_mass, stable_time_step
+from .expand import expand_kernels, shared_bonds
 from .precision import precision
 from .shear import shear_roles
 from .spectrum import power_time_step
@@ -357,18 +358,14 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
     W = len(worlds)
     geoms = [geometry(w.position, w.radius, w.density) for w in worlds]
     cat = lambda arrays, dt=dtype: np.concatenate(arrays, dtype=dt)  # noqa: E731
-    bond = lambda name: cat([getattr(w.bonds, name) for w in worlds])  # noqa: E731
     position, radius = cat([w.position for w in worlds], np.float64), cat([w.radius for w in worlds], np.float64)
     mass, inertia = cat([g.mass for g in geoms], np.float64), cat([g.inertia for g in geoms], np.float64)
-    pairs = cat([w.bonds.pairs for w in worlds], np.int32)
-    pairs += np.repeat(elem_offset[:-1], n_bond).astype(np.int32)[:, None]
     start, entries = bond_csr(worlds, elem_offset, bond_offset)
     gap0, role, drive = element_arrays(worlds, s, elem_offset, position, radius)
     return dict(
         n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=elem_offset, bond_offset=bond_offset,
-        mass=mass, pairs=pairs, bond_world=np.repeat(np.arange(W, dtype=np.int32), n_bond),
-        len0=bond("len0"), direction=bond("direction"), reference=bond("reference"), stiff=bond("stiff"),
-        damp=bond("damp"), elem_world=np.repeat(np.arange(W, dtype=np.int32), n_elem),
+        mass=mass, bonds=shared_bonds(worlds, dtype), bond_world=np.repeat(np.arange(W, dtype=np.int32), n_bond),
+        elem_world=np.repeat(np.arange(W, dtype=np.int32), n_elem),
         radius=radius, inv_mass=1.0 / mass, inv_inertia=1.0 / inertia, start=start.astype(np.int32),
         entries=entries.astype(np.int32), position=position, gap0=gap0, role=role, drive=drive,
         axis=np.array([w.axis for w in worlds], dtype=np.int32), eta=np.array([w.damping for w in worlds]),
@@ -414,6 +411,22 @@ def momentum_slots(device) -> int:
     return CUDA_MOMENTUM_SLOTS if wp.get_device(device).is_cuda else 1
 
 
+def _bond_arrays(p, device, h: dict) -> dict:
+    """The batch's per-bond model arrays on ``device``, expanded there from each distinct bond set
+    (``expand.py``)."""
+    up, b, n = _Upload(p, device), h["bonds"], h["n_bond"]
+    out = dict(bond_elem=wp.empty(n, dtype=wp.vec2i, device=device), bond_world=up.i32(h["bond_world"]),
+               bond_len0=wp.empty(n, dtype=p.scalar, device=device), bond_dir=wp.empty(n, dtype=p.vec3, device=device),
+               bond_ref=wp.empty(n, dtype=p.vec3, device=device), bond_stiff=wp.empty(n, dtype=p.vec4, device=device),
+               bond_damp=wp.empty(n, dtype=p.vec3, device=device))
+    wp.launch(expand_kernels(p).expand_bonds, n, device=device, inputs=[
+        out["bond_world"], up.i32(h["bond_offset"][:-1]), up.i32(h["elem_offset"][:-1]), up.i32(b.geometry_source),
+        up.i32(b.constant_source), up.arr(b.pairs, wp.vec2i), up.real(b.len0), up.real(b.direction, p.vec3),
+        up.real(b.reference, p.vec3), up.real(b.stiff, p.vec4), up.real(b.damp, p.vec3),
+    ], outputs=[out[k] for k in ("bond_elem", "bond_len0", "bond_dir", "bond_ref", "bond_stiff", "bond_damp")])
+    return out
+
+
 def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: dict) -> BatchModel:
     """The model arrays of a batch on ``device`` from its host arrays ``h`` (time step and step counts
     still to be set)."""
@@ -425,10 +438,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
         momentum_slots=momentum_slots(device), elem_block=element_block(device),
         sums_block=sums_block(device), block_sums=block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
-        bond_elem=up.arr(h["pairs"], wp.vec2i), bond_world=up.i32(h["bond_world"]),
-        bond_len0=up.real(h["len0"]), bond_dir=up.real(h["direction"], p.vec3),
-        bond_ref=up.real(h["reference"], p.vec3), bond_stiff=up.real(h["stiff"], p.vec4),
-        bond_damp=up.real(h["damp"], p.vec3),
+        **_bond_arrays(p, device, h),
         elem_world=up.i32(h["elem_world"]), elem_radius=up.real(h["radius"]),
         elem_mass=up.real(h["mass"]), elem_inv_mass=up.real(h["inv_mass"]),
         elem_inv_inertia=up.real(h["inv_inertia"]),

@@ -3,13 +3,14 @@ them on an architecture (``tests/test_cuda_compile.py`` compiles each for a GPU 
 a machine without one)."""
 
 from .beam import beam_kernels
+from .expand import expand_kernels
 from .measure import measure_kernels
 from .packing import packing_kernels
 from .precision import FLOAT32, FLOAT64
 from .spectrum import spectrum_kernels
 from .step import step_kernels
 
-FACTORIES = (beam_kernels, measure_kernels, spectrum_kernels, step_kernels)
+FACTORIES = (beam_kernels, expand_kernels, measure_kernels, spectrum_kernels, step_kernels)
 """The kernel factories that take a precision; each returns a named tuple of kernels."""
 
 
