@@ -124,7 +124,7 @@ class Batch:
         t0 = time.perf_counter()
         stages.affine_start(m, d)
         graph = _ChunkGraph(m, d) if m.device.is_cuda and self.options.cuda_graph else None
-        expected = m.n_expected.astype(float)
+        expected = np.minimum(m.n_max, (1.3 * m.n_load + 2 * self.options.check_every)).astype(float)
         world_bonds = np.diff(np.asarray(m.bond_offset))
         running = float(world_bonds[d.world_active.numpy() != 0].sum())
         t_chunk = t0

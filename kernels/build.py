@@ -454,7 +454,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
         world_k_contact=up.real(s.k_contact),
         world_eta=up.real(h["eta"]), world_drag=up.real(s.drag),
         world_area=up.arr(s.area, wp.float64),
-        dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period, flags=s.flags,
+        dt=s.dt, area=s.area, k_contact=s.k_contact, period=s.period,
         n_load=np.ones(W, dtype=np.int64), n_max=np.ones(W, dtype=np.int64),
     )
 
@@ -514,7 +514,6 @@ def _step_counts(m: BatchModel, opt: SolverOptions) -> None:
     plated = m.period > 0.0
     m.n_load[plated] = np.maximum(1, np.ceil(opt.load_periods * m.period[plated] / m.dt[plated]))
     m.n_max = np.full(m.n_world, opt.max_steps, dtype=np.int64) if opt.max_steps else 10 * m.n_load + 50000
-    m.n_expected = np.minimum(m.n_max, 1.3 * m.n_load + 2 * opt.check_every).astype(np.int64)
     window = np.full(m.n_world, MIN_WINDOW, dtype=np.int64)
     periods = E_CHANGE_PERIODS["damped" if opt.local_damping > 0 or opt.mass_damping > 0 else "bond damping alone"]
     window[plated] = np.ceil(periods * m.period[plated] / m.dt[plated] / opt.check_every)

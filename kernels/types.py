@@ -125,12 +125,12 @@ class SolverOptions:
     settles (relative; its largest change over the last first-mode period, two with bond damping
     alone, or the change still to come of a creep extrapolated from two such windows:
     ``measure.e_change``) below which it may be read (a world is read when all three hold after the
-    loading ramp); check_every: steps between device checks; start: ``"affine"``
+    loading ramp, or its length after an affine start); check_every: steps between device checks; start: ``"affine"``
     (a compression starts from the affine compression between the plates, the plate at its travel)
     or ``"ramp"`` (from rest, the plate ramped over ``load_periods``; ``step.py``, "Loading");
     load_periods: ramp length in periods of the first axial mode; max_steps: step budget per world
-    (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's, which an affine start holds); contact: ``"rigid"`` (exact unilateral
-    constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
+    (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's, which an affine start holds);
+    contact: ``"rigid"`` (exact unilateral constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
     stiffness as a multiple of the world's stiffest bond ``E S / L0``;
     rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
     ``step.py``) or ``"free"``; mass_damping: damping ratio of a
@@ -365,14 +365,10 @@ class BatchModel:
     """host (W,) [N/m]."""
     period: np.ndarray = field(repr=False)
     """host (W,) [s]: estimated first axial period (0 without plates)."""
-    flags: np.ndarray = field(repr=False)
-    """host (W,) int: ``FLAG_*`` of every world."""
     n_load: np.ndarray = field(repr=False)
     """host (W,) int: ramp steps (an affine start's plate is at its travel at once, held as long)."""
     n_max: np.ndarray = field(repr=False)
     """host (W,) int: step budgets."""
-    n_expected: np.ndarray | None = field(default=None, repr=False)
-    """host (W,) int: the steps a run is expected to take (for progress)."""
     omega_max: np.ndarray | None = field(default=None, repr=False)
     """host (W,) [rad/s]: measured highest frequency (``time_step="power"``), else None."""
     zeta_max: np.ndarray | None = field(default=None, repr=False)
