@@ -125,9 +125,9 @@ class SolverOptions:
     settles (relative; its largest change over the last first-mode period, two with bond damping
     alone, or the change still to come of a creep extrapolated from two such windows:
     ``measure.e_change``) below which it may be read (a world is read when all three hold after the
-    loading ramp, or its length after an affine start); check_every: steps between device checks; start: ``"affine"``
-    (a compression starts from the affine compression between the plates, the plate at its travel)
-    or ``"ramp"`` (from rest, the plate ramped over ``load_periods``; ``step.py``, "Loading");
+    loading ramp, or its length after an affine start); check_every: steps between device checks;
+    start: ``"affine"`` (a compression starts from the affine compression between the plates, the
+    plate at its travel) or ``"ramp"`` (from rest, the plate ramped over ``load_periods``; ``step.py``, "Loading");
     load_periods: ramp length in periods of the first axial mode; max_steps: step budget per world
     (None: ``10 * load_steps + 50000``, ``load_steps`` the ramp's, which an affine start holds);
     contact: ``"rigid"`` (exact unilateral constraint, ``step.py``) or ``"penalty"``; contact_stiffness: penalty
