@@ -41,11 +41,12 @@ Loading (method.md §6 says "slowly enough to be quasi-static"; ``SolverOptions.
   for a while; read as early as the certificate allowed (a window of
   history), 5 mm packings along X at 5 % read up to 0.16 % off, the creep
   that followed not yet begun. Measured on the CPU
-  (10 mm, default relaxation) the regular lattice along X, Y, Z read at 150,
-  450 and 950 steps instead of 650, 1,950 and 4,350 (the exact ``E_b pi /
-  4`` at once: the affine state is its equilibrium), a Hankinson packing at
-  X / Y / Z / 10 / 45 / 80 deg at 1,350 to 2,300 steps instead of 1,800 to
-  4,900, every modulus within 3e-5 of the ramp's. The equilibrium of a
+  (default relaxation): the 10 mm regular lattice along X, Y, Z reads the
+  exact ``E_b pi / 4`` at 300, 1,150 and 2,600 steps instead of 650, 1,950
+  and 4,350 (the affine state is its equilibrium; it waits out the hold);
+  the 5 mm paper sweep (137 runs) takes 305,950 steps instead of 466,800,
+  within 4.6e-4 of the tight reads (the ramp 3.1e-4), a paper-size sample
+  of 9 runs 14,300 instead of 18,950, within 9.1e-5. The equilibrium of a
   linear elastic specimen with unilateral plates is unique (a convex energy),
   so the start does not choose it; past the microbuckling stress it can
   (``service/study/stability.py``): there the two starts may read different
