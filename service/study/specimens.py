@@ -232,10 +232,12 @@ def compact_replicates(spec: StudySpec, replicates, device: str, cancelled, cach
 
 def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> None:
     """Bond every compacted one of ``replicates`` not yet in ``cache`` (``bond_packing``) into ``cache``
-    under ``packing_key``: the first here, the others in threads. A bonding is numpy, scipy and device
+    under ``packing_key``: the first here, the others in threads on a CPU. A bonding is numpy, scipy and device
     work that releases the interpreter (measured on 2 cores: two paper-size packings in 0.32 s against
     0.58 s one after the other) and depends on its own compaction alone, so each packing is the one it
-    gets bonded alone; the first, alone, loads the kernels once."""
+    gets bonded alone; the first, alone, loads the kernels once. On a GPU they stay one after the
+    other: the bonding launches kernels there, and launches from several threads are not checked on
+    a GPU yet."""
     sp = spec.specimen
     missing = [r for r in replicates if packing_key(spec, r) not in cache]
 
@@ -244,12 +246,17 @@ def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> No
         return bond_packing(position, radius, sp.size, sp.element_radius, sp.coordination, device,
                             packing_key(spec, replicate)[-2])
 
-    if missing:
-        cache[packing_key(spec, missing[0])] = bond(missing[0])
-    if len(missing) > 1:
-        with ThreadPoolExecutor(max_workers=min(len(missing) - 1, os.cpu_count() or 1)) as pool:
-            for replicate, packing in zip(missing[1:], pool.map(bond, missing[1:])):
-                cache[packing_key(spec, replicate)] = packing
+    if not missing:
+        return
+    cache[packing_key(spec, missing[0])] = bond(missing[0])
+    rest = missing[1:]
+    if device.startswith("cuda") or len(rest) < 2:
+        packings = map(bond, rest)
+    else:
+        with ThreadPoolExecutor(max_workers=min(len(rest), os.cpu_count() or 1)) as pool:
+            packings = list(pool.map(bond, rest))
+    for replicate, packing in zip(rest, packings):
+        cache[packing_key(spec, replicate)] = packing
 
 
 def keep_compactions(packings: dict) -> None:
