@@ -60,6 +60,7 @@ solver = st.fixed_dictionaries({
     "mass_damping": mostly([0.0, 0.5, 1.0], [2.0, 11.0]),
     "local_damping": mostly([0.0, 0.5, 0.99], [1.0]),
     "time_step": st.sampled_from(["power", "power", "bound"]),
+    "start": st.sampled_from(["affine", "affine", "ramp"]),
     "max_steps": st.sampled_from([50, 500, 3000]),         # every run ends quickly, converged or not
 })
 

@@ -55,6 +55,7 @@ def merged(patch: dict, base: dict = TINY) -> dict:
     ({"solver": {"mass_damping": 2}}, "solver.mass_damping must be <= 1 with time_step 'power'"),
     ({"solver": {"damping": 0, "mass_damping": 0}}, "must not all be 0"),
     ({"solver": {"device": "cuda:123456789"}}, "solver.device must match"),
+    ({"solver": {"start": "sideways"}}, "solver.start Input should be 'affine' or 'ramp'"),
     ({"solver": {"precision": "float32"}, "bonds": {"young_modulus": {"i": 1e9, "j": 1e9, "k": 1e9}},
       "specimen": {"element_radius": 1e-6, "size": 1e-5, "density": 1e-2}}, "with solver.precision float32"),
     ({"name": "n" * 201}, "name must be at most 200 characters"),
