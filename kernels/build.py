@@ -24,7 +24,7 @@ import numpy as np
 import warp as wp
 
 from .bonds import element_mass, stable_time_step
-from .expand import expand_kernels, shared_bonds
+from .expand import expand_kernels, shared_bonds, shared_elements
 from .precision import precision
 from .shear import shear_roles
 from .spectrum import power_time_step
@@ -48,10 +48,6 @@ from .types import (
     SolverOptions,
     World,
 )
-
-NO_PLATE = 1.0e30
-"""Plate coordinate [m] of a world without plates (never reached)."""
-
 
 class _Memo:
     """Values computed from arrays, kept while those arrays live (keyed by their identity).
@@ -194,31 +190,6 @@ def stiffest_bond(world: World) -> float:
     return _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
 
 
-def _csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """One world's CSR list (local bond numbers, ``b`` / ``-(b + 1)``) and its element counts (memoised)."""
-
-    def compute():
-        ends = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int16 if n < 2**15 else np.int32)
-        b = np.arange(len(pairs), dtype=np.int32)
-        return np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")], np.bincount(ends, minlength=n)
-
-    return _MEMO.get((pairs,), n, compute)
-
-
-def bond_csr(worlds: list[World], elem_offset: np.ndarray, bond_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR list of each element's bonds: row starts (N + 1,) and entries (2 B,), entry
-    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end; each
-    element's j ends first. One template per bond list (``_csr_template``), shifted by
-    each world's first bond in one array operation."""
-    templates = [_csr_template(w.bonds.pairs, len(w.radius)) for w in worlds]
-    entries = np.concatenate([t[0] for t in templates], dtype=np.int32)
-    counts = np.concatenate([t[1] for t in templates])
-    shift = np.repeat(bond_offset[:-1].astype(np.int32), 2 * np.diff(bond_offset))
-    np.negative(shift, out=shift, where=entries < 0)  # -(b + 1) - offset for an i end
-    entries += shift
-    return np.concatenate([[0], np.cumsum(counts)]), entries
-
-
 @dataclass
 class WorldSetup:
     """Host arrays of the tests' set-up, (W,) unless noted: Gershgorin step [s] (``time_step="bound"``),
@@ -311,26 +282,6 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
     return s
 
 
-def element_arrays(worlds: list[World], s: WorldSetup, elem_offset: np.ndarray, position: np.ndarray,
-                   radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per element of the batch, in one array operation over all worlds: the gaps to the fixed and
-    moving plate (N, 2) [m] (``NO_PLATE`` where a world has none), the shear roles (N,) and drives
-    (N, 3) [m]; ``position`` (N, 3) and ``radius`` (N,) of the whole batch."""
-    n = np.diff(elem_offset)
-    world = np.repeat(np.arange(len(worlds)), n)
-    axis = np.array([w.axis for w in worlds])
-    plated = (s.flags & FLAG_PLATES) != 0
-    x = position[np.arange(len(radius)), axis[world]]
-    lo, hi = s.lo[np.arange(len(worlds)), axis][world], s.hi[np.arange(len(worlds)), axis][world]
-    gap0 = np.stack([x - radius - lo, hi - x - radius], axis=1)
-    gap0[~plated[world]] = NO_PLATE
-    role, drive = np.zeros(len(radius), dtype=np.int32), np.zeros((len(radius), 3))
-    for w, (r, d) in s.shear.items():
-        sl = slice(elem_offset[w], elem_offset[w + 1])
-        role[sl], drive[sl] = r, d
-    return gap0, role, drive
-
-
 class _Upload:
     """Host arrays to device arrays of one precision (no host copy for arrays already in it)."""
 
@@ -348,26 +299,17 @@ class _Upload:
 
 
 def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
-    """The batch's element and bond arrays on the host, concatenated over all worlds in the state's
-    precision (one copy each), with their offsets and the element masses [kg]."""
-    dtype = precision(opt.precision).np_dtype
+    """The batch's distinct element and bond arrays on the host (``expand.shared_elements``,
+    ``expand.shared_bonds``: each specimen's once, expanded to every world on the device), the
+    worlds' offsets and scalars, and each world's element masses [kg]."""
     n_elem = np.array([len(w.radius) for w in worlds])
     n_bond = np.array([len(w.bonds.len0) for w in worlds])
-    elem_offset = np.concatenate([[0], np.cumsum(n_elem)])
-    bond_offset = np.concatenate([[0], np.cumsum(n_bond)])
-    W = len(worlds)
-    geoms = [geometry(w.position, w.radius, w.density) for w in worlds]
-    cat = lambda arrays, dt=dtype: np.concatenate(arrays, dtype=dt)  # noqa: E731
-    position, radius = cat([w.position for w in worlds], np.float64), cat([w.radius for w in worlds], np.float64)
-    mass, inertia = cat([g.mass for g in geoms], np.float64), cat([g.inertia for g in geoms], np.float64)
-    start, entries = bond_csr(worlds, elem_offset, bond_offset)
-    gap0, role, drive = element_arrays(worlds, s, elem_offset, position, radius)
+    masses = lambda w: (lambda g: (g.mass, g.inertia))(geometry(w.position, w.radius, w.density))  # noqa: E731
     return dict(
-        n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=elem_offset, bond_offset=bond_offset,
-        mass=mass, bonds=shared_bonds(worlds, dtype), bond_world=np.repeat(np.arange(W, dtype=np.int32), n_bond),
-        elem_world=np.repeat(np.arange(W, dtype=np.int32), n_elem),
-        radius=radius, inv_mass=1.0 / mass, inv_inertia=1.0 / inertia, start=start.astype(np.int32),
-        entries=entries.astype(np.int32), position=position, gap0=gap0, role=role, drive=drive,
+        n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=np.concatenate([[0], np.cumsum(n_elem)]),
+        bond_offset=np.concatenate([[0], np.cumsum(n_bond)]), masses=[masses(w)[0] for w in worlds],
+        elements=shared_elements(worlds, masses, s.shear),
+        bonds=shared_bonds(worlds, precision(opt.precision).np_dtype),
         axis=np.array([w.axis for w in worlds], dtype=np.int32), eta=np.array([w.damping for w in worlds]),
     )
 
@@ -411,19 +353,37 @@ def momentum_slots(device) -> int:
     return CUDA_MOMENTUM_SLOTS if wp.get_device(device).is_cuda else 1
 
 
-def _bond_arrays(p, device, h: dict) -> dict:
-    """The batch's per-bond model arrays on ``device``, expanded there from each distinct bond set
-    (``expand.py``)."""
-    up, b, n = _Upload(p, device), h["bonds"], h["n_bond"]
-    out = dict(bond_elem=wp.empty(n, dtype=wp.vec2i, device=device), bond_world=up.i32(h["bond_world"]),
-               bond_len0=wp.empty(n, dtype=p.scalar, device=device), bond_dir=wp.empty(n, dtype=p.vec3, device=device),
-               bond_ref=wp.empty(n, dtype=p.vec3, device=device), bond_stiff=wp.empty(n, dtype=p.vec4, device=device),
-               bond_damp=wp.empty(n, dtype=p.vec3, device=device))
-    wp.launch(expand_kernels(p).expand_bonds, n, device=device, inputs=[
-        out["bond_world"], up.i32(h["bond_offset"][:-1]), up.i32(h["elem_offset"][:-1]), up.i32(b.geometry_source),
-        up.i32(b.constant_source), up.arr(b.pairs, wp.vec2i), up.real(b.len0), up.real(b.direction, p.vec3),
-        up.real(b.reference, p.vec3), up.real(b.stiff, p.vec4), up.real(b.damp, p.vec3),
-    ], outputs=[out[k] for k in ("bond_elem", "bond_len0", "bond_dir", "bond_ref", "bond_stiff", "bond_damp")])
+def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
+    """The batch's per-element and per-bond model arrays on ``device``, expanded there from each
+    distinct specimen's arrays (``expand.py``)."""
+    up, e, b = _Upload(p, device), h["elements"], h["bonds"]
+    n, nb, W = h["n_elem"], h["n_bond"], len(h["axis"])
+    elem_offset, bond_offset = up.i32(h["elem_offset"]), up.i32(h["bond_offset"])
+    empty = lambda count, dtype: wp.empty(count, dtype=dtype, device=device)  # noqa: E731
+    out = dict(elem_world=empty(n, wp.int32), elem_pos0=empty(n, p.vec3), elem_radius=empty(n, p.scalar),
+               elem_mass=empty(n, p.scalar), elem_inv_mass=empty(n, p.scalar), elem_inv_inertia=empty(n, p.scalar),
+               elem_bond_start=empty(n + 1, wp.int32), elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32),
+               elem_drive=empty(n, p.vec3), elem_bond_list=empty(2 * nb, wp.int32),
+               bond_world=empty(nb, wp.int32), bond_elem=empty(nb, wp.vec2i), bond_len0=empty(nb, p.scalar),
+               bond_dir=empty(nb, p.vec3), bond_ref=empty(nb, p.vec3), bond_stiff=empty(nb, p.vec4),
+               bond_damp=empty(nb, p.vec3))
+    kern = expand_kernels(p)
+    wp.launch(kern.expand_elements, n, device=device, inputs=[
+        W, n, elem_offset, bond_offset, up.i32(e.source), up.i32(e.start_source), up.i32(e.shear_source),
+        up.i32(h["axis"]), up.i32((s.flags & FLAG_PLATES) != 0), up.arr(s.lo[np.arange(W), h["axis"]], wp.float64),
+        up.arr(s.hi[np.arange(W), h["axis"]], wp.float64), up.arr(e.position, wp.vec3d), up.arr(e.radius, wp.float64),
+        up.arr(e.mass, wp.float64), up.arr(e.inv_mass, wp.float64), up.arr(e.inv_inertia, wp.float64),
+        up.i32(e.starts), up.i32(e.role), up.arr(e.drive, wp.vec3d),
+    ], outputs=[out[k] for k in ("elem_world", "elem_pos0", "elem_radius", "elem_mass", "elem_inv_mass",
+                                 "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
+    wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
+                                                                up.i32(e.entries)], outputs=[out["elem_bond_list"]])
+    wp.launch(kern.expand_bonds, nb, device=device, inputs=[
+        W, bond_offset, elem_offset, up.i32(b.geometry_source), up.i32(b.constant_source),
+        up.arr(b.pairs, wp.vec2i), up.real(b.len0), up.real(b.direction, p.vec3), up.real(b.reference, p.vec3),
+        up.real(b.stiff, p.vec4), up.real(b.damp, p.vec3),
+    ], outputs=[out[k] for k in ("bond_world", "bond_elem", "bond_len0", "bond_dir", "bond_ref", "bond_stiff",
+                                 "bond_damp")])
     return out
 
 
@@ -438,13 +398,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
         momentum_slots=momentum_slots(device), elem_block=element_block(device),
         sums_block=sums_block(device), block_sums=block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
-        **_bond_arrays(p, device, h),
-        elem_world=up.i32(h["elem_world"]), elem_radius=up.real(h["radius"]),
-        elem_mass=up.real(h["mass"]), elem_inv_mass=up.real(h["inv_mass"]),
-        elem_inv_inertia=up.real(h["inv_inertia"]),
-        elem_bond_start=up.i32(h["start"]), elem_bond_list=up.i32(h["entries"]),
-        elem_pos0=up.real(h["position"], p.vec3),
-        elem_gap0=up.real(h["gap0"], p.vec2), elem_role=up.i32(h["role"]), elem_drive=up.real(h["drive"], p.vec3),
+        **_expanded(p, device, s, h),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
         world_travel=up.real(s.travel),
         world_axis=up.i32(h["axis"]),
@@ -570,7 +524,7 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
         m.dt[:] = dt
     else:
         if options.time_step == "power":
-            m.dt[:] = power_time_step(m, d, worlds, h["mass"])
+            m.dt[:] = power_time_step(m, d, worlds, h["masses"])
         # local damping scales a force by up to 1 + alpha (against the motion): the
         # stiffness seen by the fastest mode, hence the step by 1 / sqrt(1 + alpha)
         m.dt /= math.sqrt(1.0 + options.local_damping)

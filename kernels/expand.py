@@ -1,17 +1,27 @@
-"""A batch's bond arrays built on the device from each distinct bond set once.
+"""A batch's per-element and per-bond arrays built on the device from each distinct specimen once.
 
-The worlds of one specimen share its bond geometry (pairs, rest lengths,
-directions, torsion references: one array each, by identity), and the
-worlds that differ only by their load axis (in-axis X, Y, Z, their
-small-strain reads) share the beam constants too: measured on the paper's
-sweep with one replicate (137 worlds, 3.58 M bonds), 0.31 M distinct
-geometry rows and 2.06 M distinct constant rows. ``shared_bonds`` keeps each distinct array once
-on the host (their concatenation, and for every world the first row of its
-array in it); ``expand_bonds`` writes the batch's per-bond arrays from them
-on the device, the pairs shifted to the batch's element numbers. The batch
-arrays are the same as a concatenation over the worlds on the host, which
-copies and uploads every world's rows (the whole sweep's 32.7 M bonds: 3.7 GB
-in float64; this copies and uploads about half of it).
+The worlds of one specimen share its arrays (by identity): its spheres
+(positions, radii, masses), its bond geometry (pairs, rest lengths,
+directions, torsion references) and its CSR list; the worlds that differ
+only by their load axis (in-axis X, Y, Z, their small-strain reads) share
+the beam constants too. Measured on the paper's sweep (10 replicates, 1,253
+worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct geometry rows and
+18 M distinct constant rows. The host keeps each distinct array once (their
+concatenation, and for every world the first row of its array in it:
+``shared_elements``, ``shared_bonds``); the kernels here write the batch's
+arrays from them, each world's rows shifted to the batch's element and bond
+numbers, its world index found by a binary search of the offsets. The batch
+arrays are those of a concatenation over the worlds on the host, bit for
+bit (the element arrays are kept in float64 and rounded on the device as
+numpy rounds them), which would copy and upload every world's rows.
+
+Per element (``expand_elements``): world, position, radius, mass, inverse
+mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -
+lo`` and ``hi - x - r`` along the load axis, in float64, ``NO_PLATE`` in a
+world without plates) and a shear test's role and drive. Per CSR entry
+(``expand_csr``): bond ``b`` of the world's own list becomes ``b`` plus the
+world's first bond (``-(b + 1)`` for an i end likewise). Per bond
+(``expand_bonds``): world, pairs, geometry, constants.
 """
 
 import functools
@@ -22,6 +32,9 @@ import numpy as np
 import warp as wp
 
 from .precision import Precision
+
+NO_PLATE = 1.0e30
+"""Plate gap [m] of a world without plates (never reached)."""
 
 
 @dataclass
@@ -39,6 +52,29 @@ class SharedBonds:
     damp: np.ndarray
     geometry_source: np.ndarray
     constant_source: np.ndarray
+
+
+@dataclass
+class SharedElements:
+    """The distinct element arrays of a batch's worlds, concatenated, float64: position (E, 3) [m],
+    radius (E,) [m], mass (E,) [kg], inv_mass (E,) [1/kg], inv_inertia (E,) [1/(kg m^2)] and their
+    source (W,); the CSR templates of the distinct bond lists (``csr_template``): entries (2 G,) and
+    local row starts (S,) int32 with entry_source and start_source (W,); a shear test's roles (R,)
+    int32 and drives (R, 3) [m] with shear_source (W,), -1 for a world without."""
+
+    position: np.ndarray
+    radius: np.ndarray
+    mass: np.ndarray
+    inv_mass: np.ndarray
+    inv_inertia: np.ndarray
+    source: np.ndarray
+    entries: np.ndarray
+    starts: np.ndarray
+    entry_source: np.ndarray
+    start_source: np.ndarray
+    role: np.ndarray
+    drive: np.ndarray
+    shear_source: np.ndarray
 
 
 def _distinct(keys: list, rows: list[int]) -> tuple[list[int], np.ndarray]:
@@ -67,16 +103,171 @@ def shared_bonds(worlds: list, dtype) -> SharedBonds:
                        c_source)
 
 
-class ExpandKernels(NamedTuple):
-    """``expand_bonds`` (see the module docstring)."""
+def csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """One world's CSR list of its ``n`` elements' bonds ``pairs`` (B, 2): entries (2 B,) int32,
+    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end, each element's
+    j ends first, and the row starts (n,) int32 (the world's own numbers)."""
+    ends = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    b = np.arange(len(pairs), dtype=np.int32)
+    entries = np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")].astype(np.int32)
+    starts = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))[:-1]]).astype(np.int32)
+    return entries, starts
 
+
+def shared_elements(worlds: list, masses, shear: dict) -> SharedElements:
+    """Each distinct element array of ``worlds`` once (by identity of positions, radii and density),
+    each distinct CSR template once (by identity of the bond pairs), and the shear tests' roles and
+    drives; ``masses(world)``: the masses [kg] and moments of inertia [kg m^2] (N,) of a world's
+    elements; ``shear``: ``{w: (role (N,), drive (N, 3) [m])}``."""
+    rows = [len(w.radius) for w in worlds]
+    spheres, e_source = _distinct([(id(w.position), id(w.radius), float(w.density)) for w in worlds], rows)
+    lists = [(id(w.bonds.pairs), len(w.radius)) for w in worlds]
+    firsts, start_source = _distinct(lists, rows)
+    _, entry_source = _distinct(lists, [2 * len(w.bonds.pairs) for w in worlds])
+    templates = [csr_template(worlds[w].bonds.pairs, rows[w]) for w in firsts]
+    mass = np.concatenate([masses(worlds[w])[0] for w in spheres])
+    inertia = np.concatenate([masses(worlds[w])[1] for w in spheres])
+    shear_source, total = np.full(len(worlds), -1, dtype=np.int32), 0
+    for w in sorted(shear):
+        shear_source[w], total = total, total + rows[w]
+    empty_i, empty_r = np.zeros(0, np.int32), np.zeros((0, 3))
+    return SharedElements(
+        position=np.concatenate([worlds[w].position for w in spheres], dtype=np.float64),
+        radius=np.concatenate([worlds[w].radius for w in spheres], dtype=np.float64),
+        mass=mass, inv_mass=1.0 / mass, inv_inertia=1.0 / inertia, source=e_source,
+        entries=np.concatenate([t[0] for t in templates], dtype=np.int32),
+        starts=np.concatenate([t[1] for t in templates], dtype=np.int32),
+        entry_source=entry_source, start_source=start_source,
+        role=np.concatenate([shear[w][0] for w in sorted(shear)], dtype=np.int32) if shear else empty_i,
+        drive=np.concatenate([shear[w][1] for w in sorted(shear)], dtype=np.float64) if shear else empty_r,
+        shear_source=shear_source,
+    )
+
+
+class ExpandKernels(NamedTuple):
+    """``expand_elements``, ``expand_csr``, ``expand_bonds`` (see the module docstring)."""
+
+    expand_elements: wp.Kernel
+    expand_csr: wp.Kernel
     expand_bonds: wp.Kernel
 
 
 @functools.cache
 def expand_kernels(p: Precision) -> ExpandKernels:
-    """The expansion kernel for precision ``p``."""
-    return ExpandKernels(_expand_bonds(p))
+    """The expansion kernels for precision ``p``."""
+    return ExpandKernels(_expand_elements(p), _expand_csr(p), _expand_bonds(p))
+
+
+@wp.func
+def world_of_item(offset: wp.array(dtype=wp.int32), n_world: int, i: int, scale: int):
+    """The world ``w`` whose items ``scale offset[w] <= i < scale offset[w + 1]`` hold item ``i``
+    (``offset`` (W + 1,) ascending; a world without items is never the answer)."""
+    lo = int(0)
+    hi = n_world
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if scale * offset[mid] <= i:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@functools.cache
+def _expand_elements(p: Precision):
+    S, vec2, vec3 = p.scalar, p.vec2, p.vec3
+
+    @wp.kernel(module="unique")
+    def expand_elements(
+        # Model:
+        n_world: int,
+        n_elem: int,
+        elem_offset: wp.array(dtype=wp.int32),
+        bond_offset: wp.array(dtype=wp.int32),
+        elem_source: wp.array(dtype=wp.int32),
+        start_source: wp.array(dtype=wp.int32),
+        shear_source: wp.array(dtype=wp.int32),
+        world_axis: wp.array(dtype=wp.int32),
+        world_plated: wp.array(dtype=wp.int32),
+        world_lo: wp.array(dtype=wp.float64),
+        world_hi: wp.array(dtype=wp.float64),
+        position_in: wp.array(dtype=wp.vec3d),
+        radius_in: wp.array(dtype=wp.float64),
+        mass_in: wp.array(dtype=wp.float64),
+        inv_mass_in: wp.array(dtype=wp.float64),
+        inv_inertia_in: wp.array(dtype=wp.float64),
+        starts_in: wp.array(dtype=wp.int32),
+        role_in: wp.array(dtype=wp.int32),
+        drive_in: wp.array(dtype=wp.vec3d),
+        # Data out:
+        elem_world_out: wp.array(dtype=wp.int32),
+        pos0_out: wp.array(dtype=vec3),
+        radius_out: wp.array(dtype=S),
+        mass_out: wp.array(dtype=S),
+        inv_mass_out: wp.array(dtype=S),
+        inv_inertia_out: wp.array(dtype=S),
+        bond_start_out: wp.array(dtype=wp.int32),
+        gap0_out: wp.array(dtype=vec2),
+        role_out: wp.array(dtype=wp.int32),
+        drive_out: wp.array(dtype=vec3),
+    ):
+        """Element ``i`` of the batch: row ``k`` of its world's sphere arrays and CSR starts (the
+        starts shifted by twice the world's first bond); its gaps to the plates; its shear role."""
+        i = wp.tid()
+        w = world_of_item(elem_offset, n_world, i, 1)
+        k = i - elem_offset[w]
+        e = elem_source[w] + k
+        x = position_in[e]
+        r = radius_in[e]
+        elem_world_out[i] = w
+        pos0_out[i] = vec3(S(x[0]), S(x[1]), S(x[2]))
+        radius_out[i] = S(r)
+        mass_out[i] = S(mass_in[e])
+        inv_mass_out[i] = S(inv_mass_in[e])
+        inv_inertia_out[i] = S(inv_inertia_in[e])
+        bond_start_out[i] = starts_in[start_source[w] + k] + 2 * bond_offset[w]
+        if i == n_elem - 1:
+            bond_start_out[n_elem] = 2 * bond_offset[n_world]
+        gap = wp.vec2d(wp.float64(NO_PLATE), wp.float64(NO_PLATE))
+        if world_plated[w] != 0:
+            a = world_axis[w]
+            gap = wp.vec2d(x[a] - r - world_lo[w], world_hi[w] - x[a] - r)
+        gap0_out[i] = vec2(S(gap[0]), S(gap[1]))
+        s = shear_source[w]
+        if s >= 0:
+            d = drive_in[s + k]
+            role_out[i] = role_in[s + k]
+            drive_out[i] = vec3(S(d[0]), S(d[1]), S(d[2]))
+        else:
+            role_out[i] = 0
+            drive_out[i] = vec3(S(0.0), S(0.0), S(0.0))
+
+    return expand_elements
+
+
+@functools.cache
+def _expand_csr(p: Precision):
+    @wp.kernel(module="unique")
+    def expand_csr(
+        # Model:
+        n_world: int,
+        bond_offset: wp.array(dtype=wp.int32),
+        entry_source: wp.array(dtype=wp.int32),
+        entries_in: wp.array(dtype=wp.int32),
+        # Data out:
+        bond_list_out: wp.array(dtype=wp.int32),
+    ):
+        """CSR entry ``j`` of the batch: entry ``k`` of its world's list, its bond shifted by the
+        world's first bond (``b + first`` for a j end, ``-(b + 1) - first`` for an i end)."""
+        j = wp.tid()
+        w = world_of_item(bond_offset, n_world, j, 2)
+        t = entries_in[entry_source[w] + j - 2 * bond_offset[w]]
+        if t >= 0:
+            bond_list_out[j] = t + bond_offset[w]
+        else:
+            bond_list_out[j] = t - bond_offset[w]
+
+    return expand_csr
 
 
 @functools.cache
@@ -86,9 +277,9 @@ def _expand_bonds(p: Precision):
     @wp.kernel(module="unique")
     def expand_bonds(
         # Model:
-        bond_world: wp.array(dtype=wp.int32),
-        world_first_bond: wp.array(dtype=wp.int32),
-        world_first_elem: wp.array(dtype=wp.int32),
+        n_world: int,
+        bond_offset: wp.array(dtype=wp.int32),
+        elem_offset: wp.array(dtype=wp.int32),
         geometry_source: wp.array(dtype=wp.int32),
         constant_source: wp.array(dtype=wp.int32),
         pairs_in: wp.array(dtype=wp.vec2i),
@@ -98,6 +289,7 @@ def _expand_bonds(p: Precision):
         stiff_in: wp.array(dtype=vec4),
         damp_in: wp.array(dtype=vec3),
         # Data out:
+        bond_world_out: wp.array(dtype=wp.int32),
         pairs_out: wp.array(dtype=wp.vec2i),
         len0_out: wp.array(dtype=S),
         direction_out: wp.array(dtype=vec3),
@@ -107,11 +299,12 @@ def _expand_bonds(p: Precision):
     ):
         """Bond ``i`` of the batch: row ``k`` of its world's arrays, its pairs shifted by the world's first element."""
         i = wp.tid()
-        w = bond_world[i]
-        k = i - world_first_bond[w]
+        w = world_of_item(bond_offset, n_world, i, 1)
+        k = i - bond_offset[w]
         g = geometry_source[w] + k
         c = constant_source[w] + k
-        e = world_first_elem[w]
+        e = elem_offset[w]
+        bond_world_out[i] = w
         pairs_out[i] = pairs_in[g] + wp.vec2i(e, e)
         len0_out[i] = len0_in[g]
         direction_out[i] = direction_in[g]

@@ -43,9 +43,10 @@ N_POWER = wp.constant(3)
 
 
 class SpectrumKernels(NamedTuple):
-    """``power_state`` sets the perturbed state, ``power_apply`` forms ``A u`` and its
+    """``power_start`` writes the start vectors, ``power_state`` sets the perturbed state, ``power_apply`` forms ``A u`` and its
     sums, ``power_normalize`` the next iterate."""
 
+    power_start: wp.Kernel
     power_state: wp.Kernel
     power_apply: wp.Kernel
     power_normalize: wp.Kernel
@@ -54,7 +55,33 @@ class SpectrumKernels(NamedTuple):
 @functools.cache
 def spectrum_kernels(p: Precision) -> SpectrumKernels:
     """Kernels of the power iteration for precision ``p``."""
-    return SpectrumKernels(_power_state(p), _power_apply(p), _power_normalize(p))
+    return SpectrumKernels(_power_start(p), _power_state(p), _power_apply(p), _power_normalize(p))
+
+
+@functools.cache
+def _power_start(p: Precision):
+    vec3 = p.vec3
+
+    @wp.kernel(module="unique")
+    def power_start(
+        # Model:
+        elem_world: wp.array(dtype=wp.int32),
+        world_first_elem: wp.array(dtype=wp.int32),
+        start_source: wp.array(dtype=wp.int32),
+        start_t_in: wp.array(dtype=wp.vec3d),
+        start_r_in: wp.array(dtype=wp.vec3d),
+        # Data out:
+        u_t_out: wp.array(dtype=vec3),
+        u_r_out: wp.array(dtype=vec3),
+    ):
+        """Element ``i``'s rows of its world's start vector (one per element count), in the state's precision."""
+        i = wp.tid()
+        w = elem_world[i]
+        k = start_source[w] + i - world_first_elem[w]
+        u_t_out[i] = vec3(start_t_in[k])
+        u_r_out[i] = vec3(start_r_in[k])
+
+    return power_start
 
 
 @functools.cache
@@ -180,23 +207,25 @@ def _power_normalize(p: Precision):
     return power_normalize
 
 
-def _start_vectors(m: BatchModel, worlds: list[World], mass: np.ndarray, rel: float, seed: int):
-    """Unit start vectors (N, 6), the perturbation sizes eps (W,) and the lightest element mass (W,) of every world.
+def _start_vectors(worlds: list[World], masses: list[np.ndarray], rel: float, seed: int):
+    """The distinct unit start vectors (S, 6) float64 and each world's first row in them (W,), the
+    perturbation sizes eps (W,) and the lightest element mass (W,) [kg] of every world; masses: each
+    world's element masses (N_w,) [kg].
 
     One seeded start per element count, so a world gets the same start in any batch."""
-    u0 = np.zeros((m.n_elem, 6))
-    eps, m_min = np.zeros(m.n_world), np.zeros(m.n_world)
-    starts: dict[int, np.ndarray] = {}
-    for w, world in enumerate(worlds):
-        sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
+    eps, m_min = np.zeros(len(worlds)), np.zeros(len(worlds))
+    first: dict[int, int] = {}
+    starts, source, rows = [], np.zeros(len(worlds), dtype=np.int32), 0
+    for w, (world, mass) in enumerate(zip(worlds, masses)):
         n = len(world.radius)
-        if n not in starts:
+        if n not in first:
             start = np.random.default_rng([seed, n]).standard_normal((n, 6))
-            starts[n] = start / np.linalg.norm(start)
-        u0[sl] = starts[n]
-        m_min[w] = mass[sl].min()
-        eps[w] = rel * world.radius.mean() * math.sqrt(mass[sl].mean() * 6 * n)
-    return u0, eps, m_min
+            starts.append(start / np.linalg.norm(start))
+            first[n], rows = rows, rows + n
+        source[w] = first[n]
+        m_min[w] = mass.min()
+        eps[w] = rel * world.radius.mean() * math.sqrt(mass.mean() * 6 * n)
+    return np.concatenate(starts), source, eps, m_min
 
 
 def spectrum_representatives(worlds: list[World]) -> np.ndarray:
@@ -208,10 +237,10 @@ def spectrum_representatives(worlds: list[World]) -> np.ndarray:
                      for k, w in enumerate(worlds)], dtype=np.int64)
 
 
-def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.ndarray, iterations: int = 100,
-                    seed: int = 0) -> np.ndarray:
+def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], masses: list[np.ndarray],
+                    iterations: int = 100, seed: int = 0) -> np.ndarray:
     """Stable step [s] per world (W,) from a power-iteration estimate of ``omega_max``;
-    mass: (N,) element masses [kg] of the batch. Sets ``m.omega_max`` and ``m.zeta_max``.
+    masses: each world's element masses (N_w,) [kg]. Sets ``m.omega_max`` and ``m.zeta_max``.
 
     Bonds only (plates and mass drag off), all worlds at once, from a seeded
     random start, once per set of worlds with the same bonds (``spectrum_representatives``: the others
@@ -222,9 +251,13 @@ def power_time_step(m: BatchModel, d: BatchData, worlds: list[World], mass: np.n
         raise ValueError("time_step='power' needs bonds in every world")
     kern = spectrum_kernels(p)
     rel = 1e-3 if p.np_dtype == np.float32 else 1e-5  # perturbation / radius: linear, above round-off
-    u0, eps, m_min = _start_vectors(m, worlds, mass, rel, seed)
-    u_t = wp.array(u0[:, :3].astype(p.np_dtype), dtype=p.vec3, device=dev)
-    u_r = wp.array(u0[:, 3:].astype(p.np_dtype), dtype=p.vec3, device=dev)
+    u0, source, eps, m_min = _start_vectors(worlds, masses, rel, seed)
+    u_t = wp.empty(m.n_elem, dtype=p.vec3, device=dev)
+    u_r = wp.empty(m.n_elem, dtype=p.vec3, device=dev)
+    wp.launch(kern.power_start, m.n_elem, device=dev, inputs=[
+        m.elem_world, wp.array(m.elem_offset[:-1].astype(np.int32), dtype=wp.int32, device=dev),
+        wp.array(source, dtype=wp.int32, device=dev), wp.array(u0[:, :3], dtype=wp.vec3d, device=dev),
+        wp.array(u0[:, 3:], dtype=wp.vec3d, device=dev)], outputs=[u_t, u_r])
     au_t, au_r = wp.zeros_like(u_t), wp.zeros_like(u_r)
     world_eps = wp.array(eps.astype(p.np_dtype), dtype=p.scalar, device=dev)
     sums = wp.zeros((m.n_world, N_POWER), dtype=wp.float64, device=dev)

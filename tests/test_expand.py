@@ -1,5 +1,5 @@
-"""The batch's bond arrays expanded on the device from each distinct bond set (``kernels/expand.py``)
-against the plain concatenation of every world's arrays on the host."""
+"""The batch's element, CSR and bond arrays expanded on the device from each distinct specimen
+(``kernels/expand.py``) against the plain concatenation of every world's arrays on the host."""
 
 from dataclasses import replace
 
@@ -7,7 +7,9 @@ import numpy as np
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import bonds_from_geometry, bond_geometry
-from orthodem.kernels.expand import shared_bonds
+from orthodem.kernels.bonds import element_mass
+from orthodem.kernels.expand import NO_PLATE, shared_bonds
+from orthodem.kernels.shear import shear_roles
 from orthodem.kernels.types import SolverOptions
 from tests.helpers import E_PAPER, lattice_world
 
@@ -37,6 +39,61 @@ def test_expanded_bond_arrays_are_the_concatenation_of_the_worlds(device):
             "bond_ref": np.concatenate([w.bonds.reference for w in worlds]).astype(dtype),
             "bond_stiff": np.concatenate([w.bonds.stiff for w in worlds]).astype(dtype),
             "bond_damp": np.concatenate([w.bonds.damp for w in worlds]).astype(dtype),
+        }
+        for name, want in expected.items():
+            np.testing.assert_array_equal(getattr(m, name).numpy(), want, err_msg=f"{name} {precision}")
+
+
+def reference_csr(pairs_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The batch's CSR list by a plain loop over elements: each element's bonds where it is the j end
+    (entry ``b``), then where it is the i end (``-(b + 1)``), in bond order; row starts (N + 1,)."""
+    rows, first_elem, first_bond = [], 0, 0
+    for pairs, n in zip(pairs_list, counts):
+        for e in range(n):
+            js = [first_bond + b for b in range(len(pairs)) if pairs[b, 1] == e]
+            is_ = [-(first_bond + b) - 1 for b in range(len(pairs)) if pairs[b, 0] == e]
+            rows.append(js + is_)
+        first_elem, first_bond = first_elem + n, first_bond + len(pairs)
+    return np.cumsum([0] + [len(r) for r in rows]), np.array([x for r in rows for x in r])
+
+
+def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
+    """Every per-element array and the CSR list of a batch of worlds sharing their spheres (a lattice
+    along X and Y), a world of its own, a world without plates and a shear test: the concatenation
+    over the worlds (positions, radii, masses in the state's precision as numpy rounds them; gaps to
+    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop)."""
+    x = lattice_world(4, axis=0)
+    y = replace(x, axis=1)
+    other = lattice_world(3, axis=2)
+    free = replace(lattice_world(2), plates=False)
+    shear = replace(lattice_world(4), test="shear", axis=0, shear_axis=1, strain=0.01)
+    worlds = [x, other, y, free, shear]
+    for precision in ("float64", "float32"):
+        m = Batch(worlds, SolverOptions(precision=precision), device=device).model
+        dtype = m.p.np_dtype
+        mass = np.concatenate([element_mass(w.radius, w.density)[0] for w in worlds])
+        inertia = np.concatenate([element_mass(w.radius, w.density)[1] for w in worlds])
+        gaps = []
+        for w in worlds:
+            lo, hi = (w.position - w.radius[:, None]).min(0), (w.position + w.radius[:, None]).max(0)
+            x_a = w.position[:, w.axis]
+            gap = np.stack([x_a - w.radius - lo[w.axis], hi[w.axis] - x_a - w.radius], axis=1)
+            gaps.append(gap if w.plates and w.test != "shear" else np.full_like(gap, NO_PLATE))
+        lo, hi = (shear.position - shear.radius[:, None]).min(0), (shear.position + shear.radius[:, None]).max(0)
+        role, drive = shear_roles(shear.position, shear.radius, 0, 1, lo, hi)
+        n_other = sum(len(w.radius) for w in worlds[:-1])
+        roles = np.concatenate([np.zeros(n_other, np.int32), role])
+        drives = np.concatenate([np.zeros((n_other, 3)), drive * shear.strain])
+        start, entries = reference_csr([w.bonds.pairs for w in worlds], [len(w.radius) for w in worlds])
+        expected = {
+            "elem_world": np.repeat(np.arange(len(worlds)), [len(w.radius) for w in worlds]),
+            "elem_pos0": np.concatenate([w.position for w in worlds]).astype(dtype),
+            "elem_radius": np.concatenate([w.radius for w in worlds]).astype(dtype),
+            "elem_mass": mass.astype(dtype), "elem_inv_mass": (1.0 / mass).astype(dtype),
+            "elem_inv_inertia": (1.0 / inertia).astype(dtype),
+            "elem_gap0": np.concatenate(gaps).astype(dtype), "elem_role": roles, "elem_drive": drives.astype(dtype),
+            "elem_bond_start": start, "elem_bond_list": entries,
+            "bond_world": np.repeat(np.arange(len(worlds)), [len(w.bonds.len0) for w in worlds]),
         }
         for name, want in expected.items():
             np.testing.assert_array_equal(getattr(m, name).numpy(), want, err_msg=f"{name} {precision}")
