@@ -71,6 +71,7 @@ the GPU's, where 1,253 worlds far exceed the caches (not yet measured).
 """
 
 import functools
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -78,6 +79,11 @@ import numpy as np
 import warp as wp
 
 from .bonds import canonical_pairs
+
+WARP_LOCK = threading.Lock()
+"""Held by ``candidate_pairs`` around its Warp work: packings may be bonded in threads (their numpy and
+scipy work releases the interpreter), but hash grids built from several threads at once can give
+wrong results (NVIDIA/warp#1491), so their Warp calls take turns."""
 
 CANDIDATE_GAP = 0.25
 """Surface gap below which a pair is a bond candidate, over the mean radius; also the
@@ -269,23 +275,25 @@ def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.
     """Pairs (P, 2), i < j, with surface gap below ``gap_max`` [m], and their gaps (P,)."""
     close = packing_kernels().close_pairs
     n = len(radius)
-    size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
-    r_max = float(radius.max())
-    pos = wp.array(position.astype(np.float32), dtype=wp.vec3, device=device)
-    r_dev = wp.array(radius.astype(np.float32), dtype=float, device=device)
-    grid = _grid(size, 2.0 * r_max + gap_max, device)
-    grid.build(pos, 2.0 * r_max + gap_max)
-    cap = 16 * n
-    while True:
-        count = wp.zeros(1, dtype=int, device=device)
-        pairs = wp.empty(cap, dtype=wp.vec2i, device=device)
-        gaps = wp.empty(cap, dtype=float, device=device)
-        wp.launch(close, n, inputs=[grid.id, r_dev, r_max, gap_max, pos], outputs=[count, pairs, gaps], device=device)
-        m = int(count.numpy()[0])
-        if m <= cap:
-            break
-        cap = m
-    p = pairs.numpy()[:m].astype(np.int64)
+    with WARP_LOCK:  # the hash grid and its query take turns between threads
+        size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
+        r_max = float(radius.max())
+        pos = wp.array(position.astype(np.float32), dtype=wp.vec3, device=device)
+        r_dev = wp.array(radius.astype(np.float32), dtype=float, device=device)
+        grid = _grid(size, 2.0 * r_max + gap_max, device)
+        grid.build(pos, 2.0 * r_max + gap_max)
+        cap = 16 * n
+        while True:
+            count = wp.zeros(1, dtype=int, device=device)
+            pairs = wp.empty(cap, dtype=wp.vec2i, device=device)
+            gaps = wp.empty(cap, dtype=float, device=device)
+            wp.launch(close, n, inputs=[grid.id, r_dev, r_max, gap_max, pos], outputs=[count, pairs, gaps],
+                      device=device)
+            m = int(count.numpy()[0])
+            if m <= cap:
+                break
+            cap = m
+        p = pairs.numpy()[:m].astype(np.int64)
     # gaps recomputed in float64 for the ordering
     g = np.linalg.norm(position[p[:, 1]] - position[p[:, 0]], axis=1) - radius[p[:, 0]] - radius[p[:, 1]]
     return p, g

@@ -232,12 +232,11 @@ def compact_replicates(spec: StudySpec, replicates, device: str, cancelled, cach
 
 def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> None:
     """Bond every compacted one of ``replicates`` not yet in ``cache`` (``bond_packing``) into ``cache``
-    under ``packing_key``: the first here, the others in threads on a CPU. A bonding is numpy, scipy and device
+    under ``packing_key``: the first here, the others in threads. A bonding is numpy, scipy and Warp
     work that releases the interpreter (measured on 2 cores: two paper-size packings in 0.32 s against
     0.58 s one after the other) and depends on its own compaction alone, so each packing is the one it
-    gets bonded alone; the first, alone, loads the kernels once. On a GPU they stay one after the
-    other: the bonding launches kernels there, and launches from several threads are not checked on
-    a GPU yet."""
+    gets bonded alone; the first, alone, loads the kernels once. The Warp part (the candidate search's
+    hash grid) takes turns between threads (``packing.WARP_LOCK``)."""
     sp = spec.specimen
     missing = [r for r in replicates if packing_key(spec, r) not in cache]
 
@@ -250,7 +249,7 @@ def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> No
         return
     cache[packing_key(spec, missing[0])] = bond(missing[0])
     rest = missing[1:]
-    if device.startswith("cuda") or len(rest) < 2:
+    if len(rest) < 2:
         packings = map(bond, rest)
     else:
         with ThreadPoolExecutor(max_workers=min(len(rest), os.cpu_count() or 1)) as pool:
