@@ -309,8 +309,8 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
             for angle in angles:
                 poll(cancelled)
                 frame = plane_rotation(a, b, angle)
-                young = packed_bond_moduli(spec, s.position, s.bond_pairs, frame)
-                bonds_at = bond_model(spec, packed_geometry(spec, s, frame, cache), young)
+                geometry = packed_geometry(spec, s, frame, cache)  # its chords are the bonds' (same order)
+                bonds_at = bond_model(spec, geometry, law_moduli(spec, direction_cosines(geometry.direction, frame)))
                 runs.append(Run("off_axis", AXES[a], float(angle), rep,
                                 world_of(spec, s.position, s.radius, bonds_at, a, frame), plane=plane))
     return specimens, with_small_strain(spec, runs)
