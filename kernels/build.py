@@ -24,7 +24,7 @@ import numpy as np
 import warp as wp
 
 from .bonds import element_mass, stable_time_step
-from .expand import expand_kernels, shared_bonds, shared_elements
+from .expand import expand_kernels, shared_bonds, shared_elements, upload_parts
 from .precision import precision
 from .shear import shear_roles
 from .spectrum import power_time_step
@@ -309,7 +309,7 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
         n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=np.concatenate([[0], np.cumsum(n_elem)]),
         bond_offset=np.concatenate([[0], np.cumsum(n_bond)]), masses=[masses(w)[0] for w in worlds],
         elements=shared_elements(worlds, masses, s.shear),
-        bonds=shared_bonds(worlds, precision(opt.precision).np_dtype),
+        bonds=shared_bonds(worlds),
         axis=np.array([w.axis for w in worlds], dtype=np.int32), eta=np.array([w.damping for w in worlds]),
     )
 
@@ -378,10 +378,11 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
                                  "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
     wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
                                                                 up.i32(e.entries)], outputs=[out["elem_bond_list"]])
+    real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[
         W, bond_offset, elem_offset, up.i32(b.geometry_source), up.i32(b.constant_source),
-        up.arr(b.pairs, wp.vec2i), up.real(b.len0), up.real(b.direction, p.vec3), up.real(b.reference, p.vec3),
-        up.real(b.stiff, p.vec4), up.real(b.damp, p.vec3),
+        upload_parts(b.pairs, np.int32, wp.vec2i, device), real(b.len0, p.scalar), real(b.direction, p.vec3),
+        real(b.reference, p.vec3), real(b.stiff, p.vec4), real(b.damp, p.vec3),
     ], outputs=[out[k] for k in ("bond_world", "bond_elem", "bond_len0", "bond_dir", "bond_ref", "bond_stiff",
                                  "bond_damp")])
     return out

@@ -6,14 +6,22 @@ directions, torsion references) and its CSR list; the worlds that differ
 only by their load axis (in-axis X, Y, Z, their small-strain reads) share
 the beam constants too. Measured on the paper's sweep (10 replicates, 1,253
 worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct geometry rows and
-18 M distinct constant rows. The host keeps each distinct array once (their
-concatenation, and for every world the first row of its array in it:
-``shared_elements``, ``shared_bonds``); the kernels here write the batch's
+18 M distinct constant rows. The host keeps each distinct array once, and for
+every world the first row of its array in their concatenation
+(``shared_elements`` concatenates the spheres and CSR templates;
+``shared_bonds`` keeps the bond arrays as they are, copied into slices of
+one device array by ``upload_parts``); the kernels here write the batch's
 arrays from them, each world's rows shifted to the batch's element and bond
 numbers, its world index found by a binary search of the offsets. The batch
 arrays are those of a concatenation over the worlds on the host, bit for
 bit (the element arrays are kept in float64 and rounded on the device as
 numpy rounds them), which would copy and upload every world's rows.
+
+Measured, the paper sweep's batch (1,253 worlds): the host's part of the build
+(``build.prepare_batch``) 0.4 s against 2-6 s with per-world host
+concatenations (this 2-core CPU, timings drifting 2x). On a CPU the
+expansion kernels run on one thread: 19 s for that batch (in a CPU study
+stepping takes hours at that size), 1-2 s for the 5 mm sweep.
 
 Per element (``expand_elements``): world, position, radius, mass, inverse
 mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -
@@ -39,19 +47,33 @@ NO_PLATE = 1.0e30
 
 @dataclass
 class SharedBonds:
-    """The distinct bond arrays of a batch's worlds, concatenated: pairs (G, 2) int32 (each world's
-    own element numbers), len0 (G,) [m], direction and reference (G, 3), stiff (C, 4), damp (C, 3)
-    (``bonds.BondModel``), in the state's precision; geometry_source and constant_source (W,) int32:
-    the first row of each world's arrays in them."""
+    """The distinct bond arrays of a batch's worlds, each a list of parts (one per distinct array, by
+    identity), uploaded into one device array each without a host concatenation (``upload_parts``):
+    pairs (G, 2) (each world's own element numbers), len0 (G,) [m], direction and reference (G, 3),
+    stiff (C, 4), damp (C, 3) (``bonds.BondModel``); geometry_source and constant_source (W,) int32:
+    the first row of each world's arrays in their concatenation."""
 
-    pairs: np.ndarray
-    len0: np.ndarray
-    direction: np.ndarray
-    reference: np.ndarray
-    stiff: np.ndarray
-    damp: np.ndarray
+    pairs: list
+    len0: list
+    direction: list
+    reference: list
+    stiff: list
+    damp: list
     geometry_source: np.ndarray
     constant_source: np.ndarray
+
+
+def upload_parts(parts: list, np_dtype, dtype, device) -> wp.array:
+    """One device array of the concatenation of ``parts`` (arrays of rows), each part copied into its
+    slice (cast to ``np_dtype`` part by part): no host copy of the whole."""
+    rows = sum(len(a) for a in parts)
+    out = wp.empty(rows, dtype=dtype, device=device)
+    first = 0
+    for a in parts:
+        if len(a):
+            out[first: first + len(a)].assign(np.ascontiguousarray(a, dtype=np_dtype))
+        first += len(a)
+    return out
 
 
 @dataclass
@@ -90,16 +112,15 @@ def _distinct(keys: list, rows: list[int]) -> tuple[list[int], np.ndarray]:
     return firsts, np.asarray(source, dtype=np.int32)
 
 
-def shared_bonds(worlds: list, dtype) -> SharedBonds:
-    """Each distinct bond array of ``worlds`` once (by identity), ``dtype`` the state's numpy type."""
+def shared_bonds(worlds: list) -> SharedBonds:
+    """Each distinct bond array of ``worlds`` once (by identity)."""
     rows = [len(w.bonds.len0) for w in worlds]
     geometry, g_source = _distinct([tuple(id(getattr(w.bonds, n)) for n in ("pairs", "len0", "direction",
                                                                              "reference")) for w in worlds], rows)
     constants, c_source = _distinct([(id(w.bonds.stiff), id(w.bonds.damp)) for w in worlds], rows)
-    cat = lambda name, chosen, dt=dtype: np.concatenate(  # noqa: E731
-        [getattr(worlds[w].bonds, name) for w in chosen], dtype=dt)
-    return SharedBonds(cat("pairs", geometry, np.int32), cat("len0", geometry), cat("direction", geometry),
-                       cat("reference", geometry), cat("stiff", constants), cat("damp", constants), g_source,
+    parts = lambda name, chosen: [getattr(worlds[w].bonds, name) for w in chosen]  # noqa: E731
+    return SharedBonds(parts("pairs", geometry), parts("len0", geometry), parts("direction", geometry),
+                       parts("reference", geometry), parts("stiff", constants), parts("damp", constants), g_source,
                        c_source)
 
 

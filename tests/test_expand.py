@@ -25,9 +25,10 @@ def test_expanded_bond_arrays_are_the_concatenation_of_the_worlds(device):
                                       len0=x.bonds.len0, direction=x.bonds.direction, reference=x.bonds.reference))
     other = lattice_world(3, axis=2)
     worlds = [x, other, y, softer]
-    shared = shared_bonds(worlds, np.float64)
+    shared = shared_bonds(worlds)
     n = len(x.bonds.len0)
-    assert len(shared.len0) == n + len(other.bonds.len0) and len(shared.stiff) == 2 * n + len(other.bonds.len0)
+    assert sum(map(len, shared.len0)) == n + len(other.bonds.len0)
+    assert sum(map(len, shared.stiff)) == 2 * n + len(other.bonds.len0)
     offsets = np.cumsum([0] + [len(w.radius) for w in worlds])
     for precision in ("float64", "float32"):
         m = Batch(worlds, SolverOptions(precision=precision), device=device).model
