@@ -32,11 +32,21 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
         bonded.append(len(position))
         return real(position, *args)
 
+    fabrics = []
+    real_fabric = specimens.fabric
+
+    def counting_fabric(position, *args):
+        fabrics.append(len(position))
+        return real_fabric(position, *args)
+
     monkeypatch.setattr(specimens, "bond_packing", counting)
+    monkeypatch.setattr(specimens, "fabric", counting_fabric)
     together = run_studies(specs)
     assert len(bonded) == 2  # the two replicates, bonded once: the second packed study reuses both packings
+    assert len(fabrics) == 3  # the lattice's and one per packing, whichever study reports it
     for spec, outcome in zip(specs, together):
         alone = run_study(spec).result
+        assert [s["fabric"] for s in outcome.result["specimens"]] == [s["fabric"] for s in alone["specimens"]]
         assert [r["E"] for r in outcome.result["runs"]] == pytest.approx([r["E"] for r in alone["runs"]], rel=1e-12)
         assert [r["steps"] for r in outcome.result["runs"]] == [r["steps"] for r in alone["runs"]]
 

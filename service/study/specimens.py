@@ -210,6 +210,10 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
                           packed_bond_moduli(spec, pk.position, pk.bond_pairs), np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
+    if ("fabric", *key) in cache:  # one per packing (its bonds' directions), whichever study asks
+        rec.fabric = cache[("fabric", *key)]
+    else:
+        cache[("fabric", *key)] = rec.fabric
     return rec
 
 
