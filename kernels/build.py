@@ -304,7 +304,11 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
     worlds' offsets and scalars, and each world's element masses [kg]."""
     n_elem = np.array([len(w.radius) for w in worlds])
     n_bond = np.array([len(w.bonds.len0) for w in worlds])
-    masses = lambda w: (lambda g: (g.mass, g.inertia))(geometry(w.position, w.radius, w.density))  # noqa: E731
+
+    def masses(w: World) -> tuple[np.ndarray, np.ndarray]:
+        g = geometry(w.position, w.radius, w.density)
+        return g.mass, g.inertia
+
     return dict(
         n_elem=int(n_elem.sum()), n_bond=int(n_bond.sum()), elem_offset=np.concatenate([[0], np.cumsum(n_elem)]),
         bond_offset=np.concatenate([[0], np.cumsum(n_bond)]), masses=[masses(w)[0] for w in worlds],

@@ -83,7 +83,8 @@ from .bonds import canonical_pairs
 WARP_LOCK = threading.Lock()
 """Held by ``candidate_pairs`` around its Warp work: packings may be bonded in threads (their numpy and
 scipy work releases the interpreter), but hash grids built from several threads at once can give
-wrong results (NVIDIA/warp#1491), so their Warp calls take turns."""
+wrong results (NVIDIA/warp#1491), so their Warp calls take turns. (The compaction's grid is built before
+any bonding starts, in the caller's thread.)"""
 
 CANDIDATE_GAP = 0.25
 """Surface gap below which a pair is a bond candidate, over the mean radius; also the

@@ -43,8 +43,8 @@ N_POWER = wp.constant(3)
 
 
 class SpectrumKernels(NamedTuple):
-    """``power_start`` writes the start vectors, ``power_state`` sets the perturbed state, ``power_apply`` forms ``A u`` and its
-    sums, ``power_normalize`` the next iterate."""
+    """``power_start`` writes the start vectors, ``power_state`` sets the perturbed state,
+    ``power_apply`` forms ``A u`` and its sums, ``power_normalize`` the next iterate."""
 
     power_start: wp.Kernel
     power_state: wp.Kernel
