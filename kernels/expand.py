@@ -21,7 +21,9 @@ Measured, the paper sweep's batch (1,253 worlds): the host's part of the build
 (``build.prepare_batch``) 0.4 s against 2-6 s with per-world host
 concatenations (this 2-core CPU, timings drifting 2x). On a CPU the
 expansion kernels run on one thread: 19 s for that batch (in a CPU study
-stepping takes hours at that size), 1-2 s for the 5 mm sweep.
+stepping takes hours at that size); the 5 mm sweep's whole upload phase,
+expansion included, 0.25 s (``bench --sweep --sweep-size 0.005``, two
+processes).
 
 Per element (``expand_elements``): world, position, radius, mass, inverse
 mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -
