@@ -18,8 +18,8 @@ bit (the element arrays are kept in float64 and rounded on the device as
 numpy rounds them), which would copy and upload every world's rows.
 
 Measured, the paper sweep's batch (1,253 worlds): the host's part of the build
-(``build.prepare_batch``) 0.4 s against 2-6 s with per-world host
-concatenations (this 2-core CPU, timings drifting 2x). On a CPU the
+(``build.prepare_batch``) 0.4 s against 10-11 s with per-world host
+concatenations (this 2-core CPU, A/B in one call). On a CPU the
 expansion kernels run on one thread: 19 s for that batch (in a CPU study
 stepping takes hours at that size); the 5 mm sweep's whole upload phase,
 expansion included, 0.25 s (``bench --sweep --sweep-size 0.005``, two
