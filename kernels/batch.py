@@ -165,7 +165,7 @@ class Batch:
         m, d = self.model, self.data
         res, status = d.world_result.numpy().copy(), d.world_status.numpy()
         nrec, hist = d.world_nrec.numpy(), d.world_history.numpy()
-        pos = m.elem_pos0.numpy().astype(np.float64) + d.elem_disp.numpy().astype(np.float64)
+        pos = np.add(m.elem_pos0.numpy(), d.elem_disp.numpy(), dtype=np.float64)  # one pass, no copies
         out = []
         for w in range(m.n_world):
             sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
