@@ -83,8 +83,9 @@ from .bonds import canonical_pairs
 WARP_LOCK = threading.Lock()
 """Held by ``candidate_pairs`` around its Warp work: packings may be bonded in threads (their numpy and
 scipy work releases the interpreter), but hash grids built from several threads at once can give
-wrong results (NVIDIA/warp#1491), so their Warp calls take turns. (The compaction's grid is built before
-any bonding starts, in the caller's thread.)"""
+wrong results (NVIDIA/warp#1491), so their Warp calls take turns, each inside ``wp.ScopedDevice`` so that
+the device's CUDA context is current in the calling thread. (The compaction's grid is built before any
+bonding starts, in the caller's thread.)"""
 
 CANDIDATE_GAP = 0.25
 """Surface gap below which a pair is a bond candidate, over the mean radius; also the
@@ -276,7 +277,7 @@ def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.
     """Pairs (P, 2), i < j, with surface gap below ``gap_max`` [m], and their gaps (P,)."""
     close = packing_kernels().close_pairs
     n = len(radius)
-    with WARP_LOCK:  # the hash grid and its query take turns between threads
+    with WARP_LOCK, wp.ScopedDevice(device):  # turns between threads; the device's context current in this one
         size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
         r_max = float(radius.max())
         pos = wp.array(position.astype(np.float32), dtype=wp.vec3, device=device)
