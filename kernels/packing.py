@@ -277,11 +277,12 @@ def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.
     """Pairs (P, 2), i < j, with surface gap below ``gap_max`` [m], and their gaps (P,)."""
     close = packing_kernels().close_pairs
     n = len(radius)
+    size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
+    r_max = float(radius.max())
+    pos32, r32 = position.astype(np.float32), radius.astype(np.float32)
     with WARP_LOCK, wp.ScopedDevice(device):  # turns between threads; the device's context current in this one
-        size = float(np.ptp(position, axis=0).max() + 2 * radius.max())
-        r_max = float(radius.max())
-        pos = wp.array(position.astype(np.float32), dtype=wp.vec3, device=device)
-        r_dev = wp.array(radius.astype(np.float32), dtype=float, device=device)
+        pos = wp.array(pos32, dtype=wp.vec3, device=device)
+        r_dev = wp.array(r32, dtype=float, device=device)
         grid = _grid(size, 2.0 * r_max + gap_max, device)
         grid.build(pos, 2.0 * r_max + gap_max)
         cap = 16 * n
