@@ -319,7 +319,13 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
 
 
 CUDA_MOMENTUM_SLOTS = 32
-"""Rows per world of the rotation constraint's sums on a GPU (``step.py``): one per lane of a warp."""
+"""Rows per world of the rotation constraint's sums on a GPU whose elements each add their own
+(``step.py``): one per lane of a warp."""
+CUDA_BLOCK_MOMENTUM_SLOTS = 4
+"""Rows per world of the same sums on a GPU whose blocks of one world add once per block (``BLOCK_SUMS``):
+a paper-size world's 45 blocks add about 11 times to a row, and only its two blocks that straddle a
+neighbour add per element. ``world_begin`` reads and clears every row of a world in one thread, so
+fewer rows shorten that serial loop (60 float64 reads against 480)."""
 
 
 CUDA_ELEMENT_BLOCK = 256
@@ -352,9 +358,12 @@ def block_sums(device) -> bool:
 
 
 def momentum_slots(device) -> int:
-    """Rows per world of ``world_momentum``: ``CUDA_MOMENTUM_SLOTS`` on a GPU, whose atomics to one
-    address serialise; 1 on a CPU, whose thread adds in element order anyway."""
-    return CUDA_MOMENTUM_SLOTS if wp.get_device(device).is_cuda else 1
+    """Rows per world of ``world_momentum``: on a GPU, whose atomics to one address serialise,
+    ``CUDA_BLOCK_MOMENTUM_SLOTS`` with block sums, else ``CUDA_MOMENTUM_SLOTS``; 1 on a CPU, whose
+    thread adds in element order anyway."""
+    if not wp.get_device(device).is_cuda:
+        return 1
+    return CUDA_BLOCK_MOMENTUM_SLOTS if block_sums(device) else CUDA_MOMENTUM_SLOTS
 
 
 def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
