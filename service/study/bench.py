@@ -271,7 +271,8 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
             "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
             "sweep_launches": dict(outcomes[0].result["timing"].get("launches", {})),
             "sweep_processes": outcomes[0].result["timing"].get("processes", 1),
-            "sweep_moduli": [r["E"] for r in runs]}
+            "sweep_moduli": [r["E"] for r in runs], "sweep_steps": [r["steps"] for r in runs],
+            "sweep_bonds": [r["bonds"] for r in runs]}
 
 
 def format_sweep(row: dict, peak: float | None, copy: float) -> str:
