@@ -10,9 +10,10 @@ loading ramp), run out of steps or diverged. A finished world is masked: its
 state stays exactly as it was when it finished, so a world gives the same
 answer alone or in any batch. On CUDA the ``check_every`` steps and the check
 are captured once in a CUDA graph; the host reads only the per-world status,
-once per check. Finished worlds at the end of the arrays are dropped from the
-launches (``shrink``): order the worlds longest first (``duration_key``) and a
-batch's cost follows its running worlds.
+once per check. Finished worlds are dropped from the launches (``narrow``):
+the element and bond kernels launch over at most ``MAX_SEGMENTS`` ranges of
+running worlds, so a batch's cost follows its running worlds; ordering the
+worlds longest first (``duration_key``) keeps those ranges few and long.
 """
 
 from __future__ import annotations
@@ -140,12 +141,12 @@ class Batch:
                     progress(float(run_fraction(d.world_step.numpy(), expected, active).mean()))
                 if not active.any():
                     break
-                if shrink(m, d, int(np.flatnonzero(active)[-1]) + 1) and graph:
+                if narrow(m, d, active) and graph:
                     graph.reset()
                 if cancelled is not None and cancelled():
                     raise InterruptedError("run cancelled")
         finally:
-            d.live = LaunchSize(m.n_world, m.n_elem, m.n_bond)
+            d.live = LaunchSize.whole(m.n_world, m.n_elem, m.n_bond)
         t1 = time.perf_counter()
         out = self.results()
         self.timing.update(stepping=t1 - t0, read_back=time.perf_counter() - t1)
@@ -202,11 +203,42 @@ class _ChunkGraph:
         self.graph = None
 
 
-def shrink(m, d, n_live: int) -> bool:
-    """Launch over the first ``n_live`` worlds only (the later ones are all finished)
-    once that saves a quarter of the elements; returns whether the launch sizes changed."""
-    elems = int(m.elem_offset[n_live])
-    if elems < 0.75 * d.live.elems:
-        d.live = LaunchSize(n_live, elems, int(m.bond_offset[n_live]))
+MAX_SEGMENTS = 4
+"""Most element (bond) launches per stage: each segment of running worlds is a launch of every
+element and bond kernel (on a GPU, nodes of the chunk's graph)."""
+
+
+def running_segments(elem_offset: np.ndarray, bond_offset: np.ndarray, active: np.ndarray,
+                     max_segments: int = MAX_SEGMENTS) -> tuple[tuple[int, int, int, int], ...]:
+    """The running worlds' elements and bonds as at most ``max_segments`` ranges
+    ``(elem_lo, elem_hi, bond_lo, bond_hi)``: the runs of consecutive running worlds, the two runs
+    with the fewest finished elements between them merged until there are ``max_segments``.
+
+    elem_offset, bond_offset: (W + 1,) first element and bond of each world; active: (W,) nonzero
+    for a running world (at least one)."""
+    run = np.flatnonzero(np.diff(np.concatenate([[0], (np.asarray(active) != 0).astype(np.int8), [0]])))
+    starts, ends = list(run[0::2]), list(run[1::2])  # world ranges [start, end) of the runs
+    while len(starts) > max_segments:
+        gaps = [elem_offset[starts[k + 1]] - elem_offset[ends[k]] for k in range(len(starts) - 1)]
+        k = int(np.argmin(gaps))
+        del ends[k], starts[k + 1]
+    return tuple((int(elem_offset[a]), int(elem_offset[b]), int(bond_offset[a]), int(bond_offset[b]))
+                 for a, b in zip(starts, ends))
+
+
+def narrow(m, d, active: np.ndarray) -> bool:
+    """Launch over the running worlds' segments only (``running_segments``) once that saves a
+    quarter of the elements launched; returns whether the launch sizes changed.
+
+    Measured on a 2-core CPU (one process, the 5 mm paper sweep of 137 runs, one call): the
+    running bond-steps are 49 % of those launched against 14.5 % with the running prefix alone
+    (2.04e9 against 6.87e9 launched), stepping 266 / 270 s against 324 s, the same steps and
+    moduli bit for bit; a finished world inside a launch costs about 4 % of a running one there
+    (40 copies of a 1,442-sphere packing, one running: 2.2 ms a step against 0.96 ms alone and
+    30 ms all running)."""
+    live = LaunchSize(int(np.flatnonzero(active)[-1]) + 1,
+                      running_segments(m.elem_offset, m.bond_offset, active))
+    if live.elems < 0.75 * d.live.elems:
+        d.live = live
         return True
     return False

@@ -188,6 +188,7 @@ def _bond_forces(p: Precision):
         bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec4),
         bond_damp: wp.array(dtype=vec3),
+        bond_lo: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
@@ -199,7 +200,7 @@ def _bond_forces(p: Precision):
         bond_torque_i_out: wp.array(dtype=vec3),
         bond_torque_j_out: wp.array(dtype=vec3),
     ):
-        b = wp.tid()
+        b = bond_lo + wp.tid()  # a launch per segment of ``LaunchSize.segments``
         if world_active_in[bond_world[b]] == 0:
             return
         e = bond_elem[b]
@@ -252,7 +253,8 @@ def _bond_energy(p: Precision):
         world_flags: wp.array(dtype=wp.int32),
         world_axis: wp.array(dtype=wp.int32),
         world_axis_b: wp.array(dtype=wp.int32),
-        n_bond: int,
+        bond_lo: int,
+        bond_hi: int,
         block: int,
         block_sums: int,
         # Data in:
@@ -268,7 +270,7 @@ def _bond_energy(p: Precision):
         Launched as (blocks, ``block``) threads (``blocks.py``): a block of one world's
         bonds adds each sum once (``block_sums`` = 1), another adds per bond."""
         blk, lane = wp.tid()
-        b, w, live, first, one_world = block_item(bond_world, world_active_in, blk, lane, block, n_bond, block_sums)
+        b, w, live, first, one_world = block_item(bond_world, world_active_in, blk, lane, block, bond_lo, bond_hi, block_sums)
         energy = wp.float64(0.0)
         virial = wp.float64(0.0)
         shear = world_flags[w] & FLAG_SHEAR != 0

@@ -447,7 +447,7 @@ def _data(m: BatchModel, records: int) -> BatchData:
         world_sums=zeros((W, N_SUMS), wp.float64),
         world_result=zeros((W, len(RESULT_FIELDS)), wp.float64),
         world_history=zeros((W, records, len(HISTORY_FIELDS)), wp.float64),
-        live=LaunchSize(W, m.n_elem, m.n_bond),
+        live=LaunchSize.whole(W, m.n_elem, m.n_bond),
     )
 
 

@@ -186,7 +186,8 @@ def _elem_sums(p: Precision):
         elem_role: wp.array(dtype=wp.int32),
         world_axis_b: wp.array(dtype=wp.int32),
         contact_model: int,
-        n_elem: int,
+        elem_lo: int,
+        elem_hi: int,
         block: int,
         block_sums: int,
         # Data in:
@@ -207,7 +208,7 @@ def _elem_sums(p: Precision):
         """Launched as (blocks, ``block``) threads (``blocks.py``): a block of one world's
         elements adds its row once (``block_sums`` = 1), another adds per element."""
         blk, lane = wp.tid()
-        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, elem_lo, elem_hi, block_sums)
         row = Row()
         if live:
             m = elem_mass[i]

@@ -157,7 +157,7 @@ def _power_apply(p: Precision):
         column 0, ``|A u|^2`` to 1. Launched as (blocks, ``block``) threads (``blocks.py``): a block of
         one world's elements adds its sums once, another adds per element."""
         blk, lane = wp.tid()
-        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, 0, n_elem, block_sums)
         row = Row()
         if live:
             scale = S(-1.0) / world_eps[w]

@@ -2,9 +2,12 @@
 
 A step is ``world_begin``, ``elem_predict``, ``bond_forces`` and
 ``elem_correct`` (``step.py``, ``beam.py``); a check is ``measure`` and
-``world_check`` (``measure.py``). Every launch covers the batch's live worlds,
-elements and bonds (``d.live``). Nothing here synchronises with the host, so
-a chunk of steps and its check can be captured in a CUDA graph.
+``world_check`` (``measure.py``). The world launches cover the batch's live
+worlds (``d.live.worlds``); the element and bond launches one launch per
+segment of running worlds' elements and bonds (``d.live.segments``, a few
+ranges that leave out the finished worlds between them: ``batch.narrow``).
+Nothing here synchronises with the host, so a chunk of steps and its check
+can be captured in a CUDA graph.
 """
 
 from __future__ import annotations
@@ -25,10 +28,11 @@ def _contact_model(m: BatchModel) -> int:
 
 def bond_forces(m: BatchModel, d: BatchData) -> None:
     """Forces and torques of every live bond into ``d.bond_force_j``, ``d.bond_torque_i/j``."""
-    wp.launch(beam_kernels(m.p).bond_forces, d.live.bonds, device=m.device, inputs=[
-        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp,
-        d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-    ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
+    for _, _, lo, hi in d.live.segments:
+        wp.launch(beam_kernels(m.p).bond_forces, hi - lo, device=m.device, inputs=[
+            m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp, lo,
+            d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
+        ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
 
 
 def world_begin(m: BatchModel, d: BatchData) -> None:
@@ -42,27 +46,29 @@ def world_begin(m: BatchModel, d: BatchData) -> None:
 
 def elem_predict(m: BatchModel, d: BatchData) -> None:
     """Half kick and drift of every live element; rigid plates catch the elements that reach them."""
-    wp.launch(step_kernels(m.p).elem_predict, d.live.elems, device=m.device, inputs=[
-        m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, m.elem_gap0, m.elem_role, m.elem_drive,
-        m.world_dt, m.world_axis, m.world_flags, m.world_com, _contact_model(m),
-        d.world_active, d.world_plate, d.world_plate_vel, d.world_omega, d.world_alpha_step, d.world_theta, d.elem_force,
-        d.elem_torque,
-    ], outputs=[d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_contact])
+    for lo, hi, _, _ in d.live.segments:
+        wp.launch(step_kernels(m.p).elem_predict, hi - lo, device=m.device, inputs=[
+            m.elem_world, m.elem_inv_mass, m.elem_inv_inertia, m.elem_pos0, m.elem_gap0, m.elem_role, m.elem_drive,
+            m.world_dt, m.world_axis, m.world_flags, m.world_com, _contact_model(m), lo,
+            d.world_active, d.world_plate, d.world_plate_vel, d.world_omega, d.world_alpha_step, d.world_theta,
+            d.elem_force, d.elem_torque,
+        ], outputs=[d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel, d.elem_contact])
 
 
 def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -> None:
     """Gather bond forces, add plate contact and damping, kick by ``kick`` x dt.
 
     loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
-    launch_blocked(step_kernels(m.p).elem_correct, d.live.elems, m.elem_block, m.device, inputs=[
-        m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
-        m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
-        m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping), m.p.scalar(kick),
-        int(loads), m.momentum_slots, d.live.elems, m.elem_block, int(m.block_sums),
-        d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
-        d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
-    ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
-                d.world_momentum])
+    for lo, hi, _, _ in d.live.segments:
+        launch_blocked(step_kernels(m.p).elem_correct, hi - lo, m.elem_block, m.device, inputs=[
+            m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+            m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
+            m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping),
+            m.p.scalar(kick), int(loads), m.momentum_slots, lo, hi, m.elem_block, int(m.block_sums),
+            d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
+            d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+        ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
+                    d.world_momentum])
 
 
 def step(m: BatchModel, d: BatchData) -> None:
@@ -76,18 +82,19 @@ def step(m: BatchModel, d: BatchData) -> None:
 def measure(m: BatchModel, d: BatchData) -> None:
     """Add energies, the strain regression's sums and the certificate's sums of every live world to
     ``d.world_sums``."""
-    launch_blocked(beam_kernels(m.p).bond_energy, d.live.bonds, m.elem_block, m.device, inputs=[
-        m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
-        m.world_axis, m.world_axis_b, d.live.bonds, m.elem_block, int(m.block_sums), d.world_active, d.elem_disp,
-        d.elem_quat, d.bond_force_j,
-    ], outputs=[d.world_sums])
-    launch_blocked(measure_kernels(m.p).elem_sums, d.live.elems, m.sums_block, m.device, inputs=[
-        m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
-        m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
-        m.elem_role, m.world_axis_b, _contact_model(m), d.live.elems, m.sums_block, int(m.block_sums),
-        d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-        d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
-    ], outputs=[d.world_sums])
+    for e_lo, e_hi, b_lo, b_hi in d.live.segments:
+        launch_blocked(beam_kernels(m.p).bond_energy, b_hi - b_lo, m.elem_block, m.device, inputs=[
+            m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
+            m.world_axis, m.world_axis_b, b_lo, b_hi, m.elem_block, int(m.block_sums), d.world_active, d.elem_disp,
+            d.elem_quat, d.bond_force_j,
+        ], outputs=[d.world_sums])
+        launch_blocked(measure_kernels(m.p).elem_sums, e_hi - e_lo, m.sums_block, m.device, inputs=[
+            m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+            m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
+            m.elem_role, m.world_axis_b, _contact_model(m), e_lo, e_hi, m.sums_block, int(m.block_sums),
+            d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
+            d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+        ], outputs=[d.world_sums])
 
 
 def chunk(m: BatchModel, d: BatchData) -> None:

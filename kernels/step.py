@@ -269,6 +269,7 @@ def _elem_predict(p: Precision):
         world_flags: wp.array(dtype=wp.int32),
         world_com: wp.array(dtype=vec3),
         contact_model: int,
+        elem_lo: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         world_plate_in: wp.array(dtype=S),
@@ -285,7 +286,8 @@ def _elem_predict(p: Precision):
         elem_angvel_out: wp.array(dtype=vec3),
         elem_contact_out: wp.array(dtype=wp.int32),
     ):
-        i = wp.tid()
+        """Element ``i = elem_lo + tid`` (a launch per segment of ``LaunchSize.segments``)."""
+        i = elem_lo + wp.tid()
         w = elem_world[i]
         if world_active_in[w] == 0:
             return
@@ -450,7 +452,8 @@ def _elem_correct(p: Precision):
         kick: S,
         loads: int,
         momentum_slots: int,
-        n_elem: int,
+        elem_lo: int,
+        elem_hi: int,
         block: int,
         block_sums: int,
         # Data in:
@@ -472,13 +475,13 @@ def _elem_correct(p: Precision):
         world_reaction_out: wp.array2d(dtype=wp.float64),
         world_momentum_out: wp.array2d(dtype=wp.float64),
     ):
-        """Launched as (blocks, ``block``) threads with ``block_dim = block``: element ``i = blk block +
-        lane`` of the ``n_elem`` live ones. ``loads`` = 0 leaves out plates, damping and the constraint
+        """Launched as (blocks, ``block``) threads with ``block_dim = block``: element ``i = elem_lo + blk block +
+        lane`` of the segment ``[elem_lo, elem_hi)``. ``loads`` = 0 leaves out plates, damping and the constraint
         (bond forces alone: the power iteration). A block whose elements all belong to one world (and
         ``block_sums`` = 1) sums their plate reactions and constraint sums in the block and adds each sum
         once (module docstring); another adds per element."""
         blk, lane = wp.tid()
-        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, n_elem, block_sums)
+        i, w, live, first, one_world = block_item(elem_world, world_active_in, blk, lane, block, elem_lo, elem_hi, block_sums)
         sums = Sums()  # this element's share of the constraint's sums (columns of world_momentum)
         react = wp.vec2d(wp.float64(0.0), wp.float64(0.0))  # and of the plate reactions
         flags = world_flags[w] * loads

@@ -251,12 +251,27 @@ class WorldResult:
 
 @dataclass
 class LaunchSize:
-    """Threads of the world, element and bond launches: the first ``worlds``
-    worlds and their elements and bonds (later worlds have all finished)."""
+    """Threads of the world, element and bond launches: the first ``worlds`` worlds (later ones
+    have all finished), and ``segments``, ranges ``(elem_lo, elem_hi, bond_lo, bond_hi)`` of the
+    elements and bonds of running worlds, one launch each (finished worlds between them left out)."""
 
     worlds: int
-    elems: int
-    bonds: int
+    segments: tuple[tuple[int, int, int, int], ...]
+
+    @classmethod
+    def whole(cls, n_world: int, n_elem: int, n_bond: int) -> "LaunchSize":
+        """Every world, element and bond in one segment."""
+        return cls(n_world, ((0, n_elem, 0, n_bond),))
+
+    @property
+    def elems(self) -> int:
+        """Elements launched."""
+        return sum(hi - lo for lo, hi, _, _ in self.segments)
+
+    @property
+    def bonds(self) -> int:
+        """Bonds launched."""
+        return sum(hi - lo for _, _, lo, hi in self.segments)
 
 
 @dataclass

@@ -111,10 +111,10 @@ def test_budget_and_blow_up_end_as_clear_failures(device, rng):
 
 
 def test_finished_tail_drops_off_the_launches(device):
-    """Longest first (duration_key), the launches shrink to the running prefix
-    once the finished worlds at the end hold a quarter of the elements; every
-    world still gives its answer alone; ``launches`` counts the bond-steps
-    launched and those of running worlds. The plate ramps (an affine start reads every in-axis lattice
+    """Longest first (duration_key), the launches narrow to the running worlds
+    once the finished ones hold a quarter of the elements, at the end or at the
+    front; every world still gives its answer alone; ``launches`` counts the
+    bond-steps launched and those of running worlds. The plate ramps (an affine start reads every in-axis lattice
     at once: its affine compression is its equilibrium)."""
     ramp = SolverOptions(start="ramp")
     worlds = [lattice_world(4, axis=2), lattice_world(4, axis=1)] + [lattice_world(4, axis=0) for _ in range(4)]
@@ -131,9 +131,10 @@ def test_finished_tail_drops_off_the_launches(device):
     assert batch.launches["running_bond_steps"] == per_world * sum(t.steps for t in together)
     assert batch.launches["launched_bond_steps"] == per_world * every * sum(sizes) // 64
     assert 0.0 < batch.launches["tail_s"] < batch.timing["stepping"]  # only the Z world runs at the end
-    short_first = Batch([worlds[2], worlds[0]], ramp, device=device)  # X done, still launched
+    short_first = Batch([worlds[2], worlds[0]], ramp, device=device)  # X done first: off the launches too
     x, z = short_first.run()
-    assert short_first.launches["launched_bond_steps"] == per_world * 2 * z.steps
+    assert x.steps < z.steps
+    assert short_first.launches["launched_bond_steps"] == per_world * (x.steps + z.steps)
     assert short_first.launches["running_bond_steps"] == per_world * (x.steps + z.steps)
     for w, t in zip(worlds[:3], together):
         alone = Batch([w], ramp, device=device).run()[0]
@@ -156,3 +157,33 @@ def test_progress_rises_to_the_end_of_a_long_run(device):
     Batch([lattice_world(4, axis=2), lattice_world(4, axis=0)], SolverOptions(), device=device).run(
         progress=seen.append)
     assert seen == sorted(seen) and seen[-1] == 1.0
+
+
+def test_running_segments_cover_the_running_worlds_in_few_launches():
+    """The running worlds' element and bond ranges: one per run of consecutive running worlds, the
+    runs with the fewest finished elements between them merged down to ``max_segments``; a
+    reference built world by world."""
+    from orthodem.kernels.batch import running_segments
+
+    rng = np.random.default_rng(4)
+    n_elem, n_bond = rng.integers(1, 50, 40), rng.integers(0, 90, 40)
+    e_off, b_off = np.concatenate([[0], np.cumsum(n_elem)]), np.concatenate([[0], np.cumsum(n_bond)])
+    for trial in range(50):
+        active = (rng.random(40) < rng.uniform(0.05, 0.95)).astype(np.int32)
+        active[rng.integers(40)] = 1
+        for cap in (1, 2, 4, 40):
+            segs = running_segments(e_off, b_off, active, cap)
+            runs = sum(1 for w in range(40) if active[w] and (w == 0 or not active[w - 1]))
+            assert len(segs) == min(cap, runs)
+            covered = np.zeros(40, bool)
+            for e_lo, e_hi, b_lo, b_hi in segs:
+                first, last = np.searchsorted(e_off, e_lo), np.searchsorted(e_off, e_hi)
+                assert (e_off[first], e_off[last], b_off[first], b_off[last]) == (e_lo, e_hi, b_lo, b_hi)
+                assert active[first] and active[last - 1]  # a segment starts and ends on running worlds
+                covered[first:last] = True
+            assert np.all(covered[active != 0])  # every running world is launched
+            if cap >= runs:  # nothing merged: finished worlds are all left out
+                assert not np.any(covered[active == 0])
+    # merging keeps the smallest gaps: runs 0-1, 3 (gap 1 world of 10 elements) and 9 (gap 5 worlds)
+    ten = np.arange(0, 110, 10)
+    assert running_segments(ten, ten, np.array([1, 1, 0, 1, 0, 0, 0, 0, 0, 1]), 2) == ((0, 40, 0, 40), (90, 100, 90, 100))
