@@ -211,17 +211,17 @@ element and bond kernel (on a GPU, nodes of the chunk's graph)."""
 def running_segments(elem_offset: np.ndarray, bond_offset: np.ndarray, active: np.ndarray,
                      max_segments: int = MAX_SEGMENTS) -> tuple[tuple[int, int, int, int], ...]:
     """The running worlds' elements and bonds as at most ``max_segments`` ranges
-    ``(elem_lo, elem_hi, bond_lo, bond_hi)``: the runs of consecutive running worlds, the two runs
-    with the fewest finished elements between them merged until there are ``max_segments``.
+    ``(elem_lo, elem_hi, bond_lo, bond_hi)``: the runs of consecutive running worlds, cut only at
+    the ``max_segments - 1`` largest gaps (finished elements) between runs, i.e. the runs with the
+    smallest gaps between them merged.
 
     elem_offset, bond_offset: (W + 1,) first element and bond of each world; active: (W,) nonzero
     for a running world (at least one)."""
-    run = np.flatnonzero(np.diff(np.concatenate([[0], (np.asarray(active) != 0).astype(np.int8), [0]])))
-    starts, ends = list(run[0::2]), list(run[1::2])  # world ranges [start, end) of the runs
-    while len(starts) > max_segments:
-        gaps = [elem_offset[starts[k + 1]] - elem_offset[ends[k]] for k in range(len(starts) - 1)]
-        k = int(np.argmin(gaps))
-        del ends[k], starts[k + 1]
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], (np.asarray(active) != 0).astype(np.int8), [0]])))
+    starts, ends = edges[0::2], edges[1::2]  # world ranges [start, end) of the runs
+    gaps = np.asarray(elem_offset)[starts[1:]] - np.asarray(elem_offset)[ends[:-1]]
+    cuts = np.sort(np.argsort(-gaps, kind="stable")[:max_segments - 1])  # the gaps kept apart
+    starts, ends = np.concatenate([starts[:1], starts[cuts + 1]]), np.concatenate([ends[cuts], ends[-1:]])
     return tuple((int(elem_offset[a]), int(elem_offset[b]), int(bond_offset[a]), int(bond_offset[b]))
                  for a, b in zip(starts, ends))
 
