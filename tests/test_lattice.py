@@ -161,9 +161,23 @@ def test_progress_rises_to_the_end_of_a_long_run(device):
 
 def test_running_segments_cover_the_running_worlds_in_few_launches():
     """The running worlds' element and bond ranges: one per run of consecutive running worlds, the
-    runs with the fewest finished elements between them merged down to ``max_segments``; a
-    reference built world by world."""
+    runs with the fewest finished elements between them merged down to ``max_segments``; against a
+    reference built world by world (the runs found by a scan, merged one smallest gap at a time)."""
     from orthodem.kernels.batch import running_segments
+
+    def launched_reference(n_elem, active, cap):
+        runs = []  # [first, last + 1) world ranges
+        for w in range(len(active)):
+            if active[w]:
+                if runs and runs[-1][1] == w:
+                    runs[-1][1] = w + 1
+                else:
+                    runs.append([w, w + 1])
+        while len(runs) > cap:
+            gaps = [sum(n_elem[runs[k][1]:runs[k + 1][0]]) for k in range(len(runs) - 1)]
+            k = gaps.index(min(gaps))
+            runs[k][1] = runs.pop(k + 1)[1]
+        return sum(sum(n_elem[a:b]) for a, b in runs)
 
     rng = np.random.default_rng(4)
     n_elem, n_bond = rng.integers(1, 50, 40), rng.integers(0, 90, 40)
@@ -184,6 +198,7 @@ def test_running_segments_cover_the_running_worlds_in_few_launches():
             assert np.all(covered[active != 0])  # every running world is launched
             if cap >= runs:  # nothing merged: finished worlds are all left out
                 assert not np.any(covered[active == 0])
+            assert sum(hi - lo for lo, hi, _, _ in segs) == launched_reference(n_elem, active, cap)
     # merging keeps the smallest gaps: runs 0-1, 3 (gap 1 world of 10 elements) and 9 (gap 5 worlds)
     ten = np.arange(0, 110, 10)
     assert running_segments(ten, ten, np.array([1, 1, 0, 1, 0, 0, 0, 0, 0, 1]), 2) == ((0, 40, 0, 40), (90, 100, 90, 100))
