@@ -475,9 +475,9 @@ def _elem_correct(p: Precision):
         world_reaction_out: wp.array2d(dtype=wp.float64),
         world_momentum_out: wp.array2d(dtype=wp.float64),
     ):
-        """Launched as (blocks, ``block``) threads with ``block_dim = block``: element ``i = elem_lo + blk block +
-        lane`` of the segment ``[elem_lo, elem_hi)``. ``loads`` = 0 leaves out plates, damping and the constraint
-        (bond forces alone: the power iteration). A block whose elements all belong to one world (and
+        """Launched as (blocks, ``block``) threads with ``block_dim = block``: element
+        ``i = elem_lo + blk block + lane`` of the segment ``[elem_lo, elem_hi)``. ``loads`` = 0 leaves out
+        plates, damping and the constraint (bond forces alone: the power iteration). A block whose elements all belong to one world (and
         ``block_sums`` = 1) sums their plate reactions and constraint sums in the block and adds each sum
         once (module docstring); another adds per element."""
         blk, lane = wp.tid()
