@@ -31,6 +31,7 @@ from .spectrum import power_time_step
 from .stages import identity_quaternions
 from .types import (
     CONTACTS,
+    FLAG_ADAPT_DRAG,
     FLAG_AFFINE,
     FLAG_CONSTRAIN,
     FLAG_PLATES,
@@ -279,6 +280,8 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
                           | (FLAG_AFFINE if opt.start == "affine" else 0))
         if opt.mass_damping > 0 and s.period[w] > 0:  # at the slowest mode (a shear test's period is its own)
             s.drag[w] = 2.0 * opt.mass_damping * 2.0 * math.pi / (s.period[w] if shear else slowest_period(world))
+            if opt.mass_damping_adaptive:
+                s.flags[w] |= FLAG_ADAPT_DRAG
     return s
 
 
@@ -441,7 +444,7 @@ def _data(m: BatchModel, records: int) -> BatchData:
         bond_torque_j=zeros(m.n_bond, p.vec3),
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
         world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
-        world_reaction=zeros((W, 2), wp.float64),
+        world_reaction=zeros((W, 2), wp.float64), world_drag_now=zeros(W, p.scalar),
         world_momentum=zeros((W * m.momentum_slots, 15), wp.float64),
         world_omega=zeros(W, p.vec3), world_alpha=zeros(W, p.vec3), world_alpha_step=zeros(W, p.vec3), world_theta=zeros(W, p.vec3), world_path=zeros((W, N_PATH), wp.float64),
         world_sums=zeros((W, N_SUMS), wp.float64),
@@ -545,6 +548,7 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     m.world_dt.assign(m.dt.astype(m.p.np_dtype))
     if np.any(s.drag * m.dt > MAX_DRAG_STEP):
         m.world_drag.assign(np.minimum(s.drag, MAX_DRAG_STEP / m.dt).astype(m.p.np_dtype))
+    wp.copy(d.world_drag_now, m.world_drag)
     _step_counts(m, options)
     records = int(m.n_max.max() // options.check_every + 2)
     d.world_history = wp.zeros((m.n_world, records, len(HISTORY_FIELDS)), dtype=wp.float64, device=m.device)

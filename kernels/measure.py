@@ -54,6 +54,8 @@ from .precision import Precision
 from .step import element_funcs
 from .types import (
     CONTACT_PENALTY,
+    FLAG_ADAPT_DRAG,
+    FLAG_AFFINE,
     FLAG_CONSTRAIN,
     FLAG_PLATES,
     FLAG_SHEAR,
@@ -372,6 +374,52 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
     return change / wp.abs(modulus)
 
 
+DRAG_STEADY = 0.05
+"""Most relative difference of the kinetic energy's decay rates over the last check interval and
+over the last window for ``adapted_drag`` to read them as one mode's."""
+DRAG_OVERDAMPED = 0.25
+"""A decay rate below this share of the drag reads as an overdamped mode (``adapted_drag``): a
+mode near critical decays at about half the drag, an overdamped one at ``omega^2 / c``."""
+DRAG_FLOOR = 0.05
+"""Least drag ``adapted_drag`` sets, as a share of the set-up's."""
+
+
+@wp.func
+def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: int, step: int, ke: wp.float64,
+                 dt: wp.float64, drag: wp.float64, ceiling: wp.float64):
+    """The mass drag [1/s] to go on with: ``drag``, or lower where the slowest mode creeps overdamped.
+
+    A mass drag ``c`` damps a mode of angular frequency ``omega`` with ratio ``c / (2 omega)``, so a
+    drag set at the slowest *axial* mode (``build.slowest_period``) overdamps a slower one: a
+    packing loaded along its stiff axis has soft lateral modes under the load, and creeps along
+    them at the overdamped rate ``lam ~ omega^2 / c``, far below ``omega``. Late in a relaxation the
+    kinetic energy is that mode's alone and decays as ``exp(-2 lam t)``: the same rate ``lam``
+    (within ``DRAG_STEADY``) over the last check interval and over the last ``window`` checks (a
+    first-mode period, at least two intervals), and well below the drag (``lam < DRAG_OVERDAMPED
+    c``), read it. The mode's frequency is then exact, ``omega^2 = lam (c - lam)`` (``lam`` the
+    slow root of ``lam^2 - c lam + omega^2 = 0``), and ``c = 2 omega`` damps it critically: it
+    relaxes at ``omega``, the fastest a mass drag can, and every faster mode at least as fast. The
+    mode's rate then rises towards ``c / 2`` (a transient the steadiness test waits out), so it is
+    not cut twice. Only ever lowered (``lam < c / 4`` gives at most ``0.87 c``; every faster mode was
+    damped already), never below ``DRAG_FLOOR`` of the set-up's drag ``ceiling``. The equilibrium
+    does not depend on the drag: this only changes how fast it is reached. Measured on this CPU, a
+    5 mm on-off packing at 5 % along its stiff X axis: the kinetic energy decays at a steady 660 1/s
+    for 10,000 steps with the drag fixed at 0.7 of the axial mode (12,150 steps to the read); cut
+    once, it reads in 2,800, within 5e-5 of the tight read (the fixed drag 1.0e-4)."""
+    span = wp.max(window, 2)
+    if rec < span or ke <= wp.float64(0.0):
+        return drag
+    ke_last = history[w, rec - 1, HIST_KINETIC]
+    ke_span = history[w, rec - span, HIST_KINETIC]
+    if not (ke_span > ke_last and ke_last > ke):
+        return drag
+    lam = wp.log(ke_last / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - 1, HIST_STEP]) * dt)
+    lam_span = wp.log(ke_span / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - span, HIST_STEP]) * dt)
+    if wp.abs(lam - lam_span) > wp.float64(DRAG_STEADY) * lam or lam >= wp.float64(DRAG_OVERDAMPED) * drag:
+        return drag
+    return wp.max(wp.float64(2.0) * wp.sqrt(lam * (drag - lam)), wp.float64(DRAG_FLOOR) * ceiling)
+
+
 @functools.cache
 def _world_check(p: Precision):
     S = p.scalar
@@ -400,6 +448,8 @@ def _world_check(p: Precision):
         world_window: wp.array(dtype=wp.int32),
         world_flags: wp.array(dtype=wp.int32),
         world_cell_volume: wp.array(dtype=wp.float64),
+        world_dt: wp.array(dtype=S),
+        world_drag: wp.array(dtype=S),
         tolerance: wp.vec3d,
         # Data in:
         world_plate_in: wp.array(dtype=S),
@@ -413,8 +463,10 @@ def _world_check(p: Precision):
         world_history_out: wp.array3d(dtype=wp.float64),
         world_path_out: wp.array2d(dtype=wp.float64),
         world_result_out: wp.array2d(dtype=wp.float64),
+        world_drag_now_out: wp.array(dtype=S),
     ):
-        """``tolerance``: (kinetic/elastic energy, residual, e_change) limits of the certificate."""
+        """``tolerance``: (kinetic/elastic energy, residual, e_change) limits of the certificate; where
+        ``FLAG_ADAPT_DRAG``, the mass drag to go on with (``adapted_drag``)."""
         w = wp.tid()
         if world_active_out[w] == 0:
             return
@@ -455,6 +507,12 @@ def _world_check(p: Precision):
         moment = wp.vec3d(sums[w, SUM_MOMENT], sums[w, SUM_MOMENT + 1], sums[w, SUM_MOMENT + 2])
         couple = wp.vec3d(sums[w, SUM_COUPLE], sums[w, SUM_COUPLE + 1], sums[w, SUM_COUPLE + 2])
         path_works(world_path_out, w, plate, f_hi, rotation, moment)
+        flags = world_flags[w]
+        loaded = flags & FLAG_AFFINE != 0 or step >= world_load_steps[w]  # no adapting during a ramp
+        if flags & FLAG_ADAPT_DRAG != 0 and loaded and rec < world_history_out.shape[1]:
+            drag = adapted_drag(world_history_out, w, rec, world_window[w], step, ke, wp.float64(world_dt[w]),
+                                wp.float64(world_drag_now_out[w]), wp.float64(world_drag[w]))
+            world_drag_now_out[w] = S(drag)
         if rec < world_history_out.shape[1]:
             h = world_history_out
             h[w, rec, HIST_STEP] = wp.float64(step)

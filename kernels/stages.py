@@ -63,9 +63,10 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
         launch_blocked(step_kernels(m.p).elem_correct, hi - lo, m.elem_block, m.device, inputs=[
             m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
             m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
-            m.world_k_contact, m.world_eta, m.world_drag, _contact_model(m), m.p.scalar(m.options.local_damping),
+            m.world_k_contact, m.world_eta, _contact_model(m), m.p.scalar(m.options.local_damping),
             m.p.scalar(kick), int(loads), m.momentum_slots, lo, hi, m.elem_block, int(m.block_sums),
-            d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.elem_disp, d.elem_quat,
+            d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.world_drag_now, d.elem_disp,
+            d.elem_quat,
             d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
         ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
                     d.world_momentum])
@@ -111,10 +112,10 @@ def check(m: BatchModel, d: BatchData) -> None:
     o = m.options
     wp.launch(measure_kernels(m.p).world_check, d.live.worlds, device=m.device, inputs=[
         m.world_load_steps, m.world_max_steps, m.world_area, m.world_inv_j, m.world_window, m.world_flags,
-        m.world_cell_volume,
+        m.world_cell_volume, m.world_dt, m.world_drag,
         wp.vec3d(o.tolerance, o.residual_tol, o.e_change_tol), d.world_plate, d.world_reaction, d.world_step,
     ], outputs=[d.world_sums, d.world_active, d.world_status, d.world_nrec, d.world_history, d.world_path,
-                d.world_result])
+                d.world_result, d.world_drag_now])
 
 
 def identity_quaternions(n: int, dtype) -> np.ndarray:

@@ -107,7 +107,9 @@ paper's literal set-up.
 
 Mass-proportional damping (``SolverOptions.mass_damping``, the default): a drag
 ``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world (``build.world_setup``:
-at the specimen's slowest axial mode); it vanishes at rest. It replaces the local damping,
+at the specimen's slowest axial mode); it vanishes at rest. With
+``SolverOptions.mass_damping_adaptive`` (the default) each check may lower a world's ``c`` to
+critical for a slower mode that it overdamps (``measure.adapted_drag``; ``BatchData.world_drag_now``). It replaces the local damping,
 not adds to it: measured with the rotation constraint, the two together grow a rigid mode
 without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
 alpha, Cundall's "local damping" of PFC): every force and torque component
@@ -446,7 +448,6 @@ def _elem_correct(p: Precision):
         world_com: wp.array(dtype=vec3),
         world_k_contact: wp.array(dtype=S),
         world_eta: wp.array(dtype=S),
-        world_drag: wp.array(dtype=S),
         contact_model: int,
         local_damping: S,
         kick: S,
@@ -461,6 +462,7 @@ def _elem_correct(p: Precision):
         world_plate_in: wp.array(dtype=S),
         world_plate_vel_in: wp.array(dtype=S),
         world_alpha_in: wp.array(dtype=vec3),
+        world_drag_in: wp.array(dtype=S),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
         bond_force_j_in: wp.array(dtype=vec3),
@@ -518,7 +520,7 @@ def _elem_correct(p: Precision):
                     react = wp.vec2d(wp.float64(wp.max(f_lo, S(0.0))), wp.float64(wp.max(f_hi, S(0.0))))
             mom = wp.cross(r, f) + t  # of the net elastic force: the constraint's correction (not the damping's)
             if loads != 0:
-                drag = world_drag[w]
+                drag = world_drag_in[w]
                 f, t = damped(f, t, v, om, drag * elem_mass[i], drag / elem_inv_inertia[i], local_damping)
             if held != FREE:
                 f[a] = S(0.0)  # a held element follows its plate

@@ -71,6 +71,9 @@ FLAG_SHEAR = wp.constant(4)
 FLAG_AFFINE = wp.constant(8)
 """World flag: between plates, it starts from the affine compression with the plate at its travel
 (``SolverOptions.start="affine"``, ``step.py``); without it the plate ramps from rest."""
+FLAG_ADAPT_DRAG = wp.constant(16)
+"""World flag: its mass drag is lowered to critical for the slowest mode still creeping
+(``measure.adapted_drag``, ``SolverOptions.mass_damping_adaptive``)."""
 STARTS = ("affine", "ramp")
 TESTS = ("compression", "shear")
 ROLE_INTERIOR, ROLE_DRIVEN, ROLE_SURFACE = wp.constant(0), wp.constant(1), wp.constant(2)
@@ -135,7 +138,8 @@ class SolverOptions:
     rotation: ``"suppressed"`` (the specimen's rigid rotation projected out,
     ``step.py``) or ``"free"``; mass_damping: damping ratio of a
     mass-proportional damping at the specimen's slowest estimated first axial mode (0: off;
-    ``build.slowest_period``);
+    ``build.slowest_period``); mass_damping_adaptive: lower that damping, world by world while it
+    runs, to critical for the slowest mode still creeping (``measure.adapted_drag``);
     time_step: ``"bound"`` (method.md §3, Gershgorin bound of ``omega_max``) or
     ``"power"`` (``omega_max`` and the damping ratio of its mode measured by
     power iteration, ``spectrum.py``); local_damping: alpha of the local
@@ -154,6 +158,7 @@ class SolverOptions:
     contact_stiffness: float = _CONVERGED["contact_stiffness"]
     rotation: str = _CONVERGED["rotation"]
     mass_damping: float = _CONVERGED["mass_damping"]
+    mass_damping_adaptive: bool = _CONVERGED["mass_damping_adaptive"]
     precision: str = "float64"
     cuda_graph: bool = True
     time_step: str = _CONVERGED["time_step"]
@@ -367,7 +372,8 @@ class BatchModel:
     world_eta: wp.array
     """(W,) [-]: damping fraction of the plate contacts."""
     world_drag: wp.array
-    """(W,) [1/s]: mass-proportional damping rate."""
+    """(W,) [1/s]: mass-proportional damping rate of the set-up (``build.world_setup``), the ceiling of
+    ``BatchData.world_drag_now``."""
     world_area: wp.array
     """(W,) float64 [m^2]: section normal to the load (eq. 8)."""
 
@@ -426,6 +432,9 @@ class BatchData:
     """(B,) vec3 [N m]: torque on the i end."""
     bond_torque_j: wp.array
     """(B,) vec3 [N m]: torque on the j end."""
+    world_drag_now: wp.array
+    """(W,) [1/s]: the mass-proportional damping rate now: the model's ``world_drag``, lowered by
+    ``measure.adapted_drag`` where ``FLAG_ADAPT_DRAG``."""
     world_active: wp.array
     """(W,) int32: 1 while the world runs."""
     world_status: wp.array

@@ -373,6 +373,9 @@ class Solver(_Strict):
     mass_damping: Annotated[float | None, Field(ge=0, le=10, description=(
         "mass-proportional damping, as a damping ratio at the specimen's slowest estimated first axial "
         "mode (the default's relaxation, 0.7); at most 1 with time_step 'power'"))] = None
+    mass_damping_adaptive: Annotated[bool | None, Field(description=(
+        "lower the mass damping, run by run while it relaxes, to critical for the slowest mode still "
+        "creeping (read from the decay of its kinetic energy; the default's relaxation: true)"))] = None
     time_step: Annotated[Literal["bound", "power"] | None, Field(description=(
         "'bound': the stable step from a Gershgorin bound (method.md section 3); 'power': the same "
         "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = None

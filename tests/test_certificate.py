@@ -168,13 +168,15 @@ def test_a_creeping_packing_is_read_where_it_settles(device):
     overdamped mode by about 1e-4 of E a period for tens of periods (measured: the window change alone
     reads it at 2,600 steps, +0.35 % from the tight read). The default reads it within 2e-4 of the tight
     read (KE/E 1e-9, residual 1e-6, e_change 1e-7), and the window change alone on the same history is
-    more than 0.2 % off: the extrapolation is what reads it."""
+    more than 0.2 % off: the extrapolation is what reads it. The drag is held fixed here: adapted
+    (``tests/test_adaptive_drag.py``) the creep is over in a fifth of the steps, and the window change
+    alone then reads 3.3e-4 off."""
     pk = pack_specimen(0.005, R, 0.05, 0.654, 4.53, seed=1)
     branch = pk.position[pk.bond_pairs[:, 1]] - pk.position[pk.bond_pairs[:, 0]]
     young = law_modulus(direction_cosines(branch, np.eye(3)), E_PAPER, "on_off")
     world = World(pk.position, pk.radius, build_bonds(pk.position, pk.radius, pk.bond_pairs, young), axis=0,
                   strain=0.05)
-    opt = SolverOptions()
+    opt = SolverOptions(mass_damping_adaptive=False)
     batch = Batch([world], opt, device=device)
     default = batch.run()[0]
     tight = Batch([world], SolverOptions(tolerance=1e-9, residual_tol=1e-6, e_change_tol=1e-7), device=device).run()[0]

@@ -11,6 +11,7 @@ tight reference (kinetic/elastic energy below 1e-9, out-of-balance force below
   Cundall's local damping instead of the default mass-proportional one, both
   read at the default certificate;
 - the plate ramped from rest instead of the default's affine start;
+- the mass drag held at its set-up value instead of lowered for a creeping mode (``adapted_drag``);
 - the plate penalty: the paper's penalty contact tends to the rigid plates as
   its stiffness grows (the rigid plates are its limit, without a stiffness).
 """
@@ -65,6 +66,7 @@ def reference(device):
 
 @pytest.mark.parametrize("label, options", [
     ("default", SolverOptions()),
+    ("fixed drag", SolverOptions(mass_damping_adaptive=False)),
     ("half step", SolverOptions(safety=0.45)),
     ("paper relaxation", SolverOptions(time_step="bound", local_damping=0.0, max_steps=400_000)),
     ("local damping", SolverOptions(local_damping=0.5, mass_damping=0.0)),

@@ -17,13 +17,15 @@ The kernels' ``SolverOptions`` defaults are ``converged``; the study spec's
 
 SOLVER_PRESETS = {
     "converged": {
-        "time_step": "power", "local_damping": 0.0, "mass_damping": 0.7, "safety": 0.9,
+        "time_step": "power", "local_damping": 0.0, "mass_damping": 0.7, "mass_damping_adaptive": True,
+        "safety": 0.9,
         "tolerance": 1.0e-6, "residual_tol": 1.0e-3, "e_change_tol": 1.0e-4,
         "contact": "rigid", "contact_stiffness": 1.0, "rotation": "suppressed",
         "load_periods": 3.0, "check_every": 50, "start": "affine",
     },
     "paper": {
-        "time_step": "bound", "local_damping": 0.0, "mass_damping": 0.0, "safety": 0.9,
+        "time_step": "bound", "local_damping": 0.0, "mass_damping": 0.0, "mass_damping_adaptive": False,
+        "safety": 0.9,
         "tolerance": 1.0e-4, "residual_tol": None, "e_change_tol": None,
         "contact": "penalty", "contact_stiffness": 1.0, "rotation": "free",
         "load_periods": 3.0, "check_every": 50, "start": "ramp",
