@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -164,6 +165,17 @@ def cmd_bench(args) -> int:
     return bench_main(args)
 
 
+def _solver_fields(text: str) -> dict:
+    """A JSON object of solver fields (checked by the spec when the studies are built)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object of solver fields, not {text!r}")
+    return value
+
+
 def _at_least_one(text: str) -> int:
     try:
         value = int(text)
@@ -234,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which of default,paper to measure against the tight read")
     p.add_argument("--sweep-replicates", type=int, default=10, help="packings per packed study of the sweep")
     p.add_argument("--sweep-size", type=float, default=0.01, help="specimen side of the sweep [m]")
+    p.add_argument("--sweep-solver", type=_solver_fields, default=None, help="solver fields of every study of "
+                   "the sweep, a JSON object (e.g. '{\"mass_damping_adaptive\": false}')")
     p.add_argument("--sweep-small-strain", type=float, default=None,
                    help="also read every run of the sweep at this small strain [1] (doubles the runs)")
     p.add_argument("--search", action="store_true", help="also time a batched search at paper size (the default "

@@ -248,13 +248,14 @@ def start_time() -> float:
 
 
 def measure_sweep(device: str, replicates: int, size: float, precision: str = "float64",
-                  small_strain: float | None = None) -> dict:
-    """Wall time of the paper's full sweep as one set with the default solver, and its phases
-    (``small_strain``: each run also read at that strain, twice the runs)."""
+                  small_strain: float | None = None, solver: dict | None = None) -> dict:
+    """Wall time of the paper's full sweep as one set with the default solver (``solver``: fields
+    overriding it), and its phases (``small_strain``: each run also read at that strain, twice the
+    runs)."""
     from orthodem.service.study.driver import run_studies
     from orthodem.service.study.sweep import paper_sweep
 
-    specs = paper_sweep(replicates, size, {"device": device, "precision": precision}, small_strain)
+    specs = paper_sweep(replicates, size, {**(solver or {}), "device": device, "precision": precision}, small_strain)
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
@@ -360,7 +361,7 @@ def main(args) -> int:
                                              args.certificate_solvers.split(",")))
         if args.sweep:
             row = measure_sweep(device, args.sweep_replicates, args.sweep_size, args.precision,
-                                getattr(args, "sweep_small_strain", None))
+                                getattr(args, "sweep_small_strain", None), getattr(args, "sweep_solver", None))
             rows.append(row)
             print(format_sweep(row, peak, copy), flush=True)
         if getattr(args, "search", False):
