@@ -375,8 +375,14 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
 
 
 DRAG_STEADY = 0.05
-"""Most relative difference of the kinetic energy's decay rates over the last check interval and
-over the last window for ``adapted_drag`` to read them as one mode's."""
+"""Most relative fall of the kinetic energy's decay rate (over the last check interval against over
+the last window) for ``adapted_drag`` to read it as one mode's: a faster mode still dying out
+makes the rate fall."""
+DRAG_RISE = 0.01
+"""Most relative rise of that rate (last interval against the window) ``adapted_drag`` reads as
+steady: after a cut the mode's rate rises towards ``c / 2``, and read there it would be cut again,
+below critical (a steady creep's rate drifts by 1e-3 per window: measured 654 to 662 1/s over
+8,000 steps)."""
 DRAG_OVERDAMPED = 0.25
 """A decay rate below this share of the drag reads as an overdamped mode (``adapted_drag``): a
 mode near critical decays at about half the drag, an overdamped one at ``omega^2 / c``."""
@@ -399,10 +405,17 @@ def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window
     c``), read it. The mode's frequency is then exact, ``omega^2 = lam (c - lam)`` (``lam`` the
     slow root of ``lam^2 - c lam + omega^2 = 0``), and ``c = 2 omega`` damps it critically: it
     relaxes at ``omega``, the fastest a mass drag can, and every faster mode at least as fast. The
-    mode's rate then rises towards ``c / 2`` (a transient the steadiness test waits out), so it is
-    not cut twice. Only ever lowered (``lam < c / 4`` gives at most ``0.87 c``; every faster mode was
-    damped already), never below ``DRAG_FLOOR`` of the set-up's drag ``ceiling``. The equilibrium
-    does not depend on the drag: this only changes how fast it is reached. Measured on this CPU, a
+    mode's rate then rises towards ``c / 2``: a rate rising by more than ``DRAG_RISE`` is not read.
+    Read there, it cut the drag again, below critical for the mode, and the certificate's
+    extrapolation, which assumes a creep that slows one way, read its overshoot (measured, 5 mm
+    on-off packing at 60 deg, the rate's rise allowed as much as its fall, 15 %: read 3.2e-4 above
+    the tight read, against 9.5e-5 below it as here and 1.0e-4 below with the drag fixed). A slower
+    mode found later is cut for in turn (5 mm on-off packings along X: a first cut at a mode of
+    about 1e4 1/s, a second at 660; cut once at most they took 8,300 steps, not 2,800). Never below
+    ``DRAG_FLOOR`` of the set-up's drag ``ceiling``; ``lam < c / 4`` gives at most ``0.87 c``, and
+    every faster mode was damped already. A faster mode's rate mixed into ``lam`` overestimates
+    ``omega``: the drag then stays a little above critical, the safe side. The equilibrium does not depend on the drag: this only
+    changes how fast it is reached. Measured on this CPU, a
     5 mm on-off packing at 5 % along its stiff X axis: the kinetic energy decays at a steady 660 1/s
     for 10,000 steps with the drag fixed at 0.7 of the axial mode (12,150 steps to the read); cut
     once, it reads in 2,800, within 5e-5 of the tight read (the fixed drag 1.0e-4)."""
@@ -415,7 +428,9 @@ def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window
         return drag
     lam = wp.log(ke_last / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - 1, HIST_STEP]) * dt)
     lam_span = wp.log(ke_span / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - span, HIST_STEP]) * dt)
-    if wp.abs(lam - lam_span) > wp.float64(DRAG_STEADY) * lam or lam >= wp.float64(DRAG_OVERDAMPED) * drag:
+    falling = lam_span - lam > wp.float64(DRAG_STEADY) * lam_span  # faster modes still dying out
+    rising = lam - lam_span > wp.float64(DRAG_RISE) * lam_span  # the transient after a cut
+    if falling or rising or lam >= wp.float64(DRAG_OVERDAMPED) * drag:
         return drag
     return wp.max(wp.float64(2.0) * wp.sqrt(lam * (drag - lam)), wp.float64(DRAG_FLOOR) * ceiling)
 

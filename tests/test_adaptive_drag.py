@@ -79,19 +79,28 @@ def test_a_mode_near_critical_or_faster_keeps_the_drag(device):
     np.testing.assert_allclose(adapt(device, [decay(r) for r in rates]), DRAG, rtol=0)
 
 
+def rates(rates: np.ndarray) -> np.ndarray:
+    """Kinetic energy [J] at every check of a decay whose rate [1/s] over each interval is given."""
+    return 1e-9 * np.exp(-2.0 * DT * EVERY * np.concatenate([[0.0], np.cumsum(rates)]))
+
+
 def test_an_unsteady_or_rising_energy_keeps_the_drag(device):
     """Two modes (the faster not yet gone: the rates over the last interval and the window differ by
-    60 %, both below c / 4), a rate rising 20 % a check (the transient after a cut), a rising energy,
-    and a history shorter than the window: nothing read; the same two modes once the faster has died
-    out read the slower."""
+    60 %, both below c / 4), a rate rising 3 % a check (the transient after a cut, 4.6 % over the
+    window), a rising energy, and a history shorter than the window: nothing read. The same two
+    modes once the faster has died out read the slower; a rate drifting up 0.1 % a check (a steady
+    creep) is read, at its last interval's rate."""
     slow, fast = overdamped_rate(0.1 * DRAG, DRAG), 0.5 * DRAG
     two_modes = decay(slow, checks=24) + decay(fast, checks=24) * 1e3
-    rising = 1e-9 * np.exp(-2.0 * DT * EVERY * np.cumsum(slow * 1.2 ** np.arange(12)))
+    rising = rates(slow * 1.03 ** np.arange(11))
     for series in (two_modes, rising, decay(-slow)):
         assert adapt(device, [series])[0] == DRAG
     assert adapt(device, [decay(slow, checks=WINDOW - 1)])[0] == DRAG
     late = decay(slow, checks=80)[-12:] + decay(fast, checks=80)[-12:] * 1e3
     assert adapt(device, [late])[0] == pytest.approx(0.2 * DRAG, rel=1e-6)
+    drift = slow * 1.001 ** np.arange(11)
+    expected = 2.0 * math.sqrt(drift[-1] * (DRAG - drift[-1]))
+    assert adapt(device, [rates(drift)])[0] == pytest.approx(expected, rel=1e-9)
 
 
 def test_the_drag_stops_at_its_floor(device):
