@@ -399,26 +399,27 @@ def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window
     drag set at the slowest *axial* mode (``build.slowest_period``) overdamps a slower one: a
     packing loaded along its stiff axis has soft lateral modes under the load, and creeps along
     them at the overdamped rate ``lam ~ omega^2 / c``, far below ``omega``. Late in a relaxation the
-    kinetic energy is that mode's alone and decays as ``exp(-2 lam t)``: the same rate ``lam``
-    (within ``DRAG_STEADY``) over the last check interval and over the last ``window`` checks (a
-    first-mode period, at least two intervals), and well below the drag (``lam < DRAG_OVERDAMPED
-    c``), read it. The mode's frequency is then exact, ``omega^2 = lam (c - lam)`` (``lam`` the
-    slow root of ``lam^2 - c lam + omega^2 = 0``), and ``c = 2 omega`` damps it critically: it
-    relaxes at ``omega``, the fastest a mass drag can, and every faster mode at least as fast. The
-    mode's rate then rises towards ``c / 2``: a rate rising by more than ``DRAG_RISE`` is not read.
-    Read there, it cut the drag again, below critical for the mode, and the certificate's
-    extrapolation, which assumes a creep that slows one way, read its overshoot (measured, 5 mm
-    on-off packing at 60 deg, the rate's rise allowed as much as its fall, 15 %: read 3.2e-4 above
-    the tight read, against 9.5e-5 below it as here and 1.0e-4 below with the drag fixed). A slower
-    mode found later is cut for in turn (5 mm on-off packings along X: a first cut at a mode of
-    about 1e4 1/s, a second at 660; cut once at most they took 8,300 steps, not 2,800). Never below
-    ``DRAG_FLOOR`` of the set-up's drag ``ceiling``; ``lam < c / 4`` gives at most ``0.87 c``, and
-    every faster mode was damped already. A faster mode's rate mixed into ``lam`` overestimates
-    ``omega``: the drag then stays a little above critical, the safe side. The equilibrium does not depend on the drag: this only
-    changes how fast it is reached. Measured on this CPU, a
-    5 mm on-off packing at 5 % along its stiff X axis: the kinetic energy decays at a steady 660 1/s
-    for 10,000 steps with the drag fixed at 0.7 of the axial mode (12,150 steps to the read); cut
-    once, it reads in 2,800, within 5e-5 of the tight read (the fixed drag 1.0e-4)."""
+    kinetic energy is that mode's alone and decays as ``exp(-2 lam t)``: the same rate ``lam`` over
+    the last check interval and over the last ``window`` checks (a first-mode period, at least two
+    intervals; ``DRAG_STEADY``, ``DRAG_RISE``), well below the drag (``lam < DRAG_OVERDAMPED c``),
+    reads it. The mode's frequency is then exact, ``omega^2 = lam (c - lam)`` (``lam`` the slow root
+    of ``lam^2 - c lam + omega^2 = 0``), and ``c = 2 omega`` damps it critically: it relaxes at
+    ``omega``, the fastest a mass drag can, and every faster mode at least as fast. ``lam < c / 4``
+    gives at most ``0.87 c``: the drag is only ever lowered, never below ``DRAG_FLOOR`` of the
+    set-up's drag ``ceiling``. A faster mode's rate still mixed into ``lam`` overestimates
+    ``omega``: the drag then stays a little above critical, the safe side.
+
+    After a cut the mode's rate rises towards ``c / 2``; read there, it would cut the drag again,
+    below critical for the mode, and the certificate's extrapolation (``e_change``), which assumes
+    a creep that slows one way, reads its overshoot (measured, a 5 mm on-off packing at 60 deg with
+    a rise allowed as much as a fall, 15 %: read 3.2e-4 above the tight read, against 9.4e-5 below
+    it as here and 1.0e-4 below with the drag fixed). A slower mode found later is cut for in turn
+    (5 mm on-off packings along X: cut once at most, 8,300 steps against 2,800).
+
+    The equilibrium does not depend on the drag: this only changes how fast it is reached.
+    Measured on this CPU, a 5 mm on-off packing at 5 % along X: with the drag fixed at 0.7 of the
+    axial mode the kinetic energy decays at a steady 660 1/s for 10,000 steps, read at 12,150
+    steps; adapted, read at 2,800, within 5e-5 of the tight read (the fixed drag 1.0e-4)."""
     span = wp.max(window, 2)
     if rec < span or ke <= wp.float64(0.0):
         return drag

@@ -109,9 +109,9 @@ Mass-proportional damping (``SolverOptions.mass_damping``, the default): a drag
 ``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world (``build.world_setup``:
 at the specimen's slowest axial mode); it vanishes at rest. With
 ``SolverOptions.mass_damping_adaptive`` (the default) each check may lower a world's ``c`` to
-critical for a slower mode that it overdamps (``measure.adapted_drag``; ``BatchData.world_drag_now``). It replaces the local damping,
-not adds to it: measured with the rotation constraint, the two together grow a rigid mode
-without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
+critical for a slower mode that it overdamps (``measure.adapted_drag``;
+``BatchData.world_drag_now``). It replaces the local damping, not adds to it: measured with the
+rotation constraint, the two together grow a rigid mode without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
 alpha, Cundall's "local damping" of PFC): every force and torque component
 gets ``-alpha |f_k| sign(v_k)``; it removes the same fraction of energy per
 cycle from every mode, vanishes with the out-of-balance force (so the static
