@@ -16,11 +16,14 @@ import warp as wp
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.build import world_setup
 from orthodem.kernels.laws import direction_cosines, law_modulus
 from orthodem.kernels.measure import DRAG_FLOOR, adapted_drag
 from orthodem.kernels.packing import pack_specimen
-from orthodem.kernels.types import HIST_KINETIC, HIST_STEP, HISTORY_FIELDS, SolverOptions, World
-from tests.helpers import E_PAPER, R
+from orthodem.kernels.types import FLAG_ADAPT_DRAG, HIST_KINETIC, HIST_STEP, HISTORY_FIELDS, SolverOptions, World
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.study.driver import solver_options
+from tests.helpers import E_PAPER, R, lattice_world
 
 DT = 4.0e-7        # [s] time step
 EVERY = 50         # steps between checks
@@ -131,3 +134,20 @@ def test_a_creeping_packing_reads_the_same_modulus_in_far_fewer_steps(device):
     assert adapted.E == pytest.approx(tight.E, rel=READ)
     assert fixed.E == pytest.approx(tight.E, rel=READ)
     assert 3 * adapted.steps < fixed.steps
+
+
+@pytest.mark.parametrize("solver, adaptive, flagged", [
+    ({}, True, True),                                      # the default relaxation
+    ({"mass_damping_adaptive": False}, False, False),      # the drag held fixed
+    ({"preset": "paper"}, False, False),                   # the paper's: no mass drag at all
+    ({"preset": "paper", "mass_damping": 0.5, "mass_damping_adaptive": True}, True, True),
+])
+def test_the_spec_field_reaches_the_worlds(solver, adaptive, flagged):
+    """``solver.mass_damping_adaptive`` sets the kernels' option, and the world flag only where a mass
+    drag is in force."""
+    spec = parse_spec({"name": "drag", "specimen": {"arrangement": "regular", "size": 8 * R, "element_radius": R},
+                       "tests": {"in_axis": ["x"], "off_axis_deg": []}, "solver": solver})
+    options = solver_options(spec)
+    assert options.mass_damping_adaptive is adaptive
+    flags = world_setup([lattice_world(4, axis=0)], options, bound_step=False).flags
+    assert bool(flags[0] & int(FLAG_ADAPT_DRAG)) is flagged

@@ -2,7 +2,8 @@
 
 ``converged`` (the default) reads a certified converged modulus: the step
 from a power iteration of the bond stiffness, a mass-proportional damping at
-0.7 of critical for the specimen's slowest axial mode, rigid plates (an exact
+0.7 of critical for the specimen's slowest axial mode (lowered, run by run, to
+critical for a slower mode it overdamps: ``orthodem.kernels.measure.adapted_drag``), rigid plates (an exact
 unilateral constraint), the specimen's rigid rotation suppressed, a
 compression starting from the affine compression between the plates
 (``orthodem.kernels.step``, "Loading"), and a reading only once
