@@ -75,8 +75,8 @@ def test_an_overdamped_mode_gets_its_critical_drag(device):
 
 
 def test_a_mode_near_critical_or_faster_keeps_the_drag(device):
-    """lam >= c / 4: a mode within sqrt(3) / 4 of critical, or an underdamped one (lam = c / 2), is left
-    alone."""
+    """lam >= c / 4: a mode with omega above sqrt(3) / 4 c (0.87 of critical; here 0.44 c), or an
+    underdamped one (lam = c / 2), is left alone."""
     rates = [overdamped_rate(0.44 * DRAG, DRAG), DRAG / 2.0]
     assert rates[0] > DRAG / 4
     np.testing.assert_allclose(adapt(device, [decay(r) for r in rates]), DRAG, rtol=0)
