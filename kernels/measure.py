@@ -391,6 +391,13 @@ DRAG_FLOOR = 0.05
 
 
 @wp.func
+def decay_rate(ke_from: wp.float64, ke_to: wp.float64, time: wp.float64):
+    """The rate [1/s] at which velocities decay when the kinetic energy falls from ``ke_from`` to
+    ``ke_to`` [J] in ``time`` [s]: ``ln(ke_from / ke_to) / (2 time)``."""
+    return wp.log(ke_from / ke_to) / (wp.float64(2.0) * time)
+
+
+@wp.func
 def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: int, step: int, ke: wp.float64,
                  dt: wp.float64, drag: wp.float64, ceiling: wp.float64):
     """The mass drag [1/s] to go on with: ``drag``, or lower where the slowest mode creeps overdamped.
@@ -427,8 +434,8 @@ def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window
     ke_span = history[w, rec - span, HIST_KINETIC]
     if not (ke_span > ke_last and ke_last > ke):
         return drag
-    lam = wp.log(ke_last / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - 1, HIST_STEP]) * dt)
-    lam_span = wp.log(ke_span / ke) / (wp.float64(2.0) * (wp.float64(step) - history[w, rec - span, HIST_STEP]) * dt)
+    lam = decay_rate(ke_last, ke, (wp.float64(step) - history[w, rec - 1, HIST_STEP]) * dt)
+    lam_span = decay_rate(ke_span, ke, (wp.float64(step) - history[w, rec - span, HIST_STEP]) * dt)
     falling = lam_span - lam > wp.float64(DRAG_STEADY) * lam_span  # faster modes still dying out
     rising = lam - lam_span > wp.float64(DRAG_RISE) * lam_span  # the transient after a cut
     if falling or rising or lam >= wp.float64(DRAG_OVERDAMPED) * drag:
@@ -523,13 +530,13 @@ def _world_check(p: Precision):
         moment = wp.vec3d(sums[w, SUM_MOMENT], sums[w, SUM_MOMENT + 1], sums[w, SUM_MOMENT + 2])
         couple = wp.vec3d(sums[w, SUM_COUPLE], sums[w, SUM_COUPLE + 1], sums[w, SUM_COUPLE + 2])
         path_works(world_path_out, w, plate, f_hi, rotation, moment)
-        flags = world_flags[w]
-        loaded = flags & FLAG_AFFINE != 0 or step >= world_load_steps[w]  # no adapting during a ramp
-        if flags & FLAG_ADAPT_DRAG != 0 and loaded and rec < world_history_out.shape[1]:
-            drag = adapted_drag(world_history_out, w, rec, world_window[w], step, ke, wp.float64(world_dt[w]),
-                                wp.float64(world_drag_now_out[w]), wp.float64(world_drag[w]))
-            world_drag_now_out[w] = S(drag)
         if rec < world_history_out.shape[1]:
+            flags = world_flags[w]
+            loaded = flags & FLAG_AFFINE != 0 or step >= world_load_steps[w]  # no adapting during a ramp
+            if flags & FLAG_ADAPT_DRAG != 0 and loaded:
+                drag = adapted_drag(world_history_out, w, rec, world_window[w], step, ke, wp.float64(world_dt[w]),
+                                    wp.float64(world_drag_now_out[w]), wp.float64(world_drag[w]))
+                world_drag_now_out[w] = S(drag)
             h = world_history_out
             h[w, rec, HIST_STEP] = wp.float64(step)
             h[w, rec, HIST_PLATE] = plate

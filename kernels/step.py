@@ -111,8 +111,9 @@ at the specimen's slowest axial mode); it vanishes at rest. With
 ``SolverOptions.mass_damping_adaptive`` (the default) each check may lower a world's ``c`` to
 critical for a slower mode that it overdamps (``measure.adapted_drag``;
 ``BatchData.world_drag_now``). It replaces the local damping, not adds to it: measured with the
-rotation constraint, the two together grow a rigid mode without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` =
-alpha, Cundall's "local damping" of PFC): every force and torque component
+rotation constraint, the two together grow a rigid mode without bound. Optional local
+non-viscous damping (``SolverOptions.local_damping`` = alpha, Cundall's "local damping" of
+PFC): every force and torque component
 gets ``-alpha |f_k| sign(v_k)``; it removes the same fraction of energy per
 cycle from every mode, vanishes with the out-of-balance force (so the static
 answer is unchanged) and, being bounded by the force itself, never makes a

@@ -58,9 +58,14 @@ def adapt(device, series: list[np.ndarray], drag: float = DRAG) -> np.ndarray:
     return out.numpy()
 
 
+def rates(per_interval: np.ndarray) -> np.ndarray:
+    """Kinetic energy [J] at every check of a decay whose rate [1/s] over each interval is given."""
+    return 1e-9 * np.exp(-2.0 * DT * EVERY * np.concatenate([[0.0], np.cumsum(per_interval)]))
+
+
 def decay(rate: float, checks: int = 12) -> np.ndarray:
     """Kinetic energy [J] of a mode whose velocity decays at ``rate`` [1/s], at every check."""
-    return 1e-9 * np.exp(-2.0 * rate * DT * EVERY * np.arange(checks))
+    return rates(np.full(checks - 1, rate))
 
 
 def overdamped_rate(omega: float, drag: float) -> float:
@@ -80,11 +85,6 @@ def test_a_mode_near_critical_or_faster_keeps_the_drag(device):
     rates = [overdamped_rate(0.44 * DRAG, DRAG), DRAG / 2.0]
     assert rates[0] > DRAG / 4
     np.testing.assert_allclose(adapt(device, [decay(r) for r in rates]), DRAG, rtol=0)
-
-
-def rates(rates: np.ndarray) -> np.ndarray:
-    """Kinetic energy [J] at every check of a decay whose rate [1/s] over each interval is given."""
-    return 1e-9 * np.exp(-2.0 * DT * EVERY * np.concatenate([[0.0], np.cumsum(rates)]))
 
 
 def test_an_unsteady_or_rising_energy_keeps_the_drag(device):
