@@ -8,7 +8,9 @@ import math
 import re
 import sys
 
-from orthodem.schemas.spec import SpecError
+from pydantic import ValidationError
+
+from orthodem.schemas.spec import Solver, SpecError, error_messages
 from orthodem.service.server import add_commands
 from orthodem.service.study.files import write_json
 
@@ -166,13 +168,17 @@ def cmd_bench(args) -> int:
 
 
 def _solver_fields(text: str) -> dict:
-    """A JSON object of solver fields (checked by the spec when the studies are built)."""
+    """A JSON object of solver fields, checked against the spec's ``solver`` here (before any run)."""
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
         raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"must be a JSON object of solver fields, not {text!r}")
+    try:
+        Solver.model_validate(value)
+    except ValidationError as exc:
+        raise argparse.ArgumentTypeError("; ".join(f"solver.{m}" for m in error_messages(exc))) from None
     return value
 
 

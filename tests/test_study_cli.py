@@ -112,6 +112,21 @@ def test_bad_specs_exit_2_naming_the_field(tmp_path, capsys, patch, field):
     assert field in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("fields, message", [
+    ('{"mass_damping_adaptve": false}', "solver.mass_damping_adaptve is not a known field"),
+    ('{"mass_damping": -1}', "solver.mass_damping must be >= 0"),
+    ("[1]", "must be a JSON object of solver fields"),
+    ("{mass", "not JSON"),
+])
+def test_bench_sweep_solver_is_checked_before_work(capsys, fields, message):
+    """A bad ``--sweep-solver`` exits 2 naming the field, before any kernel is timed."""
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--device", "cpu", "--sweep", "--sweep-solver", fields])
+    assert exc.value.code == 2
+    printed = capsys.readouterr()
+    assert message in printed.err and "bond-steps" not in printed.out
+
+
 def test_element_limit_is_refused_before_work():
     with pytest.raises(SpecError, match="more than the limit of 1000"):
         parse_spec({}, max_elements=1000)
