@@ -315,10 +315,36 @@ def clusters(n: int, pairs: np.ndarray) -> np.ndarray:
     return rank[label]
 
 
-def reattach_islands(position, radius, pairs: np.ndarray, device="cpu") -> tuple[np.ndarray, int]:
+def island_links(label: np.ndarray, cand: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """For every cluster but the main one (label > 0) that a candidate pair touches, that pair of
+    smallest gap (ties: smallest first, then second index), in cluster order (C, 2).
+
+    label: (n,) cluster of each element; cand: (P, 2) pairs linking two clusters, gaps: (P,) [m].
+    One sort over both ends of every pair instead of a pass over the pairs per cluster."""
+    end_label = np.concatenate([label[cand[:, 0]], label[cand[:, 1]]])
+    both = np.concatenate([np.arange(len(cand))] * 2)
+    keep = end_label > 0
+    end_label, both = end_label[keep], both[keep]
+    order = np.lexsort((cand[both, 1], cand[both, 0], gaps[both], end_label))
+    first = np.flatnonzero(np.diff(end_label[order], prepend=-1))  # the best pair of each cluster
+    return cand[both[order[first]]]
+
+
+def unique_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Pairs (B, 2) with each row sorted (``canonical_pairs``), without repeats, in (i, j) order;
+    ``n`` elements (a pair's key ``i n + j``)."""
+    pairs = canonical_pairs(pairs)
+    key = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    return np.stack([key // n, key % n], axis=1)
+
+
+def reattach_islands(position, radius, pairs: np.ndarray, device="cpu",
+                     candidates: dict | None = None) -> tuple[np.ndarray, int]:
     """Bond every cluster cut off from the main body to it, by the smallest-gap pair
     between the two, until one cluster remains. Returns the new pairs and the
-    number of bonds added."""
+    number of bonds added. candidates: ``{gap_max: candidate_pairs(...)}`` of these
+    spheres, filled and re-used (the same spheres give the same candidates)."""
+    candidates = {} if candidates is None else candidates
     added = 0
     while True:
         label = clusters(len(radius), pairs)
@@ -326,20 +352,15 @@ def reattach_islands(position, radius, pairs: np.ndarray, device="cpu") -> tuple
             return pairs, added
         gap_max = CANDIDATE_GAP * float(radius.mean())
         while True:
-            cand, gaps = candidate_pairs(position, radius, gap_max, device)
+            if gap_max not in candidates:
+                candidates[gap_max] = candidate_pairs(position, radius, gap_max, device)
+            cand, gaps = candidates[gap_max]
             link = label[cand[:, 0]] != label[cand[:, 1]]
             if link.any():
                 break
             gap_max *= 2.0
-        cand, gaps = cand[link], gaps[link]
-        new = []
-        for c in range(1, label.max() + 1):
-            touches = (label[cand[:, 0]] == c) | (label[cand[:, 1]] == c)
-            if touches.any():
-                k = np.flatnonzero(touches)
-                new.append(cand[k[np.lexsort((cand[k, 1], cand[k, 0], gaps[k]))[0]]])
-        pairs = canonical_pairs(np.concatenate([pairs, np.array(new)]))
-        pairs = np.unique(pairs, axis=0)
+        new = island_links(label, cand[link], gaps[link])
+        pairs = unique_pairs(np.concatenate([pairs, new]), len(radius))
         added += len(new)
 
 
@@ -379,11 +400,12 @@ def bond_closest_gaps(position, radius, coordination: float, device="cpu", itera
         gap_max *= 2.0
     if len(pairs) < want:
         raise ValueError(f"only {len(pairs)} neighbour pairs for {want} bonds: coordination too high")
+    candidates = {gap_max: (pairs, gaps)}  # the islands' links re-use the search
     order = pairs[np.lexsort((pairs[:, 1], pairs[:, 0], biased_gaps(position, pairs, gaps, r_mean, bias)))]
     best = None
     take = want
     for _ in range(iterations):
-        bonds, added = reattach_islands(position, radius, canonical_pairs(order[:take]), device)
+        bonds, added = reattach_islands(position, radius, canonical_pairs(order[:take]), device, candidates)
         if best is None or abs(len(bonds) - want) < abs(len(best[0]) - want):
             best = (bonds, added)
         if len(bonds) == want:

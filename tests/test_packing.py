@@ -12,9 +12,11 @@ from orthodem.kernels.packing import (
     compact_specimen,
     compact_specimens,
     draw_radii,
+    island_links,
     pack_specimen,
     packing_kernels,
     slot_shifts,
+    unique_pairs,
 )
 from orthodem.paper import PAPER_RADIUS
 
@@ -200,3 +202,32 @@ def test_a_study_bonds_its_replicates_as_each_alone(device):
                               sp.seed + k, device=device)
         np.testing.assert_array_equal(s.position, alone.position)
         np.testing.assert_array_equal(s.bond_pairs, alone.bond_pairs)
+
+
+def _links_cluster_by_cluster(label, cand, gaps):
+    """The reference: for each cluster c > 0 in turn, the pair touching it of smallest (gap, i, j)."""
+    new = []
+    for c in range(1, label.max() + 1):
+        k = np.flatnonzero((label[cand[:, 0]] == c) | (label[cand[:, 1]] == c))
+        if len(k):
+            new.append(cand[k[np.lexsort((cand[k, 1], cand[k, 0], gaps[k]))[0]]])
+    return np.array(new).reshape(-1, 2)
+
+
+def test_island_links_pick_each_clusters_closest_pair(rng):
+    """One sort for all clusters against a pass per cluster: the same pairs in the same order, with
+    ties in the gap (broken by i, then j), pairs between two islands, and islands no pair touches."""
+    for trial in range(20):
+        n = 60
+        label = rng.integers(0, 8, n)
+        label[0] = 0
+        cand = np.sort(rng.integers(0, n, (200, 2)), axis=1)
+        cand = cand[(cand[:, 0] != cand[:, 1]) & (label[cand[:, 0]] != label[cand[:, 1]])]
+        gaps = rng.integers(0, 5, len(cand)) * 1e-6  # many ties
+        np.testing.assert_array_equal(island_links(label, cand, gaps), _links_cluster_by_cluster(label, cand, gaps))
+
+
+def test_unique_pairs_match_numpy_row_unique(rng):
+    pairs = rng.integers(0, 50, (300, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    np.testing.assert_array_equal(unique_pairs(pairs, 50), np.unique(np.sort(pairs, axis=1), axis=0))
