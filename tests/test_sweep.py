@@ -51,6 +51,31 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
         assert [r["steps"] for r in outcome.result["runs"]] == [r["steps"] for r in alone["runs"]]
 
 
+def test_planned_in_threads_as_one_after_another():
+    """``plan_studies`` builds the studies' runs in threads: every world's arrays are those of the
+    studies planned one after another in one thread, in spec order."""
+    import numpy as np
+
+    from orthodem.service.study.driver import plan_studies
+    from orthodem.service.study.specimens import plan_packed, plan_regular
+
+    specs = [parse_spec(REGULAR)] + [parse_spec(dict(PACKED, name=law, bonds={"law": law}))
+                                     for law in ("hankinson", "linear", "on_off", "spherical")]
+    threaded = plan_studies(specs, "cpu", lambda f, m: None, None, {})
+    cache = {}
+    serial = [plan_regular(s) if s.specimen.arrangement == "regular" else plan_packed(s, "cpu", packings=cache)
+              for s in specs]
+    for (spec_t, runs_t), (spec_s, runs_s) in zip(threaded, serial):
+        assert [s.fabric for s in spec_t] == [s.fabric for s in spec_s]
+        assert [(r.test, r.axis, r.angle_deg, r.replicate) for r in runs_t] == \
+            [(r.test, r.axis, r.angle_deg, r.replicate) for r in runs_s]
+        for a, b in zip(runs_t, runs_s):
+            np.testing.assert_array_equal(a.world.position, b.world.position)
+            np.testing.assert_array_equal(a.world.bonds.stiff, b.world.bonds.stiff)
+            np.testing.assert_array_equal(a.world.bonds.young, b.world.bonds.young)
+            np.testing.assert_array_equal(a.world.frame, b.world.frame)
+
+
 def test_paper_sweep_has_every_run_of_the_issue():
     specs = paper_sweep()
     assert len(specs) == 1 + 4 + 4 * 6

@@ -262,6 +262,17 @@ def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> No
         cache[packing_key(spec, replicate)] = packing
 
 
+def prepare_packings(spec: StudySpec, device: str, cancelled, cache: dict) -> None:
+    """Compact and bond every replicate of a packed spec into ``cache``, with the fabric of each
+    packing: what ``plan_packed`` reads (``driver.plan_studies`` runs it in threads after this)."""
+    compact_replicates(spec, range(spec.specimen.replicates), device, cancelled, cache)
+    bond_replicates(spec, range(spec.specimen.replicates), device, cache)
+    for replicate in range(spec.specimen.replicates):
+        key = packing_key(spec, replicate)
+        if ("fabric", *key) not in cache:
+            cache[("fabric", *key)] = fabric(cache[key].position, cache[key].bond_pairs, np.eye(3))
+
+
 def keep_compactions(packings: dict) -> None:
     """Drop every entry of a packing cache but the compactions (``packed_specimen``): what a
     caller that re-bonds many times (a search over the bonding bias) keeps between calls."""
@@ -293,8 +304,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
     packings: optional cache shared by the studies of a set (packings, and the
     bond geometry of each, are computed once)."""
     cache = packings if packings is not None else {}
-    compact_replicates(spec, range(spec.specimen.replicates), device, cancelled, cache)
-    bond_replicates(spec, range(spec.specimen.replicates), device, cache)
+    prepare_packings(spec, device, cancelled, cache)
     specimens, runs = [], []
     for rep in range(spec.specimen.replicates):
         poll(cancelled)
