@@ -317,7 +317,7 @@ def clusters(n: int, pairs: np.ndarray) -> np.ndarray:
 
 def island_links(label: np.ndarray, cand: np.ndarray, gaps: np.ndarray) -> np.ndarray:
     """For every cluster but the main one (label > 0) that a candidate pair touches, that pair of
-    smallest gap (ties: smallest first, then second index), in cluster order (C, 2).
+    smallest gap (equal gaps: the smaller first index, then the smaller second), in cluster order (C, 2).
 
     label: (n,) cluster of each element; cand: (P, 2) pairs linking two clusters, gaps: (P,) [m].
     One sort over both ends of every pair instead of a pass over the pairs per cluster."""

@@ -85,7 +85,8 @@ def plan_studies(specs: list[StudySpec], device: str, report: Callable[[float, s
     constants) that releases the interpreter; with every packing in ``packings`` a study reads the
     cache only, and each is built as alone (an entry two threads compute is the same value), so the
     plans are those of one thread, in spec order. Measured (paper sweep, 1,240 packed runs): 3.4 s
-    in one thread on a 2-core CPU."""
+    in one thread on a 2-core CPU; on an H200's 16-core host 2.77 s in one thread, about 2 s in
+    threads (the specimens phase 2.98 s with 0.83 s of packings and 0.14 s of regular runs)."""
     packed = [k for k, spec in enumerate(specs) if spec.specimen.arrangement != "regular"]
     for n, k in enumerate(packed):
         prepare_packings(specs[k], device, cancelled, packings)
