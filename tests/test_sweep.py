@@ -76,6 +76,30 @@ def test_planned_in_threads_as_one_after_another():
             np.testing.assert_array_equal(a.world.frame, b.world.frame)
 
 
+def test_a_test_asked_twice_is_stepped_once():
+    """A packed study's off-axis run at 0 deg is its in-axis run along X (same packing, bonds, frame
+    and plate): the runner steps it once, and both runs report that world's reading, the one the
+    study reads without the 0 deg run."""
+    from orthodem.service.study.runner import LocalRunner
+
+    class Counting(LocalRunner):
+        worlds = 0
+
+        def run(self, worlds, *args):
+            Counting.worlds += len(worlds)
+            return super().run(worlds, *args)
+
+    tests = dict(PACKED["tests"], in_axis=["x", "y"], off_axis_deg=[0, 45])
+    runs = run_studies([parse_spec(dict(PACKED, name="a", tests=tests))], runner=Counting("cpu"))[0].result["runs"]
+    assert len(runs) == 2 * 4 and Counting.worlds == 2 * 3  # per replicate: x (= 0 deg), y, 45 deg
+    without = run_study(parse_spec(dict(PACKED, name="a", tests=dict(tests, off_axis_deg=[45])))).result["runs"]
+    for rep in range(2):
+        x = next(r for r in runs if r["test"] == "in_axis" and r["axis"] == "x" and r["replicate"] == rep)
+        zero = next(r for r in runs if r["test"] == "off_axis" and r["angle_deg"] == 0 and r["replicate"] == rep)
+        alone = next(r for r in without if r["test"] == "in_axis" and r["axis"] == "x" and r["replicate"] == rep)
+        assert zero["E"] == x["E"] == pytest.approx(alone["E"], rel=1e-12) and zero["steps"] == x["steps"]
+
+
 def test_paper_sweep_has_every_run_of_the_issue():
     specs = paper_sweep()
     assert len(specs) == 1 + 4 + 4 * 6

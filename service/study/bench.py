@@ -260,15 +260,16 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
     runs = [r for o in outcomes for r in o.result["runs"]]
+    stepped = list({id(res): r for o in outcomes for r, res in zip(o.result["runs"], o.run_results)}.values())
     phases = dict(outcomes[0].result["timing"]["phases"])
     phases["summary"] = wall - sum(phases.values())
     phases = {"start": start_time(), **phases}
     scalar = 4 if precision == "float32" else 8
-    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"])[1] for r in runs)
+    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"])[1] for r in stepped)
     return {"device": device, "sweep_runs": len(runs), "sweep_s": wall, "sweep_replicates": replicates,
             "sweep_size": size, "sweep_precision": precision, "sweep_converged": sum(r["converged"] for r in runs),
             "sweep_max_steps": max(r["steps"] for r in runs),
-            "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in runs)),
+            "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in stepped)),
             "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
             "sweep_launches": dict(outcomes[0].result["timing"].get("launches", {})),
             "sweep_processes": outcomes[0].result["timing"].get("processes", 1),

@@ -13,10 +13,13 @@ import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
-from orthodem.kernels.types import SolverOptions, WorldResult
+import numpy as np
+
+from orthodem.kernels.bonds import BondModel
+from orthodem.kernels.types import SolverOptions, World, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
@@ -74,6 +77,26 @@ def run_study(
     passes its own).
     """
     return run_studies([spec], device, progress, cancelled, runner, processes)[0]
+
+
+def distinct_worlds(worlds: list[World]) -> tuple[list[World], list[int]]:
+    """The distinct worlds of ``worlds`` and, for each world, the index of its distinct one.
+
+    Two worlds are one test where they hold the same arrays (positions, radii, bond constants: by
+    identity) and equal scalars and frame: a packed study's off-axis run at 0 deg and its in-axis
+    run along the plane's first axis (``specimens.plan_packed`` gives both the same bonds and
+    frame); worlds built apart are never merged. A world steps as it would alone in any batch, so
+    one stepping serves both runs, which share its ``WorldResult`` (the study's bond-steps count
+    it once: ``summary.summarize``)."""
+    index, distinct, keys = [], [], {}
+    for w in worlds:
+        key = tuple(id(v) if isinstance(v, (np.ndarray, BondModel)) else v for v in
+                    (getattr(w, f.name) for f in fields(World) if f.name != "frame")) + ((w.frame + 0.0).tobytes(),)  # -0 as 0
+        if key not in keys:
+            keys[key] = len(distinct)
+            distinct.append(w)
+        index.append(keys[key])
+    return distinct, index
 
 
 def plan_studies(specs: list[StudySpec], device: str, report: Callable[[float, str], None],
@@ -142,10 +165,11 @@ def run_studies(
                       [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
     finished = 0
     for options, members in groups.items():
-        worlds = [run.world for k in members for run in plans[k][1]]
-        share = len(worlds) / n_runs
+        worlds, index = distinct_worlds([run.world for k in members for run in plans[k][1]])
+        share = len(index) / n_runs
         out = runner.run(worlds, options, lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"),
                          cancelled)
+        out = [out[i] for i in index]
         for k in members:
             results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
         finished += share

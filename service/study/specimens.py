@@ -323,8 +323,12 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
             for angle in angles:
                 poll(cancelled)
                 frame = plane_rotation(a, b, angle)
-                geometry = packed_geometry(spec, s, frame, cache)  # its chords are the bonds' (same order)
-                bonds_at = bond_model(spec, geometry, law_moduli(spec, direction_cosines(geometry.direction, frame)))
+                if np.array_equal(frame, np.eye(3)):  # 0 deg: the in-axis world (driver.distinct_worlds)
+                    frame, bonds_at = np.eye(3), bonds
+                else:
+                    geometry = packed_geometry(spec, s, frame, cache)  # its chords are the bonds' (same order)
+                    bonds_at = bond_model(spec, geometry,
+                                          law_moduli(spec, direction_cosines(geometry.direction, frame)))
                 runs.append(Run("off_axis", AXES[a], float(angle), rep,
                                 world_of(spec, s.position, s.radius, bonds_at, a, frame), plane=plane))
     return specimens, with_small_strain(spec, runs)

@@ -231,7 +231,8 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     level, strain = ("test", spec.tests.strain) if small is None else ("small", small)
     out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"), strain))
     steps = max((r["steps"] for r in records), default=0)
-    bond_steps = sum(r["steps"] * r["bonds"] for r in records)
+    stepped = {id(res): r for r, res in zip(records, results)}  # a world two runs share stepped once
+    bond_steps = sum(r["steps"] * r["bonds"] for r in stepped.values())
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
     return with_finite_numbers(out)
