@@ -90,8 +90,9 @@ def distinct_worlds(worlds: list[World]) -> tuple[list[World], list[int]]:
     it once: ``summary.summarize``)."""
     index, distinct, keys = [], [], {}
     for w in worlds:
-        key = tuple(id(v) if isinstance(v, (np.ndarray, BondModel)) else v for v in
-                    (getattr(w, f.name) for f in fields(World) if f.name != "frame")) + ((w.frame + 0.0).tobytes(),)  # -0 as 0
+        values = [getattr(w, f.name) for f in fields(World) if f.name != "frame"]
+        key = (*(id(v) if isinstance(v, (np.ndarray, BondModel)) else v for v in values),
+               (w.frame + 0.0).tobytes())  # + 0.0: a -0 entry (sin 0 deg) as 0
         if key not in keys:
             keys[key] = len(distinct)
             distinct.append(w)
