@@ -2,6 +2,7 @@
 are shared, the paper's sweep has the runs the issue lists."""
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -98,6 +99,23 @@ def test_a_test_asked_twice_is_stepped_once():
         zero = next(r for r in runs if r["test"] == "off_axis" and r["angle_deg"] == 0 and r["replicate"] == rep)
         alone = next(r for r in without if r["test"] == "in_axis" and r["axis"] == "x" and r["replicate"] == rep)
         assert zero["E"] == x["E"] == pytest.approx(alone["E"], rel=1e-12) and zero["steps"] == x["steps"]
+
+
+def test_a_regular_cut_at_0_deg_is_the_lattice_stepped_once():
+    from orthodem.service.study.runner import LocalRunner
+
+    class Counting(LocalRunner):
+        worlds = 0
+
+        def run(self, worlds, *args):
+            Counting.worlds += len(worlds)
+            return super().run(worlds, *args)
+
+    spec = parse_spec(dict(REGULAR, tests=dict(REGULAR["tests"], in_axis=["x"], off_axis_deg=[0, 30])))
+    runs = run_studies([spec], runner=Counting("cpu"))[0].result["runs"]
+    assert len(runs) == 3 and Counting.worlds == 2
+    assert runs[1]["E"] == runs[0]["E"] == pytest.approx(math.pi / 4 * spec.bonds.young_modulus.i, rel=1e-3)  # eq. (2)
+    assert runs[2]["E"] < 0.5 * runs[0]["E"]  # the 30 deg cut is another world
 
 
 def test_paper_sweep_has_every_run_of_the_issue():

@@ -161,6 +161,14 @@ def poll(cancelled) -> None:
         raise InterruptedError("cancelled while building specimens")
 
 
+def same_lattice(cut, lat) -> bool:
+    """Whether a rotated cut is the lattice itself (the cut at 0 deg): the same spheres, bonds and
+    bond axes, in the lattice's frame."""
+    return (np.array_equal(cut.frame, lat.frame) and np.array_equal(cut.position, lat.position)
+            and np.array_equal(cut.radius, lat.radius) and np.array_equal(cut.bond_pairs, lat.bond_pairs)
+            and np.array_equal(cut.bond_axis, lat.bond_axis))
+
+
 def plan_regular(spec: StudySpec, cancelled=None) -> tuple[list[SpecimenData], list[Run]]:
     """The lattice of a regular spec and its runs: in-axis on the n^3 lattice, off-axis on rotated cuts;
     ``cancelled()`` is polled after each specimen built."""
@@ -177,11 +185,14 @@ def plan_regular(spec: StudySpec, cancelled=None) -> tuple[list[SpecimenData], l
         for angle in angles:
             poll(cancelled)
             cut = rotated_cut_lattice(sp.size, sp.element_radius, angle, sp.cut, plane=PLANES[plane])
-            cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
-                                   regular_bond_moduli(spec, cut.bond_axis))
             a = PLANES[plane][0]
-            runs.append(Run("off_axis", AXES[a], float(angle), 0,
-                            world_of(spec, cut.position, cut.radius, cut_bonds, a, cut.frame), plane=plane))
+            if same_lattice(cut, lat):  # 0 deg: the in-axis world (driver.distinct_worlds)
+                world = world_of(spec, lat.position, lat.radius, bonds, a, lat.frame)
+            else:
+                cut_bonds = bond_model(spec, geometry_of(spec, cut.position, cut.radius, cut.bond_pairs, cut.frame),
+                                       regular_bond_moduli(spec, cut.bond_axis))
+                world = world_of(spec, cut.position, cut.radius, cut_bonds, a, cut.frame)
+            runs.append(Run("off_axis", AXES[a], float(angle), 0, world, plane=plane))
     return specimens, with_small_strain(spec, runs)
 
 
