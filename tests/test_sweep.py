@@ -12,6 +12,7 @@ from orthodem.paper import PAPER_RADIUS
 from orthodem.schemas.spec import parse_calibration, parse_spec
 from orthodem.service.cli import main
 from orthodem.service.study.driver import run_studies, run_study
+from orthodem.service.study.runner import LocalRunner
 from orthodem.service.study.sweep import paper_sweep, parse_set
 
 R = PAPER_RADIUS
@@ -77,22 +78,24 @@ def test_planned_in_threads_as_one_after_another():
             np.testing.assert_array_equal(a.world.frame, b.world.frame)
 
 
+class CountingRunner(LocalRunner):
+    """The local runner, counting the worlds it is given."""
+
+    worlds = 0
+
+    def run(self, worlds, *args):
+        self.worlds += len(worlds)
+        return super().run(worlds, *args)
+
+
 def test_a_test_asked_twice_is_stepped_once():
     """A packed study's off-axis run at 0 deg is its in-axis run along X (same packing, bonds, frame
     and plate): the runner steps it once, and both runs report that world's reading, the one the
     study reads without the 0 deg run."""
-    from orthodem.service.study.runner import LocalRunner
-
-    class Counting(LocalRunner):
-        worlds = 0
-
-        def run(self, worlds, *args):
-            Counting.worlds += len(worlds)
-            return super().run(worlds, *args)
-
     tests = dict(PACKED["tests"], in_axis=["x", "y"], off_axis_deg=[0, 45])
-    runs = run_studies([parse_spec(dict(PACKED, name="a", tests=tests))], runner=Counting("cpu"))[0].result["runs"]
-    assert len(runs) == 2 * 4 and Counting.worlds == 2 * 3  # per replicate: x (= 0 deg), y, 45 deg
+    counting = CountingRunner("cpu")
+    runs = run_studies([parse_spec(dict(PACKED, name="a", tests=tests))], runner=counting)[0].result["runs"]
+    assert len(runs) == 2 * 4 and counting.worlds == 2 * 3  # per replicate: x (= 0 deg), y, 45 deg
     without = run_study(parse_spec(dict(PACKED, name="a", tests=dict(tests, off_axis_deg=[45])))).result["runs"]
     for rep in range(2):
         x = next(r for r in runs if r["test"] == "in_axis" and r["axis"] == "x" and r["replicate"] == rep)
@@ -102,18 +105,10 @@ def test_a_test_asked_twice_is_stepped_once():
 
 
 def test_a_regular_cut_at_0_deg_is_the_lattice_stepped_once():
-    from orthodem.service.study.runner import LocalRunner
-
-    class Counting(LocalRunner):
-        worlds = 0
-
-        def run(self, worlds, *args):
-            Counting.worlds += len(worlds)
-            return super().run(worlds, *args)
-
     spec = parse_spec(dict(REGULAR, tests=dict(REGULAR["tests"], in_axis=["x"], off_axis_deg=[0, 30])))
-    runs = run_studies([spec], runner=Counting("cpu"))[0].result["runs"]
-    assert len(runs) == 3 and Counting.worlds == 2
+    counting = CountingRunner("cpu")
+    runs = run_studies([spec], runner=counting)[0].result["runs"]
+    assert len(runs) == 3 and counting.worlds == 2
     assert runs[1]["E"] == runs[0]["E"] == pytest.approx(math.pi / 4 * spec.bonds.young_modulus.i, rel=1e-3)  # eq. (2)
     assert runs[2]["E"] < 0.5 * runs[0]["E"]  # the 30 deg cut is another world
 
