@@ -5,13 +5,14 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import orthodem.service.study.specimens as specimens
 from orthodem.paper import PAPER_RADIUS
 from orthodem.schemas.spec import parse_calibration, parse_spec
 from orthodem.service.cli import main
-from orthodem.service.study.driver import run_studies, run_study
+from orthodem.service.study.driver import plan_studies, run_studies, run_study
 from orthodem.service.study.runner import LocalRunner
 from orthodem.service.study.sweep import paper_sweep, parse_set
 
@@ -56,16 +57,12 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
 def test_planned_in_threads_as_one_after_another():
     """``plan_studies`` builds the studies' runs in threads: every world's arrays are those of the
     studies planned one after another in one thread, in spec order."""
-    import numpy as np
-
-    from orthodem.service.study.driver import plan_studies
-    from orthodem.service.study.specimens import plan_packed, plan_regular
-
     specs = [parse_spec(REGULAR)] + [parse_spec(dict(PACKED, name=law, bonds={"law": law}))
                                      for law in ("hankinson", "linear", "on_off", "spherical")]
     threaded = plan_studies(specs, "cpu", lambda f, m: None, None, {})
     cache = {}
-    serial = [plan_regular(s) if s.specimen.arrangement == "regular" else plan_packed(s, "cpu", packings=cache)
+    serial = [specimens.plan_regular(s) if s.specimen.arrangement == "regular"
+              else specimens.plan_packed(s, "cpu", packings=cache)
               for s in specs]
     for (spec_t, runs_t), (spec_s, runs_s) in zip(threaded, serial):
         assert [s.fabric for s in spec_t] == [s.fabric for s in spec_s]

@@ -85,7 +85,8 @@ def distinct_worlds(worlds: list[World]) -> tuple[list[World], list[int]]:
     Two worlds are one test where they hold the same arrays (positions, radii, bond constants: by
     identity) and equal scalars and frame: a study's off-axis run at 0 deg and its in-axis run
     along the plane's first axis (``specimens.plan_packed`` and, where the cut is the lattice,
-    ``plan_regular`` give both the same arrays); worlds built apart are never merged. A world
+    ``plan_regular`` give both the same arrays; a frame's -0 entries, ``sin 0``, compare as 0);
+    worlds built apart are never merged. A world
     steps as it would alone in any batch, so one stepping serves both runs, which share its
     ``WorldResult`` (the study's bond-steps count it once: ``summary.summarize``)."""
     index, distinct, keys = [], [], {}

@@ -335,7 +335,7 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
                 poll(cancelled)
                 frame = plane_rotation(a, b, angle)
                 if np.array_equal(frame, np.eye(3)):  # 0 deg: the in-axis world (driver.distinct_worlds)
-                    frame, bonds_at = np.eye(3), bonds
+                    bonds_at = bonds
                 else:
                     geometry = packed_geometry(spec, s, frame, cache)  # its chords are the bonds' (same order)
                     bonds_at = bond_model(spec, geometry,
