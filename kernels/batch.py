@@ -166,7 +166,7 @@ class Batch:
         m, d = self.model, self.data
         res, status = d.world_result.numpy().copy(), d.world_status.numpy()
         nrec, hist = d.world_nrec.numpy(), d.world_history.numpy()
-        pos = np.add(m.elem_pos0.numpy(), d.elem_disp.numpy(), dtype=np.float64)  # one pass, no copies
+        disp = d.elem_disp.numpy()  # the rest positions are the worlds' own (``elem_pos0`` is them, rounded)
         out = []
         for w in range(m.n_world):
             sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
@@ -175,7 +175,7 @@ class Batch:
                 E=float(r[RESULT_E]), force=float(r[RESULT_FORCE]), strain=float(r[RESULT_STRAIN]),
                 steps=int(r[RESULT_STEP]), kinetic_to_elastic=float(r[RESULT_KE_RATIO]),
                 status=int(status[w]), dt=float(m.dt[w]), area=float(m.area[w]), history=hist[w, : nrec[w]].copy(),
-                position=pos[sl], poisson=(float(r[RESULT_POISSON_1]), float(r[RESULT_POISSON_2])),
+                position=np.add(self.worlds[w].position, disp[sl], dtype=np.float64), poisson=(float(r[RESULT_POISSON_1]), float(r[RESULT_POISSON_2])),
                 residual=float(r[RESULT_RESIDUAL]), e_change=float(r[RESULT_E_CHANGE]),
                 rotation=tuple(float(x) for x in r[RESULT_ROTATION: RESULT_ROTATION + 3]),
                 couple=tuple(float(x) for x in r[RESULT_COUPLE: RESULT_COUPLE + 3]),

@@ -12,6 +12,7 @@ from tests.helpers import E_PAPER, Batch, R, SolverOptions, lattice_world
 MODULUS_RTOL = 5e-3        # issue: E_x = E_bi pi / 4 within 0.5 %
 BATCH_RTOL = 1e-6
 PRECISION_RTOL = 1e-3
+POSITION_ATOL = 1e-6       # of the plate travel (the affine start is this equilibrium; float32 reads 5e-8)
 
 
 def test_paper_lattice_counts():
@@ -83,6 +84,22 @@ def test_batched_worlds_match_each_alone(device):
         alone = Batch([w], SolverOptions(), device=device).run()[0]
         assert alone.steps == t.steps
         assert t.E == pytest.approx(alone.E, rel=BATCH_RTOL)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_final_positions_are_the_affine_compression(device, precision):
+    """The regular lattice's equilibrium between the plates is affine (chains along the load, no
+    Poisson effect): a sphere's final position is its rest position moved along the load by the
+    plate travel times its place between the plates, and not at all across it; for each world of a
+    batch of two sizes, two axes and two strains (each world's own rest positions and its slice)."""
+    worlds = [lattice_world(4, axis=0, strain=0.05), lattice_world(5, axis=1, strain=0.02)]
+    for w, res in zip(worlds, Batch(worlds, SolverOptions(precision=precision), device=device).run()):
+        x = w.position[:, w.axis]
+        place = (x - x.min()) / (x.max() - x.min())  # 0 on the fixed plate, 1 on the moving one
+        travel = w.strain * (x.max() - x.min() + 2 * R)  # the specimen's length between the plates
+        want = w.position.copy()
+        want[:, w.axis] -= travel * place
+        np.testing.assert_allclose(res.position, want, rtol=0, atol=POSITION_ATOL * travel)
 
 
 def test_float32_matches_float64(device):
