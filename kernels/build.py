@@ -393,8 +393,9 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
         up.i32(e.starts), up.i32(e.role), up.arr(e.drive, wp.vec3d),
     ], outputs=[out[k] for k in ("elem_world", "elem_pos0", "elem_radius", "elem_mass", "elem_inv_mass",
                                  "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
-    wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
-                                                                up.i32(e.entries)], outputs=[out["elem_bond_list"], out["bond_slot"]])
+    wp.launch(kern.expand_csr, 2 * nb, device=device,
+              inputs=[W, bond_offset, up.i32(e.entry_source), up.i32(e.entries)],
+              outputs=[out["elem_bond_list"], out["bond_slot"]])
     real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[
         W, bond_offset, elem_offset, up.i32(b.geometry_source), up.i32(b.constant_source),

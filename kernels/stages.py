@@ -85,8 +85,8 @@ def measure(m: BatchModel, d: BatchData) -> None:
     for e_lo, e_hi, b_lo, b_hi in d.live.segments:
         launch_blocked(beam_kernels(m.p).bond_energy, b_hi - b_lo, m.elem_block, m.device, inputs=[
             m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_slot, m.elem_role,
-            m.world_flags, m.world_axis, m.world_axis_b, b_lo, b_hi, m.elem_block, int(m.block_sums), d.world_active, d.elem_disp,
-            d.elem_quat, d.end_force,
+            m.world_flags, m.world_axis, m.world_axis_b, b_lo, b_hi, m.elem_block, int(m.block_sums), d.world_active,
+            d.elem_disp, d.elem_quat, d.end_force,
         ], outputs=[d.world_sums])
         launch_blocked(measure_kernels(m.p).elem_sums, e_hi - e_lo, m.sums_block, m.device, inputs=[
             m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start,

@@ -62,8 +62,8 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
     """Every per-element array and the CSR list of a batch of worlds sharing their spheres (a lattice
     along X and Y), a world of its own, a world without plates and a shear test: the concatenation
     over the worlds (positions, radii, masses in the state's precision as numpy rounds them; gaps to
-    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop, each bond's slots at its two ends by
-    where the list holds it)."""
+    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop; each
+    bond's slots at its two ends by where that list holds it)."""
     x = lattice_world(4, axis=0)
     y = replace(x, axis=1)
     other = lattice_world(3, axis=2)
