@@ -253,6 +253,7 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     overriding it), and its phases (``small_strain``: each run also read at that strain, twice the
     runs)."""
     from orthodem.service.study.driver import run_studies
+    from orthodem.service.study.summary import stepped_once
     from orthodem.service.study.sweep import paper_sweep
 
     specs = paper_sweep(replicates, size, {**(solver or {}), "device": device, "precision": precision}, small_strain)
@@ -260,7 +261,7 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
     runs = [r for o in outcomes for r in o.result["runs"]]
-    stepped = list({id(res): r for o in outcomes for r, res in zip(o.result["runs"], o.run_results)}.values())
+    stepped = stepped_once(runs, [res for o in outcomes for res in o.run_results])
     phases = dict(outcomes[0].result["timing"]["phases"])
     phases["summary"] = wall - sum(phases.values())
     phases = {"start": start_time(), **phases}

@@ -199,6 +199,12 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
     return out
 
 
+def stepped_once(records: list[dict], results: list[WorldResult]) -> list[dict]:
+    """The run records of the worlds stepped, one per ``WorldResult``: runs that share a world
+    (``driver.distinct_worlds``) were stepped once, so their steps count once."""
+    return list({id(res): r for r, res in zip(records, results)}.values())
+
+
 def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldResult],
               device: str, wall_s: float, wall_run: float) -> dict:
     """The contract's result dict from per-run results."""
@@ -231,8 +237,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     level, strain = ("test", spec.tests.strain) if small is None else ("small", small)
     out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"), strain))
     steps = max((r["steps"] for r in records), default=0)
-    stepped = {id(res): r for r, res in zip(records, results)}  # a world two runs share stepped once
-    bond_steps = sum(r["steps"] * r["bonds"] for r in stepped.values())
+    bond_steps = sum(r["steps"] * r["bonds"] for r in stepped_once(records, results))
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
     return with_finite_numbers(out)
