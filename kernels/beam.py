@@ -68,6 +68,7 @@ import warp as wp
 
 from .blocks import block_item
 from .precision import Precision
+from .tuning import kernel_options
 from .types import FLAG_SHEAR, ROLE_INTERIOR, SUM_BOND_ENERGY, SUM_VIRIAL
 
 
@@ -182,7 +183,7 @@ def _bond_forces(p: Precision):
     funcs = beam_funcs(p)
     perp, beam_deformation, beam_load = funcs.perp, funcs.beam_deformation, funcs.beam_load
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", **kernel_options("bond_forces", p.name))
     def bond_forces(
         # Model:
         bond_elem: wp.array(dtype=wp.vec2i),

@@ -131,6 +131,7 @@ import warp as wp
 from .blocks import block_item
 from .contacts import FREE, HELD_HI, HELD_LO, contact_funcs
 from .precision import Precision
+from .tuning import kernel_options
 from .types import CONTACT_RIGID, FLAG_AFFINE, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
 
 
@@ -258,7 +259,7 @@ def _elem_predict(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
     hold = contact_funcs(p).hold
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", **kernel_options("elem_predict", p.name))
     def elem_predict(
         # Model:
         elem_world: wp.array(dtype=wp.int32),
@@ -426,7 +427,7 @@ def _elem_correct(p: Precision):
     cf = contact_funcs(p)
     rigid_reaction, penalty_forces = cf.rigid_reaction, cf.penalty_forces
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", **kernel_options("elem_correct", p.name))
     def elem_correct(
         # Model:
         elem_world: wp.array(dtype=wp.int32),

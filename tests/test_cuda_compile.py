@@ -30,3 +30,19 @@ def nvrtc():
 def test_the_kernel_compiles_for_the_gpu(nvrtc, name):
     with tempfile.TemporaryDirectory() as d:
         wp.compile_aot_module(MODULES[name], arch=ARCH, module_dir=d)
+
+
+def test_the_launch_bounds_admit_the_blocks_launched():
+    """A kernel compiled with ``launch_bounds = (threads, blocks)`` fails to launch with more than
+    ``threads`` threads a block: each bounded step kernel carries its bound (``tuning.py``), the
+    bound admits the block it is launched with (``elem_correct``: ``CUDA_ELEMENT_BLOCK``; the
+    others: Warp's default, 256) and asks for at least two blocks an SM (one needs no bound)."""
+    from orthodem.kernels.build import CUDA_ELEMENT_BLOCK
+    from orthodem.kernels.tuning import LAUNCH_BOUNDS
+
+    launched = {"elem_correct": CUDA_ELEMENT_BLOCK, "elem_predict": 256, "bond_forces": 256}
+    kernels = all_kernels()
+    for (name, precision), (threads, blocks) in LAUNCH_BOUNDS.items():
+        (kernel,) = [k for key, k in kernels.items() if key.endswith(f".{name}[{precision}]")]
+        assert kernel.options.get("launch_bounds") == (threads, blocks), (name, precision)
+        assert threads >= launched[name] and blocks >= 2, (name, precision)

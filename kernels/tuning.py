@@ -1,0 +1,36 @@
+"""CUDA compile options of the step kernels: ``launch_bounds`` per kernel and precision.
+
+``launch_bounds = (threads, blocks)`` tells the compiler that a block has at
+most ``threads`` threads and that ``blocks`` of them should fit an SM at once,
+so it caps the registers a thread may use (65,536 / (threads x blocks)). The
+three step kernels use 84 to 124 registers a thread, so two blocks of 256 fit an
+SM (25 % occupancy, ncu on an H200) and their memory latency is poorly hidden;
+three blocks (85 registers) hide it better where the spills that the cap forces
+cost less than the latency they hide. Only the pairs measured faster are listed;
+the CPU ignores them.
+
+Measured on one H200 (``orthodem bench --packed --worlds 400 --steps 100``,
+10.45 M bonds, one launch, the same call, without against with the bound):
+
+=============  =========  ==============  ================================
+kernel         precision  without [ms]    with (256, 3) [ms]
+=============  =========  ==============  ================================
+elem_predict   float64    0.615           0.546
+bond_forces    float64    1.429           1.224
+elem_correct   float32    1.051           0.858
+elem_correct   float64    1.280           1.513 (spills; left out)
+=============  =========  ==============  ================================
+"""
+
+LAUNCH_BOUNDS: dict[tuple[str, str], tuple[int, int]] = {
+    ("elem_predict", "float64"): (256, 3),
+    ("bond_forces", "float64"): (256, 3),
+    ("elem_correct", "float32"): (256, 3),
+}
+"""(kernel name, precision name) -> (most threads per block, blocks per SM to fit)."""
+
+
+def kernel_options(name: str, precision: str) -> dict:
+    """The ``wp.kernel`` keyword options of kernel ``name`` in ``precision`` ("float32" or "float64")."""
+    bounds = LAUNCH_BOUNDS.get((name, precision))
+    return {"launch_bounds": bounds} if bounds else {}
