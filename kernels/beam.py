@@ -53,11 +53,7 @@ Bond constants per bond (``Model``):
   body frames of the two ends (elements are created with identity orientation,
   so ``a_i = a_j = n0``: one array serves both ends); ``bond_stiff (B,) vec4 = (E S / L0 [N/m], E I / L0 [N m],
   G J / L0 [N m], Phi)``; ``bond_damp (B,) vec3 = (c_ax [N s/m], beta_b [s],
-  c_tor [N m s])``; ``bond_slot (B, 2) int32`` the bond's places in the CSR
-  rows of its two ends, where ``bond_forces`` writes each end's force and
-  torque (``BatchData.end_force``, ``end_torque``, (2 B,) vec3), so that an
-  element's gather reads one contiguous run instead of two arrays at random
-  bonds.
+  c_tor [N m s])``.
 """
 
 
@@ -193,7 +189,6 @@ def _bond_forces(p: Precision):
         bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec4),
         bond_damp: wp.array(dtype=vec3),
-        bond_slot: wp.array2d(dtype=wp.int32),
         bond_lo: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
@@ -202,14 +197,11 @@ def _bond_forces(p: Precision):
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
         # Data out:
-        end_force_out: wp.array(dtype=vec3),
-        end_torque_out: wp.array(dtype=vec3),
+        bond_force_j_out: wp.array(dtype=vec3),
+        bond_torque_i_out: wp.array(dtype=vec3),
+        bond_torque_j_out: wp.array(dtype=vec3),
     ):
-        """Bond ``b = bond_lo + tid`` (a launch per segment of ``LaunchSize.segments``): its loads on
-        its two ends, each written at that end's slot of the CSR list (``bond_slot``), so that an
-        element reads its bonds' loads in one run (``step.gather_bonds``); the i end's force is the
-        j end's negated, exactly."""
-        b = bond_lo + wp.tid()
+        b = bond_lo + wp.tid()  # a launch per segment of ``LaunchSize.segments``
         if world_active_in[bond_world[b]] == 0:
             return
         e = bond_elem[b]
@@ -236,12 +228,9 @@ def _bond_forces(p: Precision):
         t_i = t_i + dt_i + (c[2] * dtw) * n
         t_j = t_j + dt_j - (c[2] * dtw) * n
 
-        slot_i = bond_slot[b, 0]
-        slot_j = bond_slot[b, 1]
-        end_force_out[slot_i] = -f_j
-        end_torque_out[slot_i] = t_i
-        end_force_out[slot_j] = f_j
-        end_torque_out[slot_j] = t_j
+        bond_force_j_out[b] = f_j
+        bond_torque_i_out[b] = t_i
+        bond_torque_j_out[b] = t_j
 
     return bond_forces
 
@@ -261,7 +250,6 @@ def _bond_energy(p: Precision):
         bond_dir: wp.array(dtype=vec3),
         bond_ref: wp.array(dtype=vec3),
         bond_stiff: wp.array(dtype=vec4),
-        bond_slot: wp.array2d(dtype=wp.int32),
         elem_role: wp.array(dtype=wp.int32),
         world_flags: wp.array(dtype=wp.int32),
         world_axis: wp.array(dtype=wp.int32),
@@ -274,7 +262,7 @@ def _bond_energy(p: Precision):
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
-        end_force_in: wp.array(dtype=vec3),
+        bond_force_j_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
@@ -293,7 +281,7 @@ def _bond_energy(p: Precision):
                 inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
                 if inside > 0:
                     d = bond_dir[b] * bond_len0[b] + elem_disp_in[e[1]] - elem_disp_in[e[0]]
-                    f = end_force_in[bond_slot[b, 1]]  # on the j end
+                    f = bond_force_j_in[b]
                     x = world_axis[w]
                     y = world_axis_b[w]
                     virial = wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x]))

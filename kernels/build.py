@@ -380,7 +380,6 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
                elem_mass=empty(n, p.scalar), elem_inv_mass=empty(n, p.scalar), elem_inv_inertia=empty(n, p.scalar),
                elem_bond_start=empty(n + 1, wp.int32), elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32),
                elem_drive=empty(n, p.vec3), elem_bond_list=empty(2 * nb, wp.int32),
-               bond_slot=wp.empty((nb, 2), dtype=wp.int32, device=device),
                bond_world=empty(nb, wp.int32), bond_elem=empty(nb, wp.vec2i), bond_len0=empty(nb, p.scalar),
                bond_dir=empty(nb, p.vec3), bond_ref=empty(nb, p.vec3), bond_stiff=empty(nb, p.vec4),
                bond_damp=empty(nb, p.vec3))
@@ -393,9 +392,8 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
         up.i32(e.starts), up.i32(e.role), up.arr(e.drive, wp.vec3d),
     ], outputs=[out[k] for k in ("elem_world", "elem_pos0", "elem_radius", "elem_mass", "elem_inv_mass",
                                  "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
-    wp.launch(kern.expand_csr, 2 * nb, device=device,
-              inputs=[W, bond_offset, up.i32(e.entry_source), up.i32(e.entries)],
-              outputs=[out["elem_bond_list"], out["bond_slot"]])
+    wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
+                                                                up.i32(e.entries)], outputs=[out["elem_bond_list"]])
     real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[
         W, bond_offset, elem_offset, up.i32(b.geometry_source), up.i32(b.constant_source),
@@ -442,7 +440,8 @@ def _data(m: BatchModel, records: int) -> BatchData:
         elem_vel=zeros(m.n_elem, p.vec3), elem_angvel=zeros(m.n_elem, p.vec3),
         elem_force=zeros(m.n_elem, p.vec3), elem_torque=zeros(m.n_elem, p.vec3),
         elem_contact=zeros(m.n_elem, wp.int32),
-        end_force=zeros(2 * m.n_bond, p.vec3), end_torque=zeros(2 * m.n_bond, p.vec3),
+        bond_force_j=zeros(m.n_bond, p.vec3), bond_torque_i=zeros(m.n_bond, p.vec3),
+        bond_torque_j=zeros(m.n_bond, p.vec3),
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
         world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
         world_reaction=zeros((W, 2), wp.float64), world_drag_now=zeros(W, p.scalar),

@@ -30,9 +30,7 @@ mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -
 lo`` and ``hi - x - r`` along the load axis, in float64, ``NO_PLATE`` in a
 world without plates) and a shear test's role and drive. Per CSR entry
 (``expand_csr``): bond ``b`` of the world's own list becomes ``b`` plus the
-world's first bond (``-(b + 1)`` for an i end likewise), and the entry's
-place is that bond end's slot (``bond_slot``: where ``bond_forces`` writes
-the end's load, so that ``elem_correct`` reads its row in order). Per bond
+world's first bond (``-(b + 1)`` for an i end likewise). Per bond
 (``expand_bonds``): world, pairs, geometry, constants.
 """
 
@@ -281,21 +279,16 @@ def _expand_csr(p: Precision):
         entries_in: wp.array(dtype=wp.int32),
         # Data out:
         bond_list_out: wp.array(dtype=wp.int32),
-        bond_slot_out: wp.array2d(dtype=wp.int32),
     ):
         """CSR entry ``j`` of the batch: entry ``k`` of its world's list, its bond shifted by the
-        world's first bond (``b + first`` for a j end, ``-(b + 1) - first`` for an i end); and ``j``
-        as that bond's slot at this end (``bond_slot[b, 0]`` its i end's, ``[b, 1]`` its j end's)."""
+        world's first bond (``b + first`` for a j end, ``-(b + 1) - first`` for an i end)."""
         j = wp.tid()
         w = world_of_item(bond_offset, n_world, j, 2)
         t = entries_in[entry_source[w] + j - 2 * bond_offset[w]]
         if t >= 0:
-            b = t + bond_offset[w]
-            bond_list_out[j] = b
-            bond_slot_out[b, 1] = j
+            bond_list_out[j] = t + bond_offset[w]
         else:
             bond_list_out[j] = t - bond_offset[w]
-            bond_slot_out[-t - 1 + bond_offset[w], 0] = j
 
     return expand_csr
 

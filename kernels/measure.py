@@ -177,6 +177,7 @@ def _elem_sums(p: Precision):
         elem_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
         elem_bond_start: wp.array(dtype=wp.int32),
+        elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
         world_center: wp.array(dtype=vec3),
@@ -200,8 +201,9 @@ def _elem_sums(p: Precision):
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
         elem_contact_in: wp.array(dtype=wp.int32),
-        end_force_in: wp.array(dtype=vec3),
-        end_torque_in: wp.array(dtype=vec3),
+        bond_force_j_in: wp.array(dtype=vec3),
+        bond_torque_i_in: wp.array(dtype=vec3),
+        bond_torque_j_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
@@ -217,7 +219,8 @@ def _elem_sums(p: Precision):
             row[SUM_KINETIC] = wp.float64(S(0.5) * m * wp.dot(v, v) + S(0.5) * wp.dot(om, om) / elem_inv_inertia[i])
             a = world_axis[w]
             u = elem_disp_in[i]
-            f, t = gather_bonds(i, elem_bond_start, end_force_in, end_torque_in)
+            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
+                                bond_torque_j_in)
             r = elem_pos0[i] - world_com[w]
             fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
             tc = vec3(S(0.0), S(0.0), S(0.0))

@@ -10,9 +10,8 @@
    velocity) and renormalised; elements that reach a rigid plate are held by
    it (``contacts.py``).
 3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond.
-4. ``elem_correct``  (N threads): gather the element's bond forces from its
-   row of the CSR list, where step 3 wrote them (no atomics, no races), plate
-   contact, damping, second half kick.
+4. ``elem_correct``  (N threads): gather the element's bond forces from the CSR
+   list (no atomics, no races), plate contact, damping, second half kick.
 
 A shear test's driven elements (``shear.py``) follow their prescribed
 displacement along the same ramp as the moving plate (``world_plate`` is then
@@ -362,15 +361,21 @@ def element_funcs(p: Precision) -> ElementFuncs:
     S, vec3, quat = p.scalar, p.vec3, p.quat
 
     @wp.func
-    def gather_bonds(i: int, elem_bond_start: wp.array(dtype=wp.int32), end_force: wp.array(dtype=vec3),
-                     end_torque: wp.array(dtype=vec3)):
-        """Force and torque of element ``i``'s bonds: the loads ``bond_forces`` wrote at the slots of
-        its CSR row, read in one run and summed in row order (no atomics, no races)."""
+    def gather_bonds(i: int, elem_bond_start: wp.array(dtype=wp.int32), elem_bond_list: wp.array(dtype=wp.int32),
+                     bond_force_j: wp.array(dtype=vec3), bond_torque_i: wp.array(dtype=vec3),
+                     bond_torque_j: wp.array(dtype=vec3)):
+        """Force and torque of element ``i``'s bonds, from its CSR row (no atomics, no races)."""
         f = vec3(S(0.0), S(0.0), S(0.0))
         t = vec3(S(0.0), S(0.0), S(0.0))
         for k in range(elem_bond_start[i], elem_bond_start[i + 1]):
-            f = f + end_force[k]
-            t = t + end_torque[k]
+            entry = elem_bond_list[k]
+            if entry >= 0:  # this element is the bond's j end
+                f = f + bond_force_j[entry]
+                t = t + bond_torque_j[entry]
+            else:  # the i end: entry = -(b + 1)
+                b = -entry - 1
+                f = f - bond_force_j[b]
+                t = t + bond_torque_i[b]
         return f, t
 
     @wp.func
@@ -435,6 +440,7 @@ def _elem_correct(p: Precision):
         elem_inv_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
         elem_bond_start: wp.array(dtype=wp.int32),
+        elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
         elem_role: wp.array(dtype=wp.int32),
@@ -461,8 +467,9 @@ def _elem_correct(p: Precision):
         world_drag_in: wp.array(dtype=S),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
-        end_force_in: wp.array(dtype=vec3),
-        end_torque_in: wp.array(dtype=vec3),
+        bond_force_j_in: wp.array(dtype=vec3),
+        bond_torque_i_in: wp.array(dtype=vec3),
+        bond_torque_j_in: wp.array(dtype=vec3),
         # Data out:
         elem_vel_out: wp.array(dtype=vec3),
         elem_angvel_out: wp.array(dtype=vec3),
@@ -483,7 +490,8 @@ def _elem_correct(p: Precision):
         react = wp.vec2d(wp.float64(0.0), wp.float64(0.0))  # and of the plate reactions
         flags = world_flags[w] * loads
         if live:
-            f, t = gather_bonds(i, elem_bond_start, end_force_in, end_torque_in)
+            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
+                                bond_torque_j_in)
             v = elem_vel_out[i]
             om = elem_angvel_out[i]
             a = world_axis[w]

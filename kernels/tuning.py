@@ -10,16 +10,24 @@ cost less than the latency they hide. Only the pairs measured faster are listed;
 the CPU ignores them.
 
 Measured on one H200 (``orthodem bench --packed --worlds 400 --steps 100``,
-10.45 M bonds, one launch, the same call, without against with the bound):
+10.45 M bonds, one launch of each kernel). "Without" and "with" come from two
+calls on two machines of one kind, so the two columns are not from one call:
 
-=============  =========  ==============  ================================
-kernel         precision  without [ms]    with (256, 3) [ms]
-=============  =========  ==============  ================================
-elem_predict   float64    0.615           0.546
-bond_forces    float64    1.429           1.224
-elem_correct   float32    1.051           0.858
-elem_correct   float64    1.280           1.513 (spills; left out)
-=============  =========  ==============  ================================
+=============  =========  ============  ===============
+kernel         precision  without [ms]  with (256, 3)
+=============  =========  ============  ===============
+elem_predict   float64    0.614         0.545
+bond_forces    float64    1.087         0.860
+elem_correct   float32    1.248         0.983
+=============  =========  ============  ===============
+
+Left out because they were not faster (three blocks against two, in one call;
+measured on the CSR-slot layout that was reverted afterwards): ``elem_correct``
+in float64 (1.280 against 1.513 ms: the spills cost more than they hide),
+``bond_forces`` in float32 (0.751 against 0.826 ms) and ``elem_predict`` in
+float32 (0.276 against 0.308 ms). Four blocks (64 registers), float64: ``bond_forces``
+1.328 ms (three: 1.224, two: 1.429), ``elem_predict`` 0.713 and ``elem_correct``
+1.589, both slower than with two (0.617, 1.244).
 """
 
 LAUNCH_BOUNDS: dict[tuple[str, str], tuple[int, int]] = {

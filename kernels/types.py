@@ -315,9 +315,6 @@ class BatchModel:
     """(B,) vec4: (E S / L0 [N/m], E I / L0 [N m], G J / L0 [N m], Timoshenko Phi [-])."""
     bond_damp: wp.array
     """(B,) vec3: (c_ax [N s/m], beta_b [s], c_tor [N m s])."""
-    bond_slot: wp.array
-    """(B, 2) int32: the places of each bond in the CSR list of its i end (column 0) and of its j end
-    (column 1), where ``bond_forces`` writes the load on that end (``BatchData.end_force``)."""
 
     # elements
     elem_world: wp.array
@@ -429,12 +426,12 @@ class BatchData:
     """(N,) vec3 [N m]: total torque of the last step."""
     elem_contact: wp.array
     """(N,) int32: 0 free, 1 held by the fixed plate, 2 by the moving plate (rigid contact)."""
-    end_force: wp.array
-    """(2 B,) vec3 [N]: force of each bond on each of its ends, at the end's slot in the CSR list
-    (``bond_slot``): element i's bonds' forces on it are ``end_force[elem_bond_start[i]:elem_bond_start[i + 1]]``;
-    the i end's is the j end's negated."""
-    end_torque: wp.array
-    """(2 B,) vec3 [N m]: torque of each bond on each of its ends, likewise."""
+    bond_force_j: wp.array
+    """(B,) vec3 [N]: force of each bond on its j end (-that on i)."""
+    bond_torque_i: wp.array
+    """(B,) vec3 [N m]: torque on the i end."""
+    bond_torque_j: wp.array
+    """(B,) vec3 [N m]: torque on the j end."""
     world_drag_now: wp.array
     """(W,) [1/s]: the mass-proportional damping rate now: the model's ``world_drag``, lowered by
     ``measure.adapted_drag`` where ``FLAG_ADAPT_DRAG``."""

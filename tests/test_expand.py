@@ -62,8 +62,7 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
     """Every per-element array and the CSR list of a batch of worlds sharing their spheres (a lattice
     along X and Y), a world of its own, a world without plates and a shear test: the concatenation
     over the worlds (positions, radii, masses in the state's precision as numpy rounds them; gaps to
-    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop; each
-    bond's slots at its two ends by where that list holds it)."""
+    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop)."""
     x = lattice_world(4, axis=0)
     y = replace(x, axis=1)
     other = lattice_world(3, axis=2)
@@ -97,9 +96,5 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
             "elem_bond_start": start, "elem_bond_list": entries,
             "bond_world": np.repeat(np.arange(len(worlds)), [len(w.bonds.len0) for w in worlds]),
         }
-        slots = np.zeros((len(expected["bond_world"]), 2), dtype=np.int64)  # each bond's place in its ends' rows
-        for k, entry in enumerate(entries):
-            slots[entry if entry >= 0 else -entry - 1, 0 if entry < 0 else 1] = k
-        expected["bond_slot"] = slots
         for name, want in expected.items():
             np.testing.assert_array_equal(getattr(m, name).numpy(), want, err_msg=f"{name} {precision}")
