@@ -69,8 +69,8 @@ class Batch:
         self.options = options
         self.model, self.data = build_batch(worlds, options, wp.get_device(device), dt, prepared)
         self.timing = dict(self.model.timing)
-        """Wall times [s] of the phases: ``host_build``, ``upload``, ``step_estimate`` (``build_batch``),
-        ``stepping`` and ``read_back`` (``run``)."""
+        """Wall times [s] of the phases: ``kernel_load``, ``host_build``, ``upload``, ``step_estimate``
+        (``build_batch``), ``stepping`` and ``read_back`` (``run``)."""
         self.launches = {"launched_bond_steps": 0.0, "running_bond_steps": 0.0, "tail_s": 0.0}
         """Where ``run``'s stepping went: bond-steps launched (running worlds and the finished ones still
         inside the launch), bond-steps of running worlds, and the wall time [s] of the chunks that began

@@ -26,6 +26,7 @@ import warp as wp
 from .bonds import element_mass, stable_time_step
 from .expand import expand_kernels, shared_bonds, shared_elements, upload_parts
 from .precision import precision
+from .registry import preload
 from .shear import shear_roles
 from .spectrum import power_time_step
 from .stages import identity_quaternions
@@ -528,9 +529,12 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     (``time_step="bound"``) or the power-iteration estimate of ``spectrum.py``
     (``"power"``), divided by ``sqrt(1 + local_damping)``.
     """
+    t0 = time.perf_counter()
+    preload(device, precision(options.precision))  # in parallel threads; at once if loaded already
+    t_load = time.perf_counter() - t0
     prepared = prepared or prepare_batch(worlds, options, dt)
     s, h = prepared.setup, prepared.arrays
-    timing = {"host_build": prepared.seconds}
+    timing = {"kernel_load": t_load, "host_build": prepared.seconds}
     t1 = time.perf_counter()
     m = _model(worlds, options, device, s, h)
     d = _data(m, records=1)

@@ -1,12 +1,16 @@
 """Every Warp kernel orthodem launches, by name and precision: for a compile check of all of
 them on an architecture (``tests/test_cuda_compile.py`` compiles each for a GPU through NVRTC on
-a machine without one)."""
+a machine without one), and to load a batch's modules in parallel before it runs (``preload``)."""
+
+import os
+
+import warp as wp
 
 from .beam import beam_kernels
 from .expand import expand_kernels
 from .measure import measure_kernels
 from .packing import packing_kernels
-from .precision import FLOAT32, FLOAT64
+from .precision import FLOAT32, FLOAT64, Precision
 from .spectrum import spectrum_kernels
 from .step import step_kernels
 
@@ -25,3 +29,35 @@ def all_kernels() -> dict[str, object]:
     kernels = packing_kernels()
     out.update({f"packing_kernels.{name}": k for name, k in zip(kernels._fields, kernels)})
     return out
+
+
+BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "sums"}
+"""The kernels launched in blocks (``blocks.launch_blocked``) and whose block size they use:
+``build.element_block`` or ``build.sums_block``; every other kernel launches with Warp's default."""
+
+
+def batch_kernels(p: Precision) -> dict[str, object]:
+    """Every kernel of a batch of precision ``p`` by name: what ``Batch`` and ``build_batch`` launch."""
+    return {name: k for factory in FACTORIES for name, k in zip(factory(p)._fields, factory(p))}
+
+
+def preload(device, p: Precision, packing: bool = False, workers: int | None = None) -> None:
+    """Compile (or read from the kernel cache) and load every module a batch of precision ``p``
+    launches on ``device``, and the packing kernels' if ``packing``, in parallel threads, each in
+    the block size it is launched with. Every kernel is its own module, so a cold kernel cache
+    costs the slowest module's compile, not the sum of all (``workers``: threads, default one a
+    core); a warm one reads them from disk. Without it each module is compiled when first
+    launched, one after another, some in the middle of the stepping."""
+    from .build import element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
+
+    device = wp.get_device(device)
+    blocks = {"element": element_block(device), "sums": sums_block(device)}
+    groups: dict[int | None, list] = {}
+    for name, kernel in batch_kernels(p).items():
+        dim = blocks[BLOCKED[name]] if name in BLOCKED else None
+        groups.setdefault(dim, []).append(kernel.module)
+    if packing:
+        groups.setdefault(None, []).extend(k.module for k in packing_kernels())
+    workers = workers or os.cpu_count() or 1
+    for dim, modules in groups.items():
+        wp.force_load(device, modules=list(dict.fromkeys(modules)), block_dim=dim, max_workers=workers)

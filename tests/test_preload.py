@@ -1,0 +1,23 @@
+"""``registry.preload`` loads, before a batch runs, every kernel module the batch launches, each in
+the block size it is launched with: a run after it loads nothing more (a module compiled in the
+middle of the stepping costs its compile there, one module after another)."""
+
+from orthodem.kernels.batch import Batch
+from orthodem.kernels.precision import precision
+from orthodem.kernels.registry import batch_kernels, preload
+from orthodem.kernels.types import SolverOptions
+
+from .helpers import lattice_world
+
+
+def test_a_run_after_the_preload_loads_no_module(device):
+    options = SolverOptions(precision="float64", time_step="power", max_steps=400)
+    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision("float64")).values()))
+    for m in modules:
+        m.unload()  # loaded by earlier tests: the preload must load them itself
+    preload(device, precision("float64"), workers=2)
+    loaded = {m.name: set(m.execs) for m in modules}
+    assert all(loaded.values()), [name for name, execs in loaded.items() if not execs]
+    results = Batch([lattice_world(3), lattice_world(4, axis=1)], options, device=device).run()
+    assert all(r.steps > 0 for r in results)
+    assert {m.name: set(m.execs) for m in modules} == loaded
