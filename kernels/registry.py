@@ -38,7 +38,7 @@ BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "su
 
 def batch_kernels(p: Precision) -> dict[str, object]:
     """Every kernel of a batch of precision ``p`` by name: what ``Batch`` and ``build_batch`` launch."""
-    return {name: k for factory in FACTORIES for name, k in zip(factory(p)._fields, factory(p))}
+    return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)}
 
 
 def preload(device, p: Precision, packing: bool = False, workers: int | None = None) -> None:
