@@ -61,3 +61,8 @@ def preload(device, p: Precision, packing: bool = False, workers: int | None = N
     workers = workers or os.cpu_count() or 1
     for dim, modules in groups.items():
         wp.force_load(device, modules=list(dict.fromkeys(modules)), block_dim=dim, max_workers=workers)
+
+
+def preload_packing(device) -> None:
+    """Load the packing kernels' module on ``device`` (where specimens are built but not stepped)."""
+    wp.force_load(wp.get_device(device), modules=[packing_kernels()[0].module], max_workers=0)

@@ -2,12 +2,19 @@
 the block size it is launched with: a run after it loads nothing more (a module compiled in the
 middle of the stepping costs its compile there, one module after another)."""
 
+import json
+from pathlib import Path
+
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.precision import precision
 from orthodem.kernels.registry import batch_kernels, preload
 from orthodem.kernels.types import SolverOptions
+from orthodem.schemas.spec import parse_spec
+from orthodem.service.study.driver import load_kernels
 
 from .helpers import lattice_world
+
+EXAMPLE = Path(__file__).parent.parent / "examples" / "regular_in_axis_small.json"
 
 
 def test_a_run_after_the_preload_loads_no_module(device):
@@ -21,3 +28,16 @@ def test_a_run_after_the_preload_loads_no_module(device):
     results = Batch([lattice_world(3), lattice_world(4, axis=1)], options, device=device).run()
     assert all(r.steps > 0 for r in results)
     assert {m.name: set(m.execs) for m in modules} == loaded
+
+
+def test_a_set_stepped_elsewhere_loads_no_batch_kernels(device):
+    """Runs stepped in Ray tasks (``RayRunner.steps_here`` False) leave this process's batch
+    modules unloaded; a set stepped here loads them all before it starts."""
+    spec = parse_spec(json.loads(EXAMPLE.read_text()))
+    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision(spec.solver.precision)).values()))
+    for m in modules:
+        m.unload()
+    load_kernels([spec], device, batches=False)
+    assert not any(m.execs for m in modules)
+    load_kernels([spec], device)
+    assert all(m.execs for m in modules)
