@@ -19,6 +19,8 @@ are simply non-monotonic tables.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from orthodem.paper import LAWS
@@ -40,20 +42,45 @@ def folded_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.arccos(u[:, 0]), np.arctan2(u[:, 2], u[:, 1])
 
 
-def law_modulus(u: np.ndarray, e_b: tuple[float, float, float], law: str) -> np.ndarray:
-    """Bond Young's modulus [Pa] (B,) for folded direction cosines ``u`` (B, 3).
+class FoldedCosines:
+    """Folded direction cosines ``u`` (B, 3) and what the laws read of them, each computed on first
+    use and kept: the folded angles (B,) [rad] and Hankinson's squared sines and cosines (B,). Many
+    studies of a set share a packing's bonds in a frame but not their moduli: they share one of
+    these (``specimens.plan_packed``), and each law reads the same numbers as from ``u`` alone."""
+
+    def __init__(self, u: np.ndarray):
+        self.u = u
+
+    @cached_property
+    def angles(self) -> tuple[np.ndarray, np.ndarray]:
+        """``folded_angles(u)``: theta, phi (B,) [rad]."""
+        return folded_angles(self.u)
+
+    @cached_property
+    def hankinson_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """sin^2 phi, cos^2 phi, sin^2 theta, cos^2 theta (B,) [1]."""
+        theta, phi = self.angles
+        return np.sin(phi) ** 2, np.cos(phi) ** 2, np.sin(theta) ** 2, np.cos(theta) ** 2
+
+
+def law_modulus(u: np.ndarray | FoldedCosines, e_b: tuple[float, float, float], law: str) -> np.ndarray:
+    """Bond Young's modulus [Pa] (B,) for folded direction cosines ``u`` (B, 3) (or a
+    ``FoldedCosines`` of them, whose angles are then computed once for every call).
 
     e_b: bond moduli (E_bi, E_bj, E_bk) [Pa]; law: one of ``LAWS``. Any other
     per-axis value interpolates the same way (e.g. radius ratios [1]).
     """
+    folded = u if isinstance(u, FoldedCosines) else FoldedCosines(u)
+    u = folded.u
     ei, ej, ek = (float(v) for v in e_b)
     if law == "on_off":  # eq. (3): the closest material axis wins
         return np.asarray([ei, ej, ek])[np.argmax(u, axis=1)]
-    theta, phi = folded_angles(u)
     if law == "hankinson":  # eqs. (4)-(5)
-        ep = ej * ek / (ej * np.sin(phi) ** 2 + ek * np.cos(phi) ** 2)
-        return ei * ep / (ei * np.sin(theta) ** 2 + ep * np.cos(theta) ** 2)
+        sin2_phi, cos2_phi, sin2_theta, cos2_theta = folded.hankinson_terms
+        ep = ej * ek / (ej * sin2_phi + ek * cos2_phi)
+        return ei * ep / (ei * sin2_theta + ep * cos2_theta)
     if law == "linear":  # eq. (6)
+        theta, phi = folded.angles
         h = np.pi / 2.0
         return ei + (ej - ei) * theta / h + (ek - ej) * theta * phi / h**2
     if law == "spherical":  # eq. (7) in direction cosines

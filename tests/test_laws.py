@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from orthodem.kernels.lattice import rotation_z
-from orthodem.kernels.laws import direction_cosines, law_modulus
+from orthodem.kernels.laws import FoldedCosines, direction_cosines, law_modulus
 
 EB = (100e6, 5e6, 1e6)
 LAWS = ["on_off", "hankinson", "linear", "spherical"]
@@ -64,3 +64,17 @@ def test_rotated_frame_moves_the_stiff_axis():
 def test_unknown_law_is_refused():
     with pytest.raises(ValueError, match="law"):
         law_modulus(np.eye(3), EB, "cubic")
+
+
+def test_folded_cosines_shared_by_the_laws_read_as_alone(rng):
+    """One ``FoldedCosines`` read by every law in turn (as the studies of a set share a packing's
+    bonds, ``specimens.memo``) gives each law the same numbers, bit for bit, as the cosines alone,
+    and computes the folded angles once."""
+    u = direction_cosines(rng.normal(size=(500, 3)), np.eye(3))
+    shared = FoldedCosines(u)
+    e_b = (12e9, 0.9e9, 0.5e9)
+    for law in ("hankinson", "linear", "on_off", "spherical", "hankinson"):
+        np.testing.assert_array_equal(law_modulus(shared, e_b, law), law_modulus(u.copy(), e_b, law))
+    theta = shared.angles[0]
+    law_modulus(shared, (1.0, 2.0, 3.0), "linear")
+    assert shared.angles[0] is theta

@@ -26,7 +26,7 @@ import numpy as np
 from orthodem.kernels.bonds import BondGeometry, BondModel, bond_geometry, bond_radius, bonds_from_geometry
 from orthodem.kernels.fabric import fabric
 from orthodem.kernels.lattice import PLANES, cubic_lattice, plane_rotation, rotated_cut_lattice
-from orthodem.kernels.laws import direction_cosines, law_modulus, table_value
+from orthodem.kernels.laws import FoldedCosines, direction_cosines, law_modulus, table_value
 from orthodem.kernels.packing import bond_packing, compact_specimens
 from orthodem.kernels.types import World
 from orthodem.paper import TABLE_LAW
@@ -103,10 +103,12 @@ def bond_cosines(position, pairs, frame) -> np.ndarray:
     return direction_cosines(position[pairs[:, 1]] - position[pairs[:, 0]], frame)
 
 
-def law_moduli(spec: StudySpec, u: np.ndarray) -> np.ndarray:
-    """Bond moduli [Pa] (B,) of the spec's law at folded direction cosines ``u`` (B, 3)."""
+def law_moduli(spec: StudySpec, u: np.ndarray | FoldedCosines) -> np.ndarray:
+    """Bond moduli [Pa] (B,) of the spec's law at folded direction cosines ``u`` (B, 3), or a
+    ``FoldedCosines`` of them shared with other studies."""
     b = spec.bonds
     if b.law == TABLE_LAW:
+        u = u.u if isinstance(u, FoldedCosines) else u
         return table_value(u, b.table.theta_deg, b.table.phi_deg, b.table.young_modulus)
     return law_modulus(u, (b.young_modulus.i, b.young_modulus.j, b.young_modulus.k), b.law)
 
@@ -153,6 +155,20 @@ def world_of(spec: StudySpec, position, radius, bonds: BondModel, axis: int, fra
     """One compression test of the spec: load ``axis`` (0, 1, 2), material ``frame`` (3, 3)."""
     return World(position, radius, bonds, density=spec.specimen.density, axis=axis,
                  strain=spec.tests.strain, damping=spec.solver.damping, frame=frame)
+
+
+def memo(cache: dict, key: tuple, compute):
+    """``cache[key]``, computed by ``compute()`` on first use. The folded direction cosines of a
+    packing's bonds in a frame are one entry for every study of a set (their laws and moduli
+    differ, the bonds do not): the paper sweep's 28 packed studies share one packing per replicate,
+    so its in-axis cosines are computed 10 times instead of 280, and each off-axis frame's once for
+    its four laws. Measured on a 2-core CPU (one replicate of the paper's packed studies at
+    10 mm, 124 runs, eight passes each, medians): planning 0.39 s of CPU time in one thread against
+    0.59 s without it, 0.42 s against 0.63 s wall in threads (``driver.plan_studies``), the same
+    arrays bit for bit. Threads may compute an entry twice, the same value."""
+    if key not in cache:
+        cache[key] = compute()
+    return cache[key]
 
 
 def poll(cancelled) -> None:
@@ -218,8 +234,9 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
         bond_replicates(spec, [replicate], device, cache)
         poll(cancelled)  # the bonding after the compaction does not poll
     pk = cache[key]
-    rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs,
-                          packed_bond_moduli(spec, pk.position, pk.bond_pairs), np.eye(3))
+    cosines = memo(cache, ("cosines", *key), lambda: FoldedCosines(bond_cosines(pk.position, pk.bond_pairs, np.eye(3))))
+    rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs, law_moduli(spec, cosines),
+                          np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
     if ("fabric", *key) in cache:  # one per packing (its bonds' directions), whichever study asks
         rec.fabric = cache[("fabric", *key)]
@@ -338,8 +355,9 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
                     bonds_at = bonds
                 else:
                     geometry = packed_geometry(spec, s, frame, cache)  # its chords are the bonds' (same order)
-                    bonds_at = bond_model(spec, geometry,
-                                          law_moduli(spec, direction_cosines(geometry.direction, frame)))
+                    cosines = memo(cache, ("cosines", *packing_key(spec, rep), frame.tobytes()),
+                                   lambda: FoldedCosines(direction_cosines(geometry.direction, frame)))
+                    bonds_at = bond_model(spec, geometry, law_moduli(spec, cosines))
                 runs.append(Run("off_axis", AXES[a], float(angle), rep,
                                 world_of(spec, s.position, s.radius, bonds_at, a, frame), plane=plane))
     return specimens, with_small_strain(spec, runs)
