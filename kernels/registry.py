@@ -41,19 +41,19 @@ def batch_kernels(p: Precision) -> dict[str, object]:
     return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)}
 
 
-def preload(device, p: Precision, packing: bool = False, workers: int | None = None) -> None:
+def preload(device, p: Precision | None, packing: bool = False, workers: int | None = None) -> None:
     """Compile (or read from the kernel cache) and load every module a batch of precision ``p``
-    launches on ``device``, and the packing kernels' if ``packing``, in parallel threads, each in
-    the block size it is launched with. Every kernel is its own module, so a cold kernel cache
-    costs the slowest module's compile, not the sum of all (``workers``: threads, default one a
-    core); a warm one reads them from disk. Without it each module is compiled when first
-    launched, one after another, some in the middle of the stepping."""
+    launches on ``device`` (none for ``p`` None), and the packing kernels' if ``packing``, in
+    parallel threads, each in the block size it is launched with. Every kernel is its own module,
+    so a cold kernel cache costs the slowest module's compile, not the sum of all (``workers``:
+    threads, default one a core); a warm one reads them from disk. Without it each module is
+    compiled when first launched, one after another, some in the middle of the stepping."""
     from .build import element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
 
     device = wp.get_device(device)
     blocks = {"element": element_block(device), "sums": sums_block(device)}
     groups: dict[int | None, list] = {}
-    for name, kernel in batch_kernels(p).items():
+    for name, kernel in (batch_kernels(p) if p is not None else {}).items():
         dim = blocks[BLOCKED[name]] if name in BLOCKED else None
         groups.setdefault(dim, []).append(kernel.module)
     if packing:
@@ -61,8 +61,3 @@ def preload(device, p: Precision, packing: bool = False, workers: int | None = N
     workers = workers or os.cpu_count() or 1
     for dim, modules in groups.items():
         wp.force_load(device, modules=list(dict.fromkeys(modules)), block_dim=dim, max_workers=workers)
-
-
-def preload_packing(device) -> None:
-    """Load the packing kernels' module on ``device`` (where specimens are built but not stepped)."""
-    wp.force_load(wp.get_device(device), modules=[packing_kernels()[0].module], max_workers=0)

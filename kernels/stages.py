@@ -66,8 +66,7 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
             m.world_k_contact, m.world_eta, _contact_model(m), m.p.scalar(m.options.local_damping),
             m.p.scalar(kick), int(loads), m.momentum_slots, lo, hi, m.elem_block, int(m.block_sums),
             d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.world_drag_now, d.elem_disp,
-            d.elem_quat,
-            d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+            d.elem_quat, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
         ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
                     d.world_momentum])
 

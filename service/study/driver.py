@@ -20,7 +20,7 @@ import numpy as np
 
 from orthodem.kernels.bonds import BondModel
 from orthodem.kernels.precision import precision
-from orthodem.kernels.registry import preload, preload_packing
+from orthodem.kernels.registry import preload
 from orthodem.kernels.types import SolverOptions, World, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
@@ -133,15 +133,16 @@ def plan_studies(specs: list[StudySpec], device: str, report: Callable[[float, s
 def load_kernels(specs: list[StudySpec], device: str, batches: bool = True) -> None:
     """Load every kernel module the studies launch on ``device`` before they start, in parallel
     threads (``registry.preload``): the batch kernels of each precision named (``batches``: the
-    runs step on this machine), and the packing kernels where a study packs. Measured on a 2-core CPU with an empty kernel cache (float64 and
-    the packing kernels, 16 modules): 12.4 s against 22.2 s one after another; 0.18 s from a warm
-    cache, modules the studies load anyway. A batch's own ``preload`` then finds them loaded."""
+    runs step on this machine), and the packing kernels where a study packs. Measured on a 2-core
+    CPU with an empty kernel cache (float64 and the packing kernels, 16 modules): 12.4 s against
+    22.2 s one after another; 0.18 s from a warm cache, modules the studies load anyway. A batch's
+    own ``preload`` then finds them loaded."""
     packing = any(spec.specimen.arrangement != "regular" for spec in specs)
-    if batches:
-        for name in dict.fromkeys(spec.solver.precision for spec in specs):
-            preload(device, precision(name), packing=packing)
-    elif packing:
-        preload_packing(device)
+    names = dict.fromkeys(spec.solver.precision for spec in specs) if batches else {}
+    for name in names:
+        preload(device, precision(name), packing=packing)
+    if not names and packing:
+        preload(device, None, packing=True)
 
 
 def run_studies(
