@@ -3,6 +3,7 @@ them on an architecture (``tests/test_cuda_compile.py`` compiles each for a GPU 
 a machine without one), and to load a batch's modules in parallel before it runs (``preload``)."""
 
 import os
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import warp as wp
 
@@ -31,7 +32,7 @@ def all_kernels() -> dict[str, object]:
     return out
 
 
-BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "sums"}
+BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "sums", "power_apply": "sums"}
 """The kernels launched in blocks (``blocks.launch_blocked``) and whose block size they use:
 ``build.element_block`` or ``build.sums_block``; every other kernel launches with Warp's default."""
 
@@ -41,23 +42,33 @@ def batch_kernels(p: Precision) -> dict[str, object]:
     return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)}
 
 
-def preload(device, p: Precision | None, packing: bool = False, workers: int | None = None) -> None:
-    """Compile (or read from the kernel cache) and load every module a batch of precision ``p``
-    launches on ``device`` (none for ``p`` None), and the packing kernels' if ``packing``, in
-    parallel threads, each in the block size it is launched with. Every kernel is its own module,
-    so a cold kernel cache costs the slowest module's compile, not the sum of all (``workers``:
-    threads, default one a core); a warm one reads them from disk. Without it each module is
-    compiled when first launched, one after another, some in the middle of the stepping."""
+def module_loads(device, p: Precision | None, packing: bool = False) -> list[tuple[object, int | None]]:
+    """``(module, block size)`` of every module a batch of precision ``p`` launches on ``device``
+    (none for ``p`` None), and of the packing kernels' if ``packing``, first; a block size of
+    ``None`` is Warp's default (every kernel not in ``BLOCKED``)."""
     from .build import element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
 
     device = wp.get_device(device)
     blocks = {"element": element_block(device), "sums": sums_block(device)}
-    groups: dict[int | None, list] = {}
+    loads = [(k.module, None) for k in packing_kernels()] if packing else []
     for name, kernel in (batch_kernels(p) if p is not None else {}).items():
-        dim = blocks[BLOCKED[name]] if name in BLOCKED else None
-        groups.setdefault(dim, []).append(kernel.module)
-    if packing:
-        groups.setdefault(None, []).extend(k.module for k in packing_kernels())
-    workers = workers or os.cpu_count() or 1
-    for dim, modules in groups.items():
-        wp.force_load(device, modules=list(dict.fromkeys(modules)), block_dim=dim, max_workers=workers)
+        loads.append((kernel.module, blocks[BLOCKED[name]] if name in BLOCKED else None))
+    return list(dict.fromkeys(loads))
+
+
+def submit_loads(pool: ThreadPoolExecutor, device, loads: list[tuple[object, int | None]]) -> list[Future]:
+    """Compile (or read from the kernel cache) and load each ``(module, block size)`` of ``loads``
+    on ``device`` in ``pool``'s threads, one module a task; returns their futures."""
+    return [pool.submit(wp.force_load, device, modules=[module], block_dim=dim, max_workers=0)
+            for module, dim in loads]
+
+
+def preload(device, p: Precision | None, packing: bool = False, workers: int | None = None) -> None:
+    """Load every module of ``module_loads(device, p, packing)`` in ``workers`` parallel threads
+    (default one a core), each in the block size it is launched with. Every kernel is its own
+    module, so a cold kernel cache costs about the slowest module's compile, not the sum of all;
+    a warm one reads them from disk. Without it each module is compiled when first launched, one
+    after another, some in the middle of the stepping."""
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        for load in submit_loads(pool, device, module_loads(device, p, packing)):
+            load.result()

@@ -41,3 +41,27 @@ def test_a_set_stepped_elsewhere_loads_no_batch_kernels(device):
     assert not any(m.execs for m in modules)
     load_kernels([spec], device)
     assert all(m.execs for m in modules)
+
+
+def test_the_kernels_launched_in_blocks_are_those_the_preload_loads_in_blocks(device, monkeypatch):
+    """``registry.BLOCKED`` names every kernel launched through ``blocks.launch_blocked`` (a kernel
+    left out is preloaded in Warp's default block size, and a GPU run then compiles it again in
+    its own, mid-run: ``power_apply`` was, caught on an H200). On a CPU every block is one
+    thread, so this checks the names; ``test_a_run_after_the_preload_loads_no_module`` the sizes
+    on a GPU."""
+    from orthodem.kernels import spectrum, stages
+    from orthodem.kernels.registry import BLOCKED
+
+    names = {id(k): name for name, k in batch_kernels(precision("float64")).items()}
+    launched = set()
+    for module in (stages, spectrum):
+        real = module.launch_blocked
+
+        def spy(kernel, *args, _real=real, **kwargs):
+            launched.add(names[id(kernel)])
+            return _real(kernel, *args, **kwargs)
+
+        monkeypatch.setattr(module, "launch_blocked", spy)
+    options = SolverOptions(precision="float64", time_step="power", max_steps=400)
+    Batch([lattice_world(3)], options, device=device).run()
+    assert launched == set(BLOCKED)

@@ -45,7 +45,7 @@ class RayRunner:
     """Runs worlds as Ray tasks (see the module docstring)."""
 
     steps_here = False
-    """Its batches step in Ray tasks: this process loads no batch kernels (``driver.load_kernels``)."""
+    """Its batches step in Ray tasks: this process loads no batch kernels (``driver.KernelLoads``)."""
 
     def __init__(self, device: str, batch_elements: int = 500_000, poll_s: float = 0.5):
         import ray

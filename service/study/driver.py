@@ -20,7 +20,7 @@ import numpy as np
 
 from orthodem.kernels.bonds import BondModel
 from orthodem.kernels.precision import precision
-from orthodem.kernels.registry import preload
+from orthodem.kernels.registry import module_loads, submit_loads
 from orthodem.kernels.types import SolverOptions, World, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
@@ -130,19 +130,42 @@ def plan_studies(specs: list[StudySpec], device: str, report: Callable[[float, s
         return list(pool.map(plan, specs))
 
 
+class KernelLoads:
+    """Every kernel module a set of studies launches on ``device``, loading in a pool of threads,
+    one a core (``registry.module_loads``, ``submit_loads``): the packing kernels' first, where a
+    study packs (``packing``: their futures), then the batch kernels' of each precision named
+    (``batch``; only where ``batches``: the runs step on this machine). The specimens wait for the
+    packing kernels alone; the batch kernels load while they are built. Leaving the ``with``
+    block cancels the loads not begun."""
+
+    def __init__(self, specs: list[StudySpec], device: str, batches: bool = True):
+        packs = any(spec.specimen.arrangement != "regular" for spec in specs)
+        packing = module_loads(device, None, True) if packs else []
+        names = dict.fromkeys(spec.solver.precision for spec in specs) if batches else {}
+        batch = [load for name in names for load in module_loads(device, precision(name))]
+        self.pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
+        futures = submit_loads(self.pool, device, packing + batch)
+        self.packing, self.batch = futures[: len(packing)], futures[len(packing):]
+
+    @staticmethod
+    def wait(futures: list) -> None:
+        for future in futures:
+            future.result()
+
+    def __enter__(self) -> "KernelLoads":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(cancel_futures=True)
+
+
 def load_kernels(specs: list[StudySpec], device: str, batches: bool = True) -> None:
-    """Load every kernel module the studies launch on ``device`` before they start, in parallel
-    threads (``registry.preload``): the batch kernels of each precision named (``batches``: the
-    runs step on this machine), and the packing kernels where a study packs. Measured on a 2-core
-    CPU with an empty kernel cache (float64 and the packing kernels, 16 modules): 12.4 s against
-    22.2 s one after another; 0.18 s from a warm cache, modules the studies load anyway. A batch's
-    own ``preload`` then finds them loaded."""
-    packing = any(spec.specimen.arrangement != "regular" for spec in specs)
-    names = dict.fromkeys(spec.solver.precision for spec in specs) if batches else {}
-    for name in names:
-        preload(device, precision(name), packing=packing)
-    if not names and packing:
-        preload(device, None, packing=True)
+    """Load every module of ``KernelLoads(specs, device, batches)`` before the studies start.
+    Measured on a 2-core CPU with an empty kernel cache (float64 and the packing kernels, 16
+    modules): 12.4 s against 22.2 s one after another; 0.18 s from a warm cache, modules the
+    studies load anyway. A batch's own ``preload`` then finds them loaded."""
+    with KernelLoads(specs, device, batches) as loads:
+        loads.wait(loads.packing + loads.batch)
 
 
 def run_studies(
@@ -168,12 +191,16 @@ def run_studies(
     device = resolve_device(device or specs[0].solver.device)
     report = progress or (lambda f, m: None)
     report(0.0, "loading kernels")
-    load_kernels(specs, device, batches=getattr(runner, "steps_here", True))
-    t_load = time.perf_counter() - t0
-    report(0.0, "building specimens")
     packings = {} if packings is None else packings
-    plans = plan_studies(specs, device, report, cancelled, packings)
-    t_plan = time.perf_counter() - t0 - t_load
+    with KernelLoads(specs, device, batches=getattr(runner, "steps_here", True)) as loads:
+        loads.wait(loads.packing)
+        t_load = time.perf_counter() - t0
+        report(0.0, "building specimens")
+        plans = plan_studies(specs, device, report, cancelled, packings)
+        t_planned = time.perf_counter()
+        t_plan = t_planned - t0 - t_load
+        loads.wait(loads.batch)
+    t_load += time.perf_counter() - t_planned  # what the batch kernels took past the specimens
     runner = runner or default_runner(device, [run.world for _, runs in plans for run in runs], processes)
     n_runs = sum(len(runs) for _, runs in plans)
     report(0.05, f"{n_runs} runs on {runner.device}")
