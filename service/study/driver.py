@@ -136,7 +136,13 @@ class KernelLoads:
     study packs (``packing``: their futures), then the batch kernels' of each precision named
     (``batch``; only where ``batches``: the runs step on this machine). The specimens wait for the
     packing kernels alone; the batch kernels load while they are built. Leaving the ``with``
-    block cancels the loads not begun."""
+    block cancels the loads not begun.
+
+    Measured from an empty kernel cache. On a 2-core CPU, a small packed study (16 modules):
+    12.3–13.9 s, the same as the earlier loads one block size after another (12.3–14.1 s), and
+    12.4 s against 22.2 s for the modules one after another. On an H200's 16-core host, the
+    paper's sweep in one process: 23.5 s against 24.2 s with a warm cache, the modules compiling
+    in 0.5–3.7 s each while the specimens were built."""
 
     def __init__(self, specs: list[StudySpec], device: str, batches: bool = True):
         packs = any(spec.specimen.arrangement != "regular" for spec in specs)
@@ -160,10 +166,8 @@ class KernelLoads:
 
 
 def load_kernels(specs: list[StudySpec], device: str, batches: bool = True) -> None:
-    """Load every module of ``KernelLoads(specs, device, batches)`` before the studies start.
-    Measured on a 2-core CPU with an empty kernel cache (float64 and the packing kernels, 16
-    modules): 12.4 s against 22.2 s one after another; 0.18 s from a warm cache, modules the
-    studies load anyway. A batch's own ``preload`` then finds them loaded."""
+    """Load every module of ``KernelLoads(specs, device, batches)`` before the studies start (a
+    batch's own ``preload`` then finds them loaded)."""
     with KernelLoads(specs, device, batches) as loads:
         loads.wait(loads.packing + loads.batch)
 
