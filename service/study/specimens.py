@@ -158,7 +158,8 @@ def world_of(spec: StudySpec, position, radius, bonds: BondModel, axis: int, fra
 
 
 def memo(cache: dict, key: tuple, compute):
-    """``cache[key]``, computed by ``compute()`` on first use. The folded direction cosines of a
+    """``cache[key]``, computed by ``compute()`` on first use (a packing cache's fabrics, bond
+    geometries and direction cosines). The folded direction cosines of a
     packing's bonds in a frame are one entry for every study of a set (their laws and moduli
     differ, the bonds do not): the paper sweep's 28 packed studies share one packing per replicate,
     so its in-axis cosines are computed 10 times instead of 280, and each off-axis frame's once for
@@ -238,10 +239,7 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
     rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs, law_moduli(spec, cosines),
                           np.eye(3))
     rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
-    if ("fabric", *key) in cache:  # one per packing (its bonds' directions), whichever study asks
-        rec.fabric = cache[("fabric", *key)]
-    else:
-        cache[("fabric", *key)] = rec.fabric
+    rec.fabric = memo(cache, ("fabric", *key), lambda: rec.fabric)  # one per packing, whichever study asks
     return rec
 
 
@@ -297,8 +295,8 @@ def prepare_packings(spec: StudySpec, device: str, cancelled, cache: dict) -> No
     bond_replicates(spec, range(spec.specimen.replicates), device, cache)
     for replicate in range(spec.specimen.replicates):
         key = packing_key(spec, replicate)
-        if ("fabric", *key) not in cache:
-            cache[("fabric", *key)] = fabric(cache[key].position, cache[key].bond_pairs, np.eye(3))
+        pk = cache[key]
+        memo(cache, ("fabric", *key), lambda: fabric(pk.position, pk.bond_pairs, np.eye(3)))
 
 
 def keep_compactions(packings: dict) -> None:
@@ -320,9 +318,7 @@ def packed_geometry(spec: StudySpec, s: SpecimenData, frame: np.ndarray, cache: 
     if spec.bonds.section_source() != "uniform":
         return geometry_of(spec, s.position, s.radius, s.bond_pairs, frame)
     key = ("geometry", *packing_key(spec, s.replicate), spec.bonds.radius_ratio, spec.specimen.density)
-    if key not in cache:
-        cache[key] = geometry_of(spec, s.position, s.radius, s.bond_pairs, frame)
-    return cache[key]
+    return memo(cache, key, lambda: geometry_of(spec, s.position, s.radius, s.bond_pairs, frame))
 
 
 def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=None,
