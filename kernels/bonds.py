@@ -11,6 +11,7 @@ unit vector normal to ``n0``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -23,13 +24,25 @@ def element_mass(radius: np.ndarray, density: float) -> tuple[np.ndarray, np.nda
 
 @dataclass
 class BondModel:
-    """Per-bond constants, all (B,) or (B, 3), SI.
+    """Per-bond values, all (B,) or (B, 3), SI, and the beam constants they give.
 
     pairs: (B, 2) int with i < j; len0 [m]; direction: (B, 3) unit n0 (body
     frames of both ends); reference: (B, 3) unit torsion reference normal to n0;
-    radius: beam radius r_b [m]; young [Pa]; stiff: (E S / L0 [N/m],
-    E I_b / L0 [N m], G J / L0 [N m], Phi), Phi the Timoshenko shear parameter
-    (0 for Euler–Bernoulli); damp: (c_ax [N s/m], beta_b [s], c_tor [N m s]).
+    radius: beam radius r_b [m]; young [Pa]; area S [m^2]; inertia I_b [m^4];
+    m_red [kg] and i_red [kg m^2]: reduced mass and moment of inertia of each
+    pair; poisson nu [1]; damping eta [1] (``beam.py``); kappa: the Timoshenko
+    shear coefficient, 0 for Euler–Bernoulli.
+
+    The beam constants ``stiff`` (B, 4) and ``damp`` (B, 3) (``beam_constants``)
+    are computed from these on first use, on the host. A batch does not ask
+    for them: its expansion kernel computes them on the device from ``young``
+    and the geometry (``expand.py``), bit for bit the same. A packed study's
+    runs each have their own moduli (a law in a frame), so holding their
+    constants on the host cost 56 B a bond a run of fresh memory, whose first
+    touch threads take in turn. Measured on a 2-core CPU, the paper sweep's
+    1,253 runs planned in threads (``driver.plan_studies``, ten packings
+    given): 0.76–0.80 s against 1.98–2.87 s with the constants on the host,
+    and its 3 mm sweep read the same 137 moduli and steps bit for bit.
     """
 
     pairs: np.ndarray
@@ -38,8 +51,47 @@ class BondModel:
     reference: np.ndarray
     radius: np.ndarray
     young: np.ndarray
-    stiff: np.ndarray
-    damp: np.ndarray
+    area: np.ndarray
+    inertia: np.ndarray
+    m_red: np.ndarray
+    i_red: np.ndarray
+    poisson: float = 0.3
+    damping: float = 0.2
+    kappa: float = 0.0
+
+    @cached_property
+    def stiff(self) -> np.ndarray:
+        """(E S / L0 [N/m], E I_b / L0 [N m], G J / L0 [N m], Phi) (B, 4), Phi the Timoshenko shear
+        parameter (0 for Euler–Bernoulli)."""
+        return beam_constants(self)[0]
+
+    @cached_property
+    def damp(self) -> np.ndarray:
+        """(c_ax [N s/m], beta_b [s], c_tor [N m s]) (B, 3)."""
+        return beam_constants(self)[1]
+
+    def axial_stiffness(self) -> np.ndarray:
+        """E S / L0 [N/m] (B,), as ``stiff[:, 0]`` (bit for bit), without the other constants."""
+        return self.young * self.area / self.len0
+
+
+def beam_constants(b: BondModel) -> tuple[np.ndarray, np.ndarray]:
+    """``stiff`` (B, 4) and ``damp`` (B, 3) of ``b`` (method.md §2): ``k_ax = E S / L0``, ``k_b = E I_b /
+    L0``, ``k_tor = G J / L0`` (``G = E / (2 (1 + nu))``, ``J = 2 I_b``), ``Phi = 12 E I_b / (kappa G S
+    L0^2)``; ``c_ax = 2 eta sqrt(k_ax m_red)``, ``beta_b = 2 eta / sqrt(6 k_b / i_red)``, ``c_tor = 2 eta
+    sqrt(k_tor i_red)``. ``expand.beam_row`` is the same arithmetic in the same order."""
+    shear = b.young / (2.0 * (1.0 + b.poisson))
+    k_ax = b.young * b.area / b.len0
+    k_b = b.young * b.inertia / b.len0
+    k_tor = shear * 2.0 * b.inertia / b.len0
+    if b.kappa > 0.0:
+        phi = 12.0 * b.young * b.inertia / (b.kappa * shear * b.area * b.len0**2)
+    else:
+        phi = np.zeros_like(b.len0)
+    c_ax = 2.0 * b.damping * np.sqrt(k_ax * b.m_red)
+    beta_b = 2.0 * b.damping / np.sqrt(6.0 * k_b / b.i_red)
+    c_tor = 2.0 * b.damping * np.sqrt(k_tor * b.i_red)
+    return np.stack([k_ax, k_b, k_tor, phi], axis=1), np.stack([c_ax, beta_b, c_tor], axis=1)
 
 
 def canonical_pairs(pairs: np.ndarray) -> np.ndarray:
@@ -110,35 +162,20 @@ def bonds_from_geometry(
     model: str = "euler_bernoulli",
     shear_coefficient: float | None = None,
 ) -> BondModel:
-    """Beam constants of bonds of geometry ``g`` with Young's moduli ``young`` (B,) or scalar [Pa]
-    (see ``build_bonds``)."""
+    """The bonds of geometry ``g`` with Young's moduli ``young`` (B,) or scalar [Pa] (see
+    ``build_bonds``); their beam constants are computed where they are used (``BondModel``)."""
     young = np.broadcast_to(np.asarray(young, dtype=np.float64), g.len0.shape).copy()
-    shear = young / (2.0 * (1.0 + poisson))
-    k_ax = young * g.area / g.len0
-    k_b = young * g.inertia / g.len0
-    k_tor = shear * 2.0 * g.inertia / g.len0
     if model == "timoshenko":
         kappa = shear_coefficient if shear_coefficient is not None else 6 * (1 + poisson) / (7 + 6 * poisson)
         if kappa <= 0:
             raise ValueError("shear_coefficient must be > 0")
-        phi = 12.0 * young * g.inertia / (kappa * shear * g.area * g.len0**2)
     elif model == "euler_bernoulli":
-        phi = np.zeros_like(g.len0)
+        kappa = 0.0
     else:
         raise ValueError(f"model must be 'euler_bernoulli' or 'timoshenko', not {model!r}")
-    c_ax = 2.0 * damping * np.sqrt(k_ax * g.m_red)
-    beta_b = 2.0 * damping / np.sqrt(6.0 * k_b / g.i_red)
-    c_tor = 2.0 * damping * np.sqrt(k_tor * g.i_red)
-    return BondModel(
-        pairs=g.pairs,
-        len0=g.len0,
-        direction=g.direction,
-        reference=g.reference,
-        radius=g.radius,
-        young=young,
-        stiff=np.stack([k_ax, k_b, k_tor, phi], axis=1),
-        damp=np.stack([c_ax, beta_b, c_tor], axis=1),
-    )
+    return BondModel(pairs=g.pairs, len0=g.len0, direction=g.direction, reference=g.reference, radius=g.radius,
+                     young=young, area=g.area, inertia=g.inertia, m_red=g.m_red, i_red=g.i_red,
+                     poisson=float(poisson), damping=float(damping), kappa=float(kappa))
 
 
 def build_bonds(

@@ -52,7 +52,7 @@ from .types import (
 )
 
 class _Memo:
-    """Values computed from arrays, kept while those arrays live (keyed by their identity).
+    """Values computed from arrays (or a ``BondModel``), kept while those live (keyed by their identity).
 
     A study's worlds share their specimen's arrays (positions, radii, bonds): every
     load case of a packing reads the same geometry, so the set-up of a batch does the
@@ -127,9 +127,9 @@ def axis_moduli(world: World, volume: float) -> np.ndarray:
 
     def compute() -> np.ndarray:
         c2 = (b.direction @ world.frame) ** 2          # (B, 3) squared direction cosines
-        return (b.stiff[:, 0] * b.len0**2) @ (c2 * c2)
+        return (b.axial_stiffness() * b.len0**2) @ (c2 * c2)
 
-    return _MEMO.get((b.stiff, b.len0, b.direction), np.asarray(world.frame, float).tobytes(), compute) / volume
+    return _MEMO.get((b,), np.asarray(world.frame, float).tobytes(), compute) / volume
 
 
 def modulus_estimate(world: World, volume: float) -> float:
@@ -171,7 +171,7 @@ def slowest_period(world: World) -> float:
                 periods.append(first_period(along, area, length))
         return max(periods)
 
-    return _MEMO.get((world.position, world.radius, world.bonds.stiff), (np.asarray(world.frame, float).tobytes(),
+    return _MEMO.get((world.position, world.radius, world.bonds), (np.asarray(world.frame, float).tobytes(),
                                                                           float(world.density)), compute)
 
 
@@ -189,7 +189,7 @@ def duration_key(world: World) -> float:
 
 def stiffest_bond(world: World) -> float:
     """The largest axial stiffness [N/m] of ``world``'s bonds (memoised per bond set)."""
-    return _MEMO.get((world.bonds.stiff,), "k_max", lambda: float(world.bonds.stiff[:, 0].max()))
+    return _MEMO.get((world.bonds,), "k_max", lambda: float(world.bonds.axial_stiffness().max()))
 
 
 @dataclass
@@ -262,7 +262,7 @@ def world_setup(worlds: list[World], opt: SolverOptions, bound_step: bool) -> Wo
         penalty = world.plates and opt.contact == "penalty" and not shear
         s.k_contact[w] = opt.contact_stiffness * stiffest_bond(world) if penalty else 0.0
         if bound_step:
-            s.dt[w] = _MEMO.get((world.radius, world.bonds.stiff), (float(world.density), s.k_contact[w], opt.safety),
+            s.dt[w] = _MEMO.get((world.radius, world.bonds), (float(world.density), s.k_contact[w], opt.safety),
                                 lambda: stable_time_step(world.radius, world.density, world.bonds, s.k_contact[w],
                                                          opt.safety))
         ext = g.hi - g.lo
@@ -396,10 +396,12 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
     wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
                                                                 up.i32(e.entries)], outputs=[out["elem_bond_list"]])
     real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
+    f64 = lambda parts: upload_parts(parts, np.float64, wp.float64, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[
         W, bond_offset, elem_offset, up.i32(b.geometry_source), up.i32(b.constant_source),
-        upload_parts(b.pairs, np.int32, wp.vec2i, device), real(b.len0, p.scalar), real(b.direction, p.vec3),
-        real(b.reference, p.vec3), real(b.stiff, p.vec4), real(b.damp, p.vec3),
+        up.arr(b.shear_div, wp.float64), up.arr(b.damp2, wp.float64), up.arr(b.kappa, wp.float64),
+        upload_parts(b.pairs, np.int32, wp.vec2i, device), f64(b.len0), real(b.direction, p.vec3),
+        real(b.reference, p.vec3), f64(b.area), f64(b.inertia), f64(b.m_red), f64(b.i_red), f64(b.young),
     ], outputs=[out[k] for k in ("bond_world", "bond_elem", "bond_len0", "bond_dir", "bond_ref", "bond_stiff",
                                  "bond_damp")])
     return out

@@ -31,7 +31,8 @@ lo`` and ``hi - x - r`` along the load axis, in float64, ``NO_PLATE`` in a
 world without plates) and a shear test's role and drive. Per CSR entry
 (``expand_csr``): bond ``b`` of the world's own list becomes ``b`` plus the
 world's first bond (``-(b + 1)`` for an i end likewise). Per bond
-(``expand_bonds``): world, pairs, geometry, constants.
+(``expand_bonds``): world, pairs, geometry, and the beam constants from the
+modulus and the geometry (``beam_row``: the host's ``bonds.beam_constants``, bit for bit).
 """
 
 import functools
@@ -51,18 +52,30 @@ NO_PLATE = 1.0e30
 class SharedBonds:
     """The distinct bond arrays of a batch's worlds, each a list of parts (one per distinct array, by
     identity), uploaded into one device array each without a host concatenation (``upload_parts``):
-    pairs (G, 2) (each world's own element numbers), len0 (G,) [m], direction and reference (G, 3),
-    stiff (C, 4), damp (C, 3) (``bonds.BondModel``); geometry_source and constant_source (W,) int32:
-    the first row of each world's arrays in their concatenation."""
+    the geometry, pairs (G, 2) (each world's own element numbers), len0 (G,) [m], direction and
+    reference (G, 3), area (G,) [m^2], inertia (G,) [m^4], m_red (G,) [kg], i_red (G,) [kg m^2]; the
+    moduli young (C,) [Pa] (``bonds.BondModel``); geometry_source and constant_source (W,) int32: the
+    first row of each world's arrays in their concatenation; and each world's beam parameters (W,)
+    float64: ``2 (1 + nu)``, ``2 eta`` and kappa (``bonds.beam_constants``)."""
 
     pairs: list
     len0: list
     direction: list
     reference: list
-    stiff: list
-    damp: list
+    area: list
+    inertia: list
+    m_red: list
+    i_red: list
+    young: list
     geometry_source: np.ndarray
     constant_source: np.ndarray
+    shear_div: np.ndarray
+    damp2: np.ndarray
+    kappa: np.ndarray
+
+
+GEOMETRY = ("pairs", "len0", "direction", "reference", "area", "inertia", "m_red", "i_red")
+"""The ``BondModel`` arrays of a bond geometry (shared by every world of a specimen and section)."""
 
 
 def upload_parts(parts: list, np_dtype, dtype, device) -> wp.array:
@@ -117,13 +130,13 @@ def _distinct(keys: list, rows: list[int]) -> tuple[list[int], np.ndarray]:
 def shared_bonds(worlds: list) -> SharedBonds:
     """Each distinct bond array of ``worlds`` once (by identity)."""
     rows = [len(w.bonds.len0) for w in worlds]
-    geometry, g_source = _distinct([tuple(id(getattr(w.bonds, n)) for n in ("pairs", "len0", "direction",
-                                                                             "reference")) for w in worlds], rows)
-    constants, c_source = _distinct([(id(w.bonds.stiff), id(w.bonds.damp)) for w in worlds], rows)
+    geometry, g_source = _distinct([tuple(id(getattr(w.bonds, n)) for n in GEOMETRY) for w in worlds], rows)
+    constants, c_source = _distinct([id(w.bonds.young) for w in worlds], rows)
     parts = lambda name, chosen: [getattr(worlds[w].bonds, name) for w in chosen]  # noqa: E731
-    return SharedBonds(parts("pairs", geometry), parts("len0", geometry), parts("direction", geometry),
-                       parts("reference", geometry), parts("stiff", constants), parts("damp", constants), g_source,
-                       c_source)
+    scalar = lambda f: np.array([f(w.bonds) for w in worlds], dtype=np.float64)  # noqa: E731
+    return SharedBonds(*(parts(name, geometry) for name in GEOMETRY), parts("young", constants), g_source, c_source,
+                       shear_div=scalar(lambda b: 2.0 * (1.0 + b.poisson)), damp2=scalar(lambda b: 2.0 * b.damping),
+                       kappa=scalar(lambda b: b.kappa))
 
 
 def csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -293,6 +306,25 @@ def _expand_csr(p: Precision):
     return expand_csr
 
 
+@wp.func
+def beam_row(young: wp.float64, area: wp.float64, inertia: wp.float64, len0: wp.float64, m_red: wp.float64,
+             i_red: wp.float64, shear_div: wp.float64, damp2: wp.float64, kappa: wp.float64):
+    """One bond's ``stiff`` (4,) and ``damp`` (3,) in float64: ``bonds.beam_constants``, operation by
+    operation in numpy's order (products and quotients only, so no fused multiply-add can round
+    otherwise), hence bit for bit; ``shear_div = 2 (1 + nu)``, ``damp2 = 2 eta``."""
+    shear = young / shear_div
+    k_ax = young * area / len0
+    k_b = young * inertia / len0
+    k_tor = shear * wp.float64(2.0) * inertia / len0
+    phi = wp.float64(0.0)
+    if kappa > wp.float64(0.0):
+        phi = wp.float64(12.0) * young * inertia / (kappa * shear * area * (len0 * len0))
+    c_ax = damp2 * wp.sqrt(k_ax * m_red)
+    beta_b = damp2 / wp.sqrt(wp.float64(6.0) * k_b / i_red)
+    c_tor = damp2 * wp.sqrt(k_tor * i_red)
+    return wp.vec4d(k_ax, k_b, k_tor, phi), wp.vec3d(c_ax, beta_b, c_tor)
+
+
 @functools.cache
 def _expand_bonds(p: Precision):
     S, vec3, vec4 = p.scalar, p.vec3, p.vec4
@@ -305,12 +337,18 @@ def _expand_bonds(p: Precision):
         elem_offset: wp.array(dtype=wp.int32),
         geometry_source: wp.array(dtype=wp.int32),
         constant_source: wp.array(dtype=wp.int32),
+        world_shear_div: wp.array(dtype=wp.float64),
+        world_damp2: wp.array(dtype=wp.float64),
+        world_kappa: wp.array(dtype=wp.float64),
         pairs_in: wp.array(dtype=wp.vec2i),
-        len0_in: wp.array(dtype=S),
+        len0_in: wp.array(dtype=wp.float64),
         direction_in: wp.array(dtype=vec3),
         reference_in: wp.array(dtype=vec3),
-        stiff_in: wp.array(dtype=vec4),
-        damp_in: wp.array(dtype=vec3),
+        area_in: wp.array(dtype=wp.float64),
+        inertia_in: wp.array(dtype=wp.float64),
+        m_red_in: wp.array(dtype=wp.float64),
+        i_red_in: wp.array(dtype=wp.float64),
+        young_in: wp.array(dtype=wp.float64),
         # Data out:
         bond_world_out: wp.array(dtype=wp.int32),
         pairs_out: wp.array(dtype=wp.vec2i),
@@ -320,19 +358,23 @@ def _expand_bonds(p: Precision):
         stiff_out: wp.array(dtype=vec4),
         damp_out: wp.array(dtype=vec3),
     ):
-        """Bond ``i`` of the batch: row ``k`` of its world's arrays, its pairs shifted by the world's first element."""
+        """Bond ``i`` of the batch: row ``k`` of its world's arrays, its pairs shifted by the world's first
+        element, its beam constants from its modulus and geometry (``beam_row``, rounded to ``S`` as
+        numpy rounds them)."""
         i = wp.tid()
         w = world_of_item(bond_offset, n_world, i, 1)
         k = i - bond_offset[w]
         g = geometry_source[w] + k
-        c = constant_source[w] + k
         e = elem_offset[w]
+        len0 = len0_in[g]
         bond_world_out[i] = w
         pairs_out[i] = pairs_in[g] + wp.vec2i(e, e)
-        len0_out[i] = len0_in[g]
+        len0_out[i] = S(len0)
         direction_out[i] = direction_in[g]
         reference_out[i] = reference_in[g]
-        stiff_out[i] = stiff_in[c]
-        damp_out[i] = damp_in[c]
+        stiff, damp = beam_row(young_in[constant_source[w] + k], area_in[g], inertia_in[g], len0, m_red_in[g],
+                               i_red_in[g], world_shear_div[w], world_damp2[w], world_kappa[w])
+        stiff_out[i] = vec4(S(stiff[0]), S(stiff[1]), S(stiff[2]), S(stiff[3]))
+        damp_out[i] = vec3(S(damp[0]), S(damp[1]), S(damp[2]))
 
     return expand_bonds

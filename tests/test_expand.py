@@ -16,19 +16,24 @@ from tests.helpers import E_PAPER, lattice_world
 
 def test_expanded_bond_arrays_are_the_concatenation_of_the_worlds(device):
     """Worlds sharing all their bond arrays (one lattice along X and Y), sharing the geometry alone (the
-    same lattice with other moduli) and a world of its own: every per-bond array is the concatenation,
-    the pairs numbered in the batch, in both precisions; each distinct set is kept once."""
+    same lattice with other moduli), Timoshenko beams with their own moduli, Poisson ratio and damping
+    on the same lattice's geometry built again, and a world of its own: every per-bond array is the
+    concatenation, the pairs numbered in the batch, and the beam constants computed on the device are
+    those of ``bonds.beam_constants`` on the host bit for bit, in both precisions; each distinct set is
+    kept once."""
     x = lattice_world(4, axis=0)
     y = replace(x, axis=1)
-    g = bond_geometry(x.position, x.radius, x.bonds.pairs, np.ones(len(x.bonds.len0)), x.density)
-    softer = replace(x, bonds=replace(bonds_from_geometry(g, 0.5 * E_PAPER[0]), pairs=x.bonds.pairs,
-                                      len0=x.bonds.len0, direction=x.bonds.direction, reference=x.bonds.reference))
-    other = lattice_world(3, axis=2)
-    worlds = [x, other, y, softer]
-    shared = shared_bonds(worlds)
     n = len(x.bonds.len0)
-    assert sum(map(len, shared.len0)) == n + len(other.bonds.len0)
-    assert sum(map(len, shared.stiff)) == 2 * n + len(other.bonds.len0)
+    softer = replace(x, bonds=replace(x.bonds, young=np.full(n, 0.5 * E_PAPER[0])))
+    g = bond_geometry(x.position, x.radius, x.bonds.pairs, np.ones(n), x.density)
+    timoshenko = replace(x, bonds=bonds_from_geometry(g, np.linspace(1e6, 1e8, n), poisson=0.25, damping=0.1,
+                                                      model="timoshenko"))
+    other = lattice_world(3, axis=2)
+    worlds = [x, other, y, softer, timoshenko]
+    shared = shared_bonds(worlds)
+    assert sum(map(len, shared.len0)) == 2 * n + len(other.bonds.len0)
+    assert sum(map(len, shared.young)) == 3 * n + len(other.bonds.len0)
+    assert timoshenko.bonds.stiff[:, 3].min() > 0.0  # the shear parameter: the kernel computes it too
     offsets = np.cumsum([0] + [len(w.radius) for w in worlds])
     for precision in ("float64", "float32"):
         m = Batch(worlds, SolverOptions(precision=precision), device=device).model

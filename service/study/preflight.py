@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 from orthodem.kernels.bonds import stable_time_step
-from orthodem.kernels.build import cross_section, first_period
+from orthodem.kernels.build import cross_section, first_period, stiffest_bond
 from orthodem.kernels.types import SolverOptions, World
 from orthodem.schemas.spec import MAX_RECORDS, MAX_STEPS, SpecError
 
@@ -26,7 +26,7 @@ from orthodem.schemas.spec import MAX_RECORDS, MAX_STEPS, SpecError
 def ramp_steps(world: World, options: SolverOptions) -> float:
     """Steps of the loading ramp of ``world`` with the bound time step (as ``kernels.build`` sets them)."""
     length, _, _, area = cross_section(world.position, world.radius, world.axis)
-    k_contact = options.contact_stiffness * float(world.bonds.stiff[:, 0].max())
+    k_contact = options.contact_stiffness * stiffest_bond(world)
     dt = stable_time_step(world.radius, world.density, world.bonds, k_contact, options.safety)
     dt /= math.sqrt(1.0 + options.local_damping)
     return options.load_periods * first_period(world, area, length) / dt
