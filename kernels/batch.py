@@ -167,6 +167,8 @@ class Batch:
         res, status = d.world_result.numpy().copy(), d.world_status.numpy()
         nrec, hist = d.world_nrec.numpy(), d.world_history.numpy()
         disp = d.elem_disp.numpy()  # the rest positions are the worlds' own (``elem_pos0`` is them, rounded)
+        if m.device.is_cpu:
+            disp = disp.copy()  # a view of the state there: the results keep it as it stands now
         out = []
         for w in range(m.n_world):
             sl = slice(m.elem_offset[w], m.elem_offset[w + 1])
@@ -175,7 +177,7 @@ class Batch:
                 E=float(r[RESULT_E]), force=float(r[RESULT_FORCE]), strain=float(r[RESULT_STRAIN]),
                 steps=int(r[RESULT_STEP]), kinetic_to_elastic=float(r[RESULT_KE_RATIO]),
                 status=int(status[w]), dt=float(m.dt[w]), area=float(m.area[w]), history=hist[w, : nrec[w]].copy(),
-                position=np.add(self.worlds[w].position, disp[sl], dtype=np.float64),
+                rest=self.worlds[w].position, displacement=disp[sl],
                 poisson=(float(r[RESULT_POISSON_1]), float(r[RESULT_POISSON_2])),
                 residual=float(r[RESULT_RESIDUAL]), e_change=float(r[RESULT_E_CHANGE]),
                 rotation=tuple(float(x) for x in r[RESULT_ROTATION: RESULT_ROTATION + 3]),

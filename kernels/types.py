@@ -210,7 +210,10 @@ class WorldResult:
 
     E [Pa], plate force [N], regression strain (compression positive), steps
     taken, status (``Status``), time step dt [s], section area [m^2], history
-    (records, ``HISTORY_FIELDS``), final positions (N, 3) [m]; the certificate:
+    (records, ``HISTORY_FIELDS``), the rest positions (N, 3) [m] (the world's own,
+    float64) and the displacements (N, 3) [m] (the state's precision; ``position``
+    adds them when asked: a result read for its moduli alone never forms them, 0.35
+    GB for the paper sweep in float64); the certificate:
     kinetic/elastic energy, residual (out-of-balance force over the plate
     force) and e_change (how far E may still be from where it settles: ``measure.e_change``);
     poisson: (nu to axis (a+1)%3, nu to axis (a+2)%3) for load axis a, lateral
@@ -230,7 +233,8 @@ class WorldResult:
     dt: float
     area: float
     history: np.ndarray = field(repr=False)
-    position: np.ndarray = field(repr=False)
+    rest: np.ndarray = field(repr=False)
+    displacement: np.ndarray = field(repr=False)
     poisson: tuple[float, float] = (0.0, 0.0)
     residual: float = 0.0
     e_change: float = 0.0
@@ -242,6 +246,11 @@ class WorldResult:
     @property
     def converged(self) -> bool:
         return self.status == Status.CONVERGED
+
+    @property
+    def position(self) -> np.ndarray:
+        """Final positions (N, 3) [m], float64: the rest positions plus the displacements."""
+        return np.add(self.rest, self.displacement, dtype=np.float64)
 
     @property
     def rotation_deg(self) -> float:
