@@ -188,19 +188,20 @@ class Batch:
 
 
 class _ChunkGraph:
-    """A CUDA graph of one chunk (``check_every`` steps and a check), captured on first use."""
+    """A CUDA graph of one chunk (``check_every`` steps and a check), captured on first use and again
+    after every narrowing (``narrow``). The modules are loaded before the batch steps
+    (``registry.preload``), so a capture does not run its chunk from Python first (before: the
+    launches of ``check_every`` steps, a dozen a step, at every narrowing)."""
 
     def __init__(self, m, d):
         self.m, self.d, self.graph = m, d, None
 
     def launch(self) -> None:
         if self.graph is None:
-            stages.chunk(self.m, self.d)  # loads the modules, then capture the same launches
             with wp.ScopedCapture(device=self.m.device) as capture:
                 stages.chunk(self.m, self.d)
             self.graph = capture.graph
-        else:
-            wp.capture_launch(self.graph)
+        wp.capture_launch(self.graph)
 
     def reset(self) -> None:
         self.graph = None
