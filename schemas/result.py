@@ -135,16 +135,29 @@ class CalibrationResult(_Open):
 
 def strip_non_finite(obj, path: str = ""):
     """``obj`` (JSON-like: dicts, lists, numbers) with every NaN or infinity replaced by None,
-    and the dotted paths where it was (``off_axis.nrmse``, ``runs.3.E``)."""
-    if isinstance(obj, float):
-        return (obj, []) if math.isfinite(obj) else (None, [path])
+    and the dotted paths where it was (``off_axis.nrmse``, ``runs.3.E``). A path is written only
+    where a number is replaced (a paper sweep's results hold about 10^5 numbers)."""
+    where: list[str] = []
+    keys: list = [path] if path else []
+
+    def clean(x):  # a container: its numbers checked in the loop, no call per number
+        out = {}
+        for key, value in (x.items() if isinstance(x, dict) else enumerate(x)):
+            if isinstance(value, float):
+                if not math.isfinite(value):
+                    where.append(".".join(map(str, [*keys, key])))
+                    value = None
+            elif isinstance(value, (dict, list, tuple)):
+                keys.append(key)
+                value = clean(value)
+                keys.pop()
+            out[key] = value
+        return out if isinstance(x, dict) else list(out.values())
+
     if isinstance(obj, (dict, list, tuple)):
-        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
-        out, where = {}, []
-        for key, value in items:
-            out[key], w = strip_non_finite(value, f"{path}.{key}" if path else str(key))
-            where += w
-        return (out if isinstance(obj, dict) else list(out.values())), where
+        return clean(obj), where
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None, [path]
     return obj, []
 
 
