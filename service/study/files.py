@@ -1,4 +1,7 @@
-"""HDF5 and VTK files of specimens and studies (contract.md, Files)."""
+"""HDF5 and VTK files of specimens and studies (contract.md, Files).
+
+h5py and meshio are imported by the functions that write or read a file, not with this module,
+which every CLI command imports (for ``write_json``)."""
 
 from __future__ import annotations
 
@@ -6,7 +9,6 @@ import json
 import os
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from orthodem.kernels.types import HISTORY_FIELDS
@@ -27,7 +29,7 @@ def write_json(path, obj) -> None:
     tmp.replace(final)
 
 
-def _write_specimen_group(g: h5py.Group, specimen, spec) -> None:
+def _write_specimen_group(g, specimen, spec) -> None:
     g.create_dataset("position", data=specimen.position)
     g.create_dataset("radius", data=specimen.radius)
     g.create_dataset("bond_pairs", data=specimen.bond_pairs.astype(np.int64))
@@ -49,6 +51,7 @@ def write_specimen_h5(path, specimen, spec) -> None:
     coordination, fabric_tensor (3, 3) ``<n (x) n>`` and fabric_axis_share (3,)
     (kernels/fabric.py), spec (normalised spec JSON)."""
     final, tmp = _atomic(path)
+    import h5py
     with h5py.File(tmp, "w") as f:
         _write_specimen_group(f, specimen, spec)
         f.attrs["spec"] = spec.model_dump_json()
@@ -64,6 +67,7 @@ def write_study_h5(path, outcome) -> None:
 
     spec = StudySpec.model_validate(outcome.result["spec"])
     final, tmp = _atomic(path)
+    import h5py
     with h5py.File(tmp, "w") as f:
         f.attrs["result"] = json.dumps(outcome.result, allow_nan=False)
         f.attrs["spec"] = spec.model_dump_json()
@@ -134,6 +138,7 @@ def specimen_vtk_bytes(study_h5, replicate: int) -> bytes:
 
     from orthodem.service.study.specimens import SpecimenData
 
+    import h5py
     with h5py.File(study_h5) as f:
         g = f[f"specimens/{replicate}"]
         specimen = SpecimenData(replicate, g["position"][:], g["radius"][:], g["bond_pairs"][:],
