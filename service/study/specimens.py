@@ -236,9 +236,11 @@ def packed_specimen(spec: StudySpec, replicate: int, device: str = "cpu", cancel
         poll(cancelled)  # the bonding after the compaction does not poll
     pk = cache[key]
     cosines = memo(cache, ("cosines", *key), lambda: FoldedCosines(bond_cosines(pk.position, pk.bond_pairs, np.eye(3))))
-    rec = specimen_record(spec, replicate, pk.position, pk.radius, pk.bond_pairs, law_moduli(spec, cosines),
-                          np.eye(3))
-    rec.volume_fraction, rec.reattached = pk.volume_fraction, pk.reattached
+    ratio = section_ratios(spec, lambda: cosines.u)
+    radius = (memo(cache, ("bond_radius", *key, ratio), lambda: bond_radius(pk.radius, pk.bond_pairs, ratio))
+              if np.ndim(ratio) == 0 else bond_radius(pk.radius, pk.bond_pairs, ratio))
+    rec = SpecimenData(replicate, pk.position, pk.radius, pk.bond_pairs, radius, law_moduli(spec, cosines),
+                       pk.volume_fraction, np.eye(3), pk.reattached)
     rec.fabric = memo(cache, ("fabric", *key), lambda: rec.fabric)  # one per packing, whichever study asks
     return rec
 
