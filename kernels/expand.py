@@ -2,11 +2,11 @@
 
 The worlds of one specimen share its arrays (by identity): its spheres
 (positions, radii, masses), its bond geometry (pairs, rest lengths,
-directions, torsion references) and its CSR list; the worlds that differ
-only by their load axis (in-axis X, Y, Z, their small-strain reads) share
-the beam constants too. Measured on the paper's sweep (10 replicates, 1,253
-worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct geometry rows and
-18 M distinct constant rows. The host keeps each distinct array once, and for
+directions, torsion references, sections, reduced masses) and its CSR list;
+the worlds that differ only by their load axis (in-axis X, Y, Z, their
+small-strain reads) share the bond moduli too. Measured on the paper's sweep
+(10 replicates, 1,253 worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct
+geometry rows and 18 M distinct moduli. The host keeps each distinct array once, and for
 every world the first row of its array in their concatenation
 (``shared_elements`` concatenates the spheres and CSR templates;
 ``shared_bonds`` keeps the bond arrays as they are, copied into slices of
