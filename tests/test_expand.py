@@ -103,3 +103,39 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
         }
         for name, want in expected.items():
             np.testing.assert_array_equal(getattr(m, name).numpy(), want, err_msg=f"{name} {precision}")
+
+
+def test_axis_moduli_are_the_voigt_sums_in_any_frame():
+    """``build.axis_moduli`` (the ramp length's affine moduli, its fourth powers shared per bond
+    geometry and frame) against the sum ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V`` bond by bond, for
+    two moduli on one geometry in two frames (the shared fourth powers must not mix them)."""
+    from orthodem.kernels.build import axis_moduli
+    from orthodem.kernels.lattice import plane_rotation
+
+    x = lattice_world(3, axis=0)
+    softer = replace(x, bonds=replace(x.bonds, young=np.linspace(1e6, 3e6, len(x.bonds.len0))))
+    for world in (x, softer):
+        for frame in (np.eye(3), plane_rotation(0, 1, 30.0)):
+            w = replace(world, frame=frame)
+            b = w.bonds
+            want = [sum(b.young[k] * b.area[k] / b.len0[k] * b.len0[k] ** 2 * (b.direction[k] @ frame[:, a]) ** 4
+                        for k in range(len(b.len0))) / 2.0 for a in range(3)]
+            np.testing.assert_allclose(axis_moduli(w, 2.0), want, rtol=1e-12)
+
+
+def test_setup_memo_drops_a_value_once_its_array_is_gone():
+    """The batch set-up's memo (``build._Memo``) keeps a value while its arrays live and drops it when
+    one is gone, so a new array (perhaps at the same address) is computed afresh."""
+    import gc
+
+    from orthodem.kernels.build import _Memo
+
+    memo = _Memo()
+    a, b = np.zeros(4), np.ones(4)
+    assert memo.get((a, b), "sum", lambda: a.sum() + b.sum()) == 4.0
+    assert memo.get((a, b), "sum", lambda: -1.0) == 4.0 and len(memo) == 1
+    del a
+    gc.collect()
+    assert len(memo) == 0
+    c = np.full(4, 2.0)
+    assert memo.get((c, b), "sum", lambda: c.sum() + b.sum()) == 12.0
