@@ -129,7 +129,7 @@ def axis_moduli(world: World, volume: float) -> np.ndarray:
     ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V`` (memoised per bond set and frame; the fourth powers
     of the direction cosines per bond geometry and frame, which the studies of a set share: the
     paper sweep's packed studies differ in their moduli alone. Measured on a 2-core CPU: the
-    sweep's duration keys, which form these first, 0.5 s against 1.2 s)."""
+    sweep's duration keys, which form these first, 0.28 s against 1.20 s under cProfile)."""
     b = world.bonds
     frame = np.asarray(world.frame, float).tobytes()
 
