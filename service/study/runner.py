@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
@@ -52,15 +53,18 @@ class LocalRunner:
         self.device = device
         self.max_batch_elements = max_batch_elements or batch_elements_for(device)
         self.phases: dict[str, float] = {}
-        """Wall times [s] of the batches' phases (``Batch.timing``), summed over every batch run."""
+        """Wall times [s] of the batches' phases (``Batch.timing``), summed over every batch run;
+        ``host_build`` includes the order of the worlds (their duration keys) and their split."""
         self.launches: dict[str, float] = {}
         """``Batch.launches`` summed over every batch run."""
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
         # longest first: finished worlds then sit at the end of the arrays, off the launches
+        t0 = time.perf_counter()
         order = np.argsort([-duration_key(w) for w in worlds], kind="stable")
         groups = [[int(order[k]) for k in g] for g in batches([worlds[k] for k in order], self.max_batch_elements)]
+        self.phases["host_build"] = self.phases.get("host_build", 0.0) + time.perf_counter() - t0  # the order too
         total = sum(len(w.radius) for w in worlds)
         results: list[WorldResult | None] = [None] * len(worlds)
         done = 0.0
