@@ -50,8 +50,9 @@ def write_specimen_h5(path, specimen, spec) -> None:
     bond_young_modulus; attributes arrangement, seed, volume_fraction,
     coordination, fabric_tensor (3, 3) ``<n (x) n>`` and fabric_axis_share (3,)
     (kernels/fabric.py), spec (normalised spec JSON)."""
-    final, tmp = _atomic(path)
     import h5py
+
+    final, tmp = _atomic(path)
     with h5py.File(tmp, "w") as f:
         _write_specimen_group(f, specimen, spec)
         f.attrs["spec"] = spec.model_dump_json()
@@ -63,11 +64,12 @@ def write_study_h5(path, outcome) -> None:
     as in the specimen file, ``runs/<index>/`` the per-run history (one dataset
     per field of kernels.types.HISTORY_FIELDS, sampled at every check) and the
     final element positions."""
+    import h5py
+
     from orthodem.schemas.spec import StudySpec
 
     spec = StudySpec.model_validate(outcome.result["spec"])
     final, tmp = _atomic(path)
-    import h5py
     with h5py.File(tmp, "w") as f:
         f.attrs["result"] = json.dumps(outcome.result, allow_nan=False)
         f.attrs["spec"] = spec.model_dump_json()
@@ -136,9 +138,10 @@ def specimen_vtk_bytes(study_h5, replicate: int) -> bytes:
     """The .vtu of specimen ``replicate`` of a study HDF5 file."""
     import tempfile
 
+    import h5py
+
     from orthodem.service.study.specimens import SpecimenData
 
-    import h5py
     with h5py.File(study_h5) as f:
         g = f[f"specimens/{replicate}"]
         specimen = SpecimenData(replicate, g["position"][:], g["radius"][:], g["bond_pairs"][:],
