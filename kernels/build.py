@@ -30,6 +30,7 @@ from .registry import preload
 from .shear import shear_roles
 from .spectrum import power_time_step
 from .stages import identity_quaternions
+from .step import SUM_COLUMNS
 from .types import (
     CONTACTS,
     FLAG_ADAPT_DRAG,
@@ -459,7 +460,7 @@ def _data(m: BatchModel, records: int) -> BatchData:
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
         world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
         world_reaction=zeros((W, 2), wp.float64), world_drag_now=zeros(W, p.scalar),
-        world_momentum=zeros((W * m.momentum_slots, 15), wp.float64),
+        world_momentum=zeros((W * m.momentum_slots, SUM_COLUMNS), wp.float64),
         world_omega=zeros(W, p.vec3), world_alpha=zeros(W, p.vec3), world_alpha_step=zeros(W, p.vec3), world_theta=zeros(W, p.vec3), world_path=zeros((W, N_PATH), wp.float64),
         world_sums=zeros((W, N_SUMS), wp.float64),
         world_result=zeros((W, len(RESULT_FIELDS)), wp.float64),

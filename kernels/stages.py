@@ -38,7 +38,8 @@ def bond_forces(m: BatchModel, d: BatchData) -> None:
 def world_begin(m: BatchModel, d: BatchData) -> None:
     """Advance each world's step counter and plate; the rigid rotation to remove this step."""
     wp.launch(step_kernels(m.p).world_begin, d.live.worlds, device=m.device, inputs=[
-        m.world_dt, m.world_load_steps, m.world_travel, m.world_flags, m.world_inv_j, m.momentum_slots,
+        m.world_dt, m.world_load_steps, m.world_travel, m.world_flags, m.world_axis, m.world_inv_j,
+        m.momentum_slots,
         d.world_active,
     ], outputs=[d.world_step, d.world_plate, d.world_plate_vel, d.world_reaction, d.world_momentum,
                 d.world_omega, d.world_alpha, d.world_alpha_step, d.world_theta])

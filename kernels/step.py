@@ -134,8 +134,27 @@ from .tuning import kernel_options
 from .types import CONTACT_RIGID, FLAG_AFFINE, FLAG_CONSTRAIN, FLAG_PLATES, FLAG_SHEAR, ROLE_DRIVEN
 
 
-Sums = wp.types.vector(length=15, dtype=wp.float64)
+SUM_COLUMNS = 12
+"""Columns of ``world_momentum``: angular momentum (0..2), moment (3..5), the held elements' share of the
+projection's metric (6..8) and the constraint's value (9..11). A held element's ``g = r x e_a`` has no
+component along the load axis ``a``, so its share ``m g g^T`` lives in the two transverse axes ``lo < hi``:
+``m g_lo^2, m g_lo g_hi, m g_hi^2`` (``transverse_axes``), three columns instead of the upper triangle's six,
+whose other three were zeros (the same sums bit for bit)."""
+
+Sums = wp.types.vector(length=SUM_COLUMNS, dtype=wp.float64)
 """One element's share of a world's constraint sums (the columns of ``world_momentum``)."""
+
+
+@wp.func
+def transverse_axes(a: int):
+    """The two axes across the load axis ``a``, in increasing order."""
+    lo = 0
+    hi = 2
+    if a == 0:
+        lo = 1
+    if a == 2:
+        hi = 1
+    return lo, hi
 
 
 class StepKernels(NamedTuple):
@@ -200,6 +219,7 @@ def _world_begin(p: Precision):
         world_load_steps: wp.array(dtype=wp.int32),
         world_travel: wp.array(dtype=S),
         world_flags: wp.array(dtype=wp.int32),
+        world_axis: wp.array(dtype=wp.int32),
         world_inv_j: wp.array(dtype=wp.mat33d),
         momentum_slots: int,
         # Data in:
@@ -234,12 +254,17 @@ def _world_begin(p: Precision):
         world_reaction_out[w, 0] = wp.float64(0.0)
         world_reaction_out[w, 1] = wp.float64(0.0)
         if world_flags[w] & FLAG_CONSTRAIN != 0:
-            mom = wp.vector(dtype=wp.float64, length=15)
+            mom = Sums()
             for slot in range(w * momentum_slots, (w + 1) * momentum_slots):
-                for c in range(15):
+                for c in range(SUM_COLUMNS):
                     mom[c] = mom[c] + world_momentum_out[slot, c]
                     world_momentum_out[slot, c] = wp.float64(0.0)
-            held = wp.mat33d(mom[6], mom[7], mom[8], mom[7], mom[9], mom[10], mom[8], mom[10], mom[11])
+            lo, hi = transverse_axes(world_axis[w])
+            held = wp.mat33d()
+            held[lo, lo] = mom[6]
+            held[lo, hi] = mom[7]
+            held[hi, lo] = mom[7]
+            held[hi, hi] = mom[8]
             inv_j = wp.inverse(wp.inverse(world_inv_j[w]) - held)
             omega = inv_j * wp.vec3d(mom[0], mom[1], mom[2])
             d_alpha = inv_j * wp.vec3d(mom[3], mom[4], mom[5])
@@ -247,7 +272,7 @@ def _world_begin(p: Precision):
             step_alpha = vec3(S(d_alpha[0]), S(d_alpha[1]), S(d_alpha[2]))
             world_alpha_step_out[w] = step_alpha
             world_alpha_out[w] = world_alpha_out[w] + step_alpha
-            theta = inv_j * wp.vec3d(mom[12], mom[13], mom[14])
+            theta = inv_j * wp.vec3d(mom[9], mom[10], mom[11])
             world_theta_out[w] = vec3(S(theta[0]), S(theta[1]), S(theta[2]))
 
     return world_begin
@@ -542,14 +567,15 @@ def _elem_correct(p: Precision):
                 for k in range(3):
                     sums[k] = wp.float64(ang[k])
                     sums[3 + k] = wp.float64(mom[k])
-                    sums[12 + k] = wp.float64(rot[k])
+                    sums[9 + k] = wp.float64(rot[k])
                 if held != FREE:  # its normal coordinate is the plate's: out of the projection's metric
                     e = vec3(S(0.0), S(0.0), S(0.0))
                     e[a] = S(1.0)
-                    g = wp.cross(r, e)  # g_k = (e_k x r) . e_a
-                    for k in range(3):
-                        for c in range(k, 3):  # upper triangle, row by row, in columns 6..11
-                            sums[6 + 3 * k - (k * (k - 1)) // 2 + c - k] = wp.float64(m_i * g[k] * g[c])
+                    g = wp.cross(r, e)  # g_k = (e_k x r) . e_a, zero along a (SUM_COLUMNS)
+                    lo, hi = transverse_axes(a)
+                    sums[6] = wp.float64(m_i * g[lo] * g[lo])
+                    sums[7] = wp.float64(m_i * g[lo] * g[hi])
+                    sums[8] = wp.float64(m_i * g[hi] * g[hi])
         if one_world:  # every thread of the block takes this branch or none does
             if world_active_in[first] != 0 and flags & FLAG_PLATES != 0:
                 block_react = wp.tile_sum(wp.tile(react), axis=1)
@@ -557,7 +583,7 @@ def _elem_correct(p: Precision):
             if world_active_in[first] != 0 and flags & FLAG_CONSTRAIN != 0:
                 block_constraint = wp.tile_sum(wp.tile(sums), axis=1)
                 block_row = first * momentum_slots + blk % momentum_slots
-                wp.tile_atomic_add(world_momentum_out, wp.tile_reshape(block_constraint, shape=(1, 15)),
+                wp.tile_atomic_add(world_momentum_out, wp.tile_reshape(block_constraint, shape=(1, SUM_COLUMNS)),
                                    offset=(block_row, 0))
         elif live:
             for k in range(2):
@@ -565,7 +591,7 @@ def _elem_correct(p: Precision):
                     wp.atomic_add(world_reaction_out, w, k, react[k])
             if flags & FLAG_CONSTRAIN != 0:
                 row = w * momentum_slots + i % momentum_slots  # spread over the world's rows (module docstring)
-                for c in range(15):
+                for c in range(SUM_COLUMNS):
                     if sums[c] != wp.float64(0.0):
                         wp.atomic_add(world_momentum_out, row, c, sums[c])
 

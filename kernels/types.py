@@ -459,10 +459,11 @@ class BatchData:
     world_reaction: wp.array
     """(W, 2) float64 [N]: reactions of the fixed and the moving plate in the last step."""
     world_momentum: wp.array
-    """(W momentum_slots, 15) float64, summed over a world's rows: angular momentum [kg m^2/s] and
+    """(W momentum_slots, 12) float64, summed over a world's rows: angular momentum [kg m^2/s] and
     moment [N m] of the last step's velocities and forces
-    about the centre of mass, the share [kg m^2] of the held elements in the projection's metric (upper
-    triangle) and the constraint's value ``sum m r x u + I theta`` [kg m^2] (``rotation="suppressed"``)."""
+    about the centre of mass, the share [kg m^2] of the held elements in the projection's metric (its
+    three entries across the load axis, ``step.SUM_COLUMNS``) and the constraint's value ``sum m r x u +
+    I theta`` [kg m^2] (``rotation="suppressed"``)."""
     world_omega: wp.array
     """(W,) vec3 [rad/s]: rigid angular velocity to remove in the next predict."""
     world_alpha: wp.array
