@@ -78,3 +78,13 @@ def test_folded_cosines_shared_by_the_laws_read_as_alone(rng):
     theta = shared.angles[0]
     law_modulus(shared, (1.0, 2.0, 3.0), "linear")
     assert shared.angles[0] is theta
+
+
+def test_hankinson_terms_are_the_sines_and_cosines_of_the_folded_angles(rng):
+    """The squared sines and cosines formed from the cosines alone equal those of the angles read by
+    ``arccos`` and ``arctan2`` (an independent route), at random directions and along each axis."""
+    u = direction_cosines(np.vstack([rng.normal(size=(2000, 3)), np.eye(3)]), np.eye(3))
+    theta, phi = np.arccos(u[:, 0]), np.arctan2(u[:, 2], u[:, 1])
+    trig = (np.sin(phi) ** 2, np.cos(phi) ** 2, np.sin(theta) ** 2, np.cos(theta) ** 2)
+    for got, want in zip(FoldedCosines(u).hankinson_terms, trig):
+        np.testing.assert_allclose(got, want, rtol=0, atol=4e-15)
