@@ -83,7 +83,8 @@ def cmd_sweep(args) -> int:
     from orthodem.service.study.sweep import paper_sweep
 
     overrides = {"preset": args.preset} if args.preset else {}
-    overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step)) if v})
+    overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step),
+                                        ("precision", args.precision)) if v})
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
     studies = {"name": "paper sweep", "studies": paper_sweep(args.replicates, args.size)} if args.paper else args.set
@@ -213,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
+    p.add_argument("--precision", choices=["float64", "float32"], help="solver.precision of every study (float32: "
+                   "the state in float32, the sums in float64; README, 'Measured')")
     p.add_argument("--preset", choices=["converged", "paper"], help="solver.preset of every study (default: "
                    "each study's own; the studies' other solver fields still apply)")
     p.add_argument("--device", help="solver.device of every study")

@@ -144,6 +144,23 @@ def test_sweep_cli_writes_results_and_rejects_bad_sets(tmp_path, capsys):
         parse_set({"studies": []})
 
 
+def test_sweep_cli_sets_the_precision_of_every_study(tmp_path):
+    """``--precision float32`` runs every study of the set in float32; its lattice moduli are within
+    the rule's 0.1 % of float64's (tests/test_precision.py)."""
+    one = dict(REGULAR, tests=dict(REGULAR["tests"], in_axis=["x"]))
+    good = tmp_path / "set.json"
+    good.write_text(json.dumps({"name": "one", "studies": [one]}))
+    moduli = {}
+    for precision in ("float64", "float32"):
+        out = tmp_path / f"{precision}.json"
+        assert main(["sweep", str(good), "--precision", precision, "--out", str(out), "--quiet"]) == 0
+        study = json.loads(out.read_text())["studies"][0]
+        assert study["spec"]["solver"]["precision"] == precision
+        moduli[precision] = study["in_axis"]["x"]["E"]
+    assert moduli["float32"] == pytest.approx(moduli["float64"], rel=1e-3)
+    assert moduli["float32"] != moduli["float64"]  # two precisions were stepped, not one twice
+
+
 EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("*.json"))
 
 
