@@ -26,8 +26,10 @@ import subprocess
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING
 
-from orthodem.service.settings import Settings
+if TYPE_CHECKING:  # imported where used: every ``orthodem`` command imports this module for its parsers
+    from orthodem.service.settings import Settings
 
 STOP_WAIT_S = 15.0
 """How long ``serve`` waits for its workers to put their jobs back before it kills them."""
@@ -38,6 +40,8 @@ log = logging.getLogger("orthodem.server")
 
 
 def _settings(args) -> Settings:
+    from orthodem.service.settings import Settings  # noqa: PLC0415 (pydantic-settings: 0.08 s of every start)
+
     overrides = {}
     if getattr(args, "data_dir", None):
         overrides["data_dir"] = args.data_dir
