@@ -160,13 +160,21 @@ def modulus_estimate(world: World, volume: float) -> float:
 
 
 def first_period(world: World, area: float, length: float) -> float:
-    """Period [s] of the first axial mode between plates, ``2 L / sqrt(E_est / rho)``."""
-    volume = area * length
-    e_est = modulus_estimate(world, volume)
-    rho = geometry(world.position, world.radius, world.density).mass.sum() / volume
-    if e_est <= 0.0:
-        raise ValueError("a world needs bonds with a component along its load axis")
-    return 2.0 * length / math.sqrt(e_est / rho)
+    """Period [s] of the first axial mode between plates, ``2 L / sqrt(E_est / rho)`` (memoised per
+    specimen, bond set, frame and axis: the duration key, the set-up and the preflight each ask for
+    it, and the slowest period asks for every axis)."""
+
+    def compute() -> float:
+        volume = area * length
+        e_est = modulus_estimate(world, volume)
+        rho = geometry(world.position, world.radius, world.density).mass.sum() / volume
+        if e_est <= 0.0:
+            raise ValueError("a world needs bonds with a component along its load axis")
+        return 2.0 * length / math.sqrt(e_est / rho)
+
+    return _MEMO.get((world.position, world.radius, world.bonds),
+                     ("period", np.asarray(world.frame, float).tobytes(), world.axis, float(world.density),
+                      float(area), float(length)), compute)
 
 
 def slowest_period(world: World) -> float:
