@@ -188,23 +188,33 @@ class Batch:
 
 
 class _ChunkGraph:
-    """A CUDA graph of one chunk (``check_every`` steps and a check), captured on first use and again
-    after every narrowing (``narrow``). The modules are loaded before the batch steps
-    (``registry.preload``), so a capture does not run its chunk from Python first (before: the
-    launches of ``check_every`` steps, a dozen a step, at every narrowing)."""
+    """CUDA graphs of a chunk (``check_every`` steps and a check): one of a step, launched
+    ``check_every`` times, and one of the check, captured on first use and again after every
+    narrowing (``narrow``). The modules are loaded before the batch steps (``registry.preload``), so a
+    capture does not run its launches first.
+
+    A graph of one step, not of the whole chunk: a capture is Python launching every kernel of what
+    it captures, a dozen launches a step, while the GPU waits (the host has just read the worlds'
+    status); the chunk's 50 steps made it some 650 launches at every narrowing. Replaying a step's
+    graph is the same launches in the same order on the same stream."""
 
     def __init__(self, m, d):
-        self.m, self.d, self.graph = m, d, None
+        self.m, self.d, self.step, self.check = m, d, None, None
+
+    def _capture(self, stage) -> wp.Graph:
+        with wp.ScopedCapture(device=self.m.device) as capture:
+            stage(self.m, self.d)
+        return capture.graph
 
     def launch(self) -> None:
-        if self.graph is None:
-            with wp.ScopedCapture(device=self.m.device) as capture:
-                stages.chunk(self.m, self.d)
-            self.graph = capture.graph
-        wp.capture_launch(self.graph)
+        if self.step is None:
+            self.step, self.check = self._capture(stages.step), self._capture(stages.check)
+        for _ in range(self.m.options.check_every):
+            wp.capture_launch(self.step)
+        wp.capture_launch(self.check)
 
     def reset(self) -> None:
-        self.graph = None
+        self.step = self.check = None
 
 
 MAX_SEGMENTS = 4
