@@ -221,6 +221,7 @@ def static_modulus(world: World, contact: str = "rigid", rotation: str = "suppre
     for lat in [(ax + 1) % 3, (ax + 2) % 3]:
         y0 = world.position[inner, lat] - center[lat]
         y0 = y0 - y0.mean()
-        poisson[lat] = np.sum(y0 * (u[inner, lat] - u[inner, lat].mean())) / np.sum(y0**2) / eps
+        spread = np.sum(y0**2)  # zero for a cut one element across ``lat``: no lateral strain to read there
+        poisson[lat] = np.sum(y0 * (u[inner, lat] - u[inner, lat].mean())) / spread / eps if spread > 0 else np.nan
     return {"E": force / (area * eps), "force": force, "strain": eps, "poisson": poisson,
             "reaction_balance": (f_high - f_low) / force, "touching": int((held > 0).sum()), "u": u}
