@@ -8,8 +8,8 @@ and strain on the device and decides, per world, whether it has converged
 (kinetic energy below ``tolerance`` times the elastic energy after the
 loading ramp), run out of steps or diverged. A finished world is masked: its
 state stays exactly as it was when it finished, so a world gives the same
-answer alone or in any batch. On CUDA the ``check_every`` steps and the check
-are captured once in a CUDA graph; the host reads only the per-world status,
+answer alone or in any batch. On CUDA a step and the check are each captured
+in a CUDA graph (``_ChunkGraph``); the host reads only the per-world status,
 once per check. Finished worlds are dropped from the launches (``narrow``):
 the element and bond kernels launch over at most ``MAX_SEGMENTS`` ranges of
 running worlds, so a batch's cost follows its running worlds; ordering the
