@@ -3,9 +3,11 @@ check's) step a batch as the chunk's launches do (``stages.chunk``). On a CPU Wa
 graphs, on CUDA its CUDA graphs (``pytest --device cuda``)."""
 
 import numpy as np
+import pytest
+import warp as wp
 
 from orthodem.kernels import stages
-from orthodem.kernels.batch import Batch, _ChunkGraph
+from orthodem.kernels.batch import Batch, _ChunkGraph, graphs_replay_on
 from orthodem.kernels.types import SolverOptions
 from tests.helpers import lattice_world
 
@@ -28,6 +30,8 @@ def _stepped(device: str, graph: bool, chunks: int = 3) -> dict:
 
 
 def test_graphs_of_a_step_and_a_check_step_as_the_chunk(device):
+    if not graphs_replay_on(wp.get_device(device)):
+        pytest.skip(f"Warp {wp.config.version}'s CPU graphs do not replay launches in blocks")
     direct, graphs = _stepped(device, False), _stepped(device, True)
     assert graphs["world_step"].tolist() == [3 * SolverOptions().check_every] * 2
     assert graphs["world_nrec"].tolist() == [3, 3]  # a check after every check_every steps, not one per step
