@@ -27,6 +27,7 @@ import warp as wp
 
 from . import stages
 from .build import build_batch
+from .graphs import capture, graphs_replay_on
 from .types import (
     RESULT_COUPLE,
     RESULT_E,
@@ -188,22 +189,6 @@ class Batch:
         return out
 
 
-CPU_GRAPHS_FROM = (1, 14)
-"""The Warp release whose CPU graphs replay launches in blocks (``elem_correct``'s tiles)."""
-
-
-def graphs_replay_on(device) -> bool:
-    """Whether the chunk's graphs (``_ChunkGraph``) replay on ``device``: on CUDA, CUDA graphs; on a
-    CPU, Warp's CPU graphs (Warp >= ``CPU_GRAPHS_FROM``), which replay the recorded launches in C++
-    instead of Python launching each, the same launches in the same order (bit for bit,
-    ``tests/test_chunk_graph.py``). Measured on a 2-core CPU, two worlds a batch: 0.09–0.10 against
-    0.40–0.48 ms a step for 343-sphere lattices, 1.43–1.48 against 1.77–2.01 ms for 3,375 spheres; a
-    paper-size packing's step is its kernels' time either way."""
-    if device.is_cuda:
-        return True
-    return tuple(int(x) for x in wp.config.version.split(".")[:2]) >= CPU_GRAPHS_FROM
-
-
 class _ChunkGraph:
     """Graphs of a chunk (``check_every`` steps and a check): one of a step, launched
     ``check_every`` times, and one of the check, captured on first use and again after every
@@ -218,14 +203,10 @@ class _ChunkGraph:
     def __init__(self, m, d):
         self.m, self.d, self.step, self.check = m, d, None, None
 
-    def _capture(self, stage) -> wp.Graph:
-        with wp.ScopedCapture(device=self.m.device) as capture:
-            stage(self.m, self.d)
-        return capture.graph
-
     def launch(self) -> None:
         if self.step is None:
-            self.step, self.check = self._capture(stages.step), self._capture(stages.check)
+            self.step, self.check = (capture(self.m.device, lambda f=f: f(self.m, self.d))
+                                     for f in (stages.step, stages.check))
         for _ in range(self.m.options.check_every):
             wp.capture_launch(self.step)
         wp.capture_launch(self.check)

@@ -7,7 +7,8 @@ import pytest
 import warp as wp
 
 from orthodem.kernels import stages
-from orthodem.kernels.batch import Batch, _ChunkGraph, graphs_replay_on
+from orthodem.kernels.batch import Batch, _ChunkGraph
+from orthodem.kernels.graphs import graphs_replay_on
 from orthodem.kernels.types import SolverOptions
 from tests.helpers import lattice_world
 
