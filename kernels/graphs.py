@@ -26,4 +26,3 @@ def capture(device, launches: Callable[[], None]) -> wp.Graph:
     with wp.ScopedCapture(device=device) as scoped:
         launches()
     return scoped.graph
-
