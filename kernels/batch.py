@@ -126,7 +126,7 @@ class Batch:
         m, d = self.model, self.data
         t0 = time.perf_counter()
         stages.affine_start(m, d)
-        graph = _ChunkGraph(m, d) if self.options.cuda_graph and graphs_replay_on(m.device) else None
+        graph = _ChunkGraph(m, d) if self.options.graphs and graphs_replay_on(m.device) else None
         expected = np.minimum(m.n_max, (1.3 * m.n_load + 2 * self.options.check_every)).astype(float)
         world_bonds = np.diff(np.asarray(m.bond_offset))
         running = float(world_bonds[d.world_active.numpy() != 0].sum())
@@ -205,8 +205,9 @@ class _ChunkGraph:
 
     def launch(self) -> None:
         if self.step is None:
-            self.step, self.check = (capture(self.m.device, lambda f=f: f(self.m, self.d))
-                                     for f in (stages.step, stages.check))
+            m, d = self.m, self.d
+            self.step = capture(m.device, lambda: stages.step(m, d))
+            self.check = capture(m.device, lambda: stages.check(m, d))
         for _ in range(self.m.options.check_every):
             wp.capture_launch(self.step)
         wp.capture_launch(self.check)

@@ -99,8 +99,8 @@ def measure(m: BatchModel, d: BatchData) -> None:
 
 
 def chunk(m: BatchModel, d: BatchData) -> None:
-    """``check_every`` steps and a check: the unit the host checks between (on CUDA, a step's graph
-    launched ``check_every`` times and the check's, ``batch._ChunkGraph``)."""
+    """``check_every`` steps and a check: the unit the host checks between (launched from Python; in
+    graphs, a step's graph ``check_every`` times and the check's, ``batch._ChunkGraph``)."""
     for _ in range(m.options.check_every):
         step(m, d)
     check(m, d)

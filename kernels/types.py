@@ -143,7 +143,8 @@ class SolverOptions:
     time_step: ``"bound"`` (method.md §3, Gershgorin bound of ``omega_max``) or
     ``"power"`` (``omega_max`` and the damping ratio of its mode measured by
     power iteration, ``spectrum.py``); local_damping: alpha of the local
-    non-viscous damping of ``step.py`` (0: off).
+    non-viscous damping of ``step.py`` (0: off); graphs: step in graphs where they replay
+    (``graphs.graphs_replay_on``: CUDA graphs, Warp's CPU graphs), else launch from Python.
     """
 
     safety: float = _CONVERGED["safety"]
@@ -160,7 +161,7 @@ class SolverOptions:
     mass_damping: float = _CONVERGED["mass_damping"]
     mass_damping_adaptive: bool = _CONVERGED["mass_damping_adaptive"]
     precision: str = "float64"
-    cuda_graph: bool = True
+    graphs: bool = True
     time_step: str = _CONVERGED["time_step"]
     local_damping: float = _CONVERGED["local_damping"]
 

@@ -65,6 +65,7 @@ import warp as wp
 from orthodem.kernels import stages
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
+from orthodem.kernels.graphs import capture
 from orthodem.kernels.lattice import cubic_lattice
 from orthodem.kernels.types import SolverOptions, World
 from orthodem.paper import PAPER_BOND_MODULI, PAPER_RADIUS
@@ -106,9 +107,8 @@ def stage_times(batch: Batch, steps: int, device: str) -> dict:
             for _ in range(steps):
                 call()
         if m.device.is_cuda:
-            with wp.ScopedCapture(device=m.device) as cap:
-                repeat()
-            out[name] = 1e3 * _timed(lambda: wp.capture_launch(cap.graph), device) / steps
+            graph = capture(m.device, repeat)
+            out[name] = 1e3 * _timed(lambda: wp.capture_launch(graph), device) / steps
         else:
             out[name] = 1e3 * _timed(repeat, device) / steps
     return out
@@ -182,9 +182,8 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 
     def full_steps():
         if m.device.is_cuda:
-            with wp.ScopedCapture(device=m.device) as cap:
-                batch.steps(steps)
-            return _timed(lambda: wp.capture_launch(cap.graph), device)
+            graph = capture(m.device, lambda: batch.steps(steps))
+            return _timed(lambda: wp.capture_launch(graph), device)
         return _timed(lambda: batch.steps(steps), device)
 
     t_kernel = _timed(kernel_only, device)
