@@ -47,6 +47,16 @@ deformations themselves.
 Every bond is stored with ``i < j``; the formulas are also symmetric under the
 swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 
+The loads reach the elements by atomic adds: ``bond_forces`` adds ``f_j`` to its
+``j`` end's sum and subtracts it from its ``i`` end's, and adds each end's torque
+(``elem_bond_force``, ``elem_bond_torque``, zeroed by ``stages.bond_forces`` first).
+The brief allows atomics where they are measured faster than a gather: they
+replace the three vec3 a bond wrote in bond order and the CSR list each element
+read them through (``README``, "Measured"). On a CPU one thread adds in bond order,
+which is, for bonds sorted by their ``i`` end, each element's CSR row order, so the
+sums are the gather's bit for bit; on a GPU the order of the adds varies from run
+to run, and so do the last bits of a sum.
+
 Bond constants per bond (``Model``):
   ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir (B,) vec3`` the
   chord direction and ``bond_ref (B,) vec3`` the torsion reference, both in the
@@ -197,10 +207,10 @@ def _bond_forces(p: Precision):
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
         # Data out:
-        bond_force_j_out: wp.array(dtype=vec3),
-        bond_torque_i_out: wp.array(dtype=vec3),
-        bond_torque_j_out: wp.array(dtype=vec3),
+        elem_bond_force_out: wp.array(dtype=vec3),
+        elem_bond_torque_out: wp.array(dtype=vec3),
     ):
+        """Adds each bond's loads to its two ends' sums (atomics; ``stages.bond_forces`` zeroes them first)."""
         b = bond_lo + wp.tid()  # a launch per segment of ``LaunchSize.segments``
         if world_active_in[bond_world[b]] == 0:
             return
@@ -228,9 +238,10 @@ def _bond_forces(p: Precision):
         t_i = t_i + dt_i + (c[2] * dtw) * n
         t_j = t_j + dt_j - (c[2] * dtw) * n
 
-        bond_force_j_out[b] = f_j
-        bond_torque_i_out[b] = t_i
-        bond_torque_j_out[b] = t_j
+        wp.atomic_add(elem_bond_force_out, j, f_j)
+        wp.atomic_sub(elem_bond_force_out, i, f_j)
+        wp.atomic_add(elem_bond_torque_out, i, t_i)
+        wp.atomic_add(elem_bond_torque_out, j, t_j)
 
     return bond_forces
 
@@ -239,7 +250,7 @@ def _bond_forces(p: Precision):
 def _bond_energy(p: Precision):
     S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
     funcs = beam_funcs(p)
-    beam_deformation, beam_energy = funcs.beam_deformation, funcs.beam_energy
+    beam_deformation, beam_load, beam_energy = funcs.beam_deformation, funcs.beam_load, funcs.beam_energy
 
     @wp.kernel(module="unique")
     def bond_energy(
@@ -262,12 +273,12 @@ def _bond_energy(p: Precision):
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
-        bond_force_j_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
         """Elastic energy of every bond and, for a shear test, its share of the interior virial
-        ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends).
+        ``w (d_a f_b + d_b f_a) / 2`` (``shear.py``: w = 1, 1/2, 0 for 2, 1, 0 interior ends) of its
+        elastic force ``f`` on ``j`` (the bond damping's, which vanishes at rest, left out: the static stress).
         Launched as (blocks, ``block``) threads (``blocks.py``): a block of one world's
         bonds adds each sum once (``block_sums`` = 1), another adds per bond."""
         blk, lane = wp.tid()
@@ -277,20 +288,20 @@ def _bond_energy(p: Precision):
         shear = world_flags[w] & FLAG_SHEAR != 0
         if live:
             e = bond_elem[b]
-            if shear:
-                inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
-                if inside > 0:
-                    d = bond_dir[b] * bond_len0[b] + elem_disp_in[e[1]] - elem_disp_in[e[0]]
-                    f = bond_force_j_in[b]
-                    x = world_axis[w]
-                    y = world_axis_b[w]
-                    virial = wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x]))
             n, length, ext, th_i, th_j, tw = beam_deformation(
                 elem_disp_in[e[0]], elem_disp_in[e[1]], elem_quat_in[e[0]], elem_quat_in[e[1]],
                 bond_len0[b], bond_dir[b], bond_ref[b],
             )
             k = bond_stiff[b]
             energy = wp.float64(beam_energy(ext, th_i, th_j, tw, k[0], k[1], k[2], k[3]))
+            if shear:
+                inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
+                if inside > 0:
+                    d = n * length  # the chord
+                    f, t_i, t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
+                    x = world_axis[w]
+                    y = world_axis_b[w]
+                    virial = wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x]))
         if one_world:  # every thread of the block takes this branch or none does
             if world_active_in[first] != 0:
                 block_energy = wp.tile_reshape(wp.tile_sum(wp.tile(energy)), shape=(1, 1))

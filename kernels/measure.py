@@ -159,7 +159,7 @@ Row = wp.types.vector(length=int(N_SUMS), dtype=wp.float64)
 def _elem_sums(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
     ef = element_funcs(p)
-    gather_bonds, constraint_load, rigid_turn = ef.gather_bonds, ef.constraint_load, ef.rigid_turn
+    constraint_load, rigid_turn = ef.constraint_load, ef.rigid_turn
     penalty_forces = contact_funcs(p).penalty_forces
     to64 = _to64(p)
 
@@ -176,8 +176,6 @@ def _elem_sums(p: Precision):
         elem_radius: wp.array(dtype=S),
         elem_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
-        elem_bond_start: wp.array(dtype=wp.int32),
-        elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
         world_center: wp.array(dtype=vec3),
@@ -201,9 +199,8 @@ def _elem_sums(p: Precision):
         elem_vel_in: wp.array(dtype=vec3),
         elem_angvel_in: wp.array(dtype=vec3),
         elem_contact_in: wp.array(dtype=wp.int32),
-        bond_force_j_in: wp.array(dtype=vec3),
-        bond_torque_i_in: wp.array(dtype=vec3),
-        bond_torque_j_in: wp.array(dtype=vec3),
+        elem_bond_force_in: wp.array(dtype=vec3),
+        elem_bond_torque_in: wp.array(dtype=vec3),
         # Data out:
         world_sums_out: wp.array2d(dtype=wp.float64),
     ):
@@ -219,8 +216,8 @@ def _elem_sums(p: Precision):
             row[SUM_KINETIC] = wp.float64(S(0.5) * m * wp.dot(v, v) + S(0.5) * wp.dot(om, om) / elem_inv_inertia[i])
             a = world_axis[w]
             u = elem_disp_in[i]
-            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
-                                bond_torque_j_in)
+            f = elem_bond_force_in[i]
+            t = elem_bond_torque_in[i]
             r = elem_pos0[i] - world_com[w]
             fc = vec3(S(0.0), S(0.0), S(0.0))  # the rotation constraint's force and torque
             tc = vec3(S(0.0), S(0.0), S(0.0))

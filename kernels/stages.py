@@ -27,12 +27,16 @@ def _contact_model(m: BatchModel) -> int:
 
 
 def bond_forces(m: BatchModel, d: BatchData) -> None:
-    """Forces and torques of every live bond into ``d.bond_force_j``, ``d.bond_torque_i/j``."""
+    """The sums of every live bond's forces and torques on each of its elements, into ``d.elem_bond_force``
+    and ``d.elem_bond_torque`` (zeroed over the running segments first)."""
+    for e_lo, e_hi, _, _ in d.live.segments:
+        d.elem_bond_force[e_lo:e_hi].zero_()
+        d.elem_bond_torque[e_lo:e_hi].zero_()
     for _, _, lo, hi in d.live.segments:
         wp.launch(beam_kernels(m.p).bond_forces, hi - lo, device=m.device, inputs=[
             m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp, lo,
             d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-        ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
+        ], outputs=[d.elem_bond_force, d.elem_bond_torque])
 
 
 def world_begin(m: BatchModel, d: BatchData) -> None:
@@ -62,12 +66,12 @@ def elem_correct(m: BatchModel, d: BatchData, kick: float, loads: bool = True) -
     loads: False leaves out plates, damping and the rotation constraint (the power iteration)."""
     for lo, hi, _, _ in d.live.segments:
         launch_blocked(step_kernels(m.p).elem_correct, hi - lo, m.elem_block, m.device, inputs=[
-            m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+            m.elem_world, m.elem_mass, m.elem_inv_mass, m.elem_inv_inertia,
             m.elem_pos0, m.elem_gap0, m.elem_role, m.world_dt, m.world_axis, m.world_flags, m.world_com,
             m.world_k_contact, m.world_eta, _contact_model(m), m.p.scalar(m.options.local_damping),
             m.p.scalar(kick), int(loads), m.momentum_slots, lo, hi, m.elem_block, int(m.block_sums),
             d.world_active, d.world_plate, d.world_plate_vel, d.world_alpha, d.world_drag_now, d.elem_disp,
-            d.elem_quat, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+            d.elem_quat, d.elem_bond_force, d.elem_bond_torque,
         ], outputs=[d.elem_vel, d.elem_angvel, d.elem_force, d.elem_torque, d.elem_contact, d.world_reaction,
                     d.world_momentum])
 
@@ -87,14 +91,14 @@ def measure(m: BatchModel, d: BatchData) -> None:
         launch_blocked(beam_kernels(m.p).bond_energy, b_hi - b_lo, m.elem_block, m.device, inputs=[
             m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.elem_role, m.world_flags,
             m.world_axis, m.world_axis_b, b_lo, b_hi, m.elem_block, int(m.block_sums), d.world_active, d.elem_disp,
-            d.elem_quat, d.bond_force_j,
+            d.elem_quat,
         ], outputs=[d.world_sums])
         launch_blocked(measure_kernels(m.p).elem_sums, e_hi - e_lo, m.sums_block, m.device, inputs=[
-            m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia, m.elem_bond_start, m.elem_bond_list,
+            m.elem_world, m.elem_radius, m.elem_mass, m.elem_inv_inertia,
             m.elem_pos0, m.elem_gap0, m.world_center, m.world_com, m.world_axis, m.world_flags, m.world_k_contact,
             m.elem_role, m.world_axis_b, _contact_model(m), e_lo, e_hi, m.sums_block, int(m.block_sums),
             d.world_active, d.world_plate, d.world_alpha, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-            d.elem_contact, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+            d.elem_contact, d.elem_bond_force, d.elem_bond_torque,
         ], outputs=[d.world_sums])
 
 

@@ -9,9 +9,10 @@
    advanced by the exact rotation ``exp(w dt)`` (world-frame angular
    velocity) and renormalised; elements that reach a rigid plate are held by
    it (``contacts.py``).
-3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond.
-4. ``elem_correct``  (N threads): gather the element's bond forces from the CSR
-   list (no atomics, no races), plate contact, damping, second half kick.
+3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond, added to
+   the sums of its two elements (``elem_bond_force``, ``elem_bond_torque``).
+4. ``elem_correct``  (N threads): the element's bond sums, plate contact,
+   damping, second half kick.
 
 A shear test's driven elements (``shear.py``) follow their prescribed
 displacement along the same ramp as the moving plate (``world_plate`` is then
@@ -371,7 +372,6 @@ def _elem_predict(p: Precision):
 
 
 class ElementFuncs(NamedTuple):
-    gather_bonds: wp.Function
     damped: wp.Function
     rotation_vector: wp.Function
     constraint_load: wp.Function
@@ -380,28 +380,10 @@ class ElementFuncs(NamedTuple):
 
 @functools.cache
 def element_funcs(p: Precision) -> ElementFuncs:
-    """``gather_bonds`` (an element's bond forces from its CSR row), ``damped`` (drag and local damping),
+    """``damped`` (drag and local damping),
     ``rotation_vector`` (of an orientation), and the rotation constraint's ``constraint_load`` on an
     element and ``rigid_turn`` (an element's share of the rotation it holds at zero)."""
     S, vec3, quat = p.scalar, p.vec3, p.quat
-
-    @wp.func
-    def gather_bonds(i: int, elem_bond_start: wp.array(dtype=wp.int32), elem_bond_list: wp.array(dtype=wp.int32),
-                     bond_force_j: wp.array(dtype=vec3), bond_torque_i: wp.array(dtype=vec3),
-                     bond_torque_j: wp.array(dtype=vec3)):
-        """Force and torque of element ``i``'s bonds, from its CSR row (no atomics, no races)."""
-        f = vec3(S(0.0), S(0.0), S(0.0))
-        t = vec3(S(0.0), S(0.0), S(0.0))
-        for k in range(elem_bond_start[i], elem_bond_start[i + 1]):
-            entry = elem_bond_list[k]
-            if entry >= 0:  # this element is the bond's j end
-                f = f + bond_force_j[entry]
-                t = t + bond_torque_j[entry]
-            else:  # the i end: entry = -(b + 1)
-                b = -entry - 1
-                f = f - bond_force_j[b]
-                t = t + bond_torque_i[b]
-        return f, t
 
     @wp.func
     def sign(x: S) -> S:
@@ -446,14 +428,14 @@ def element_funcs(p: Precision) -> ElementFuncs:
         """An element's share of the rigid rotation the constraint holds at zero: ``m r x u + I theta``."""
         return wp.cross(r, u) * m + rotation_vector(q) / inv_inertia
 
-    return ElementFuncs(gather_bonds, damped, rotation_vector, constraint_load, rigid_turn)
+    return ElementFuncs(damped, rotation_vector, constraint_load, rigid_turn)
 
 
 @functools.cache
 def _elem_correct(p: Precision):
     S, vec2, vec3, quat = p.scalar, p.vec2, p.vec3, p.quat
     ef = element_funcs(p)
-    gather_bonds, damped, constraint_load, rigid_turn = ef.gather_bonds, ef.damped, ef.constraint_load, ef.rigid_turn
+    damped, constraint_load, rigid_turn = ef.damped, ef.constraint_load, ef.rigid_turn
     cf = contact_funcs(p)
     rigid_reaction, penalty_forces = cf.rigid_reaction, cf.penalty_forces
 
@@ -464,8 +446,6 @@ def _elem_correct(p: Precision):
         elem_mass: wp.array(dtype=S),
         elem_inv_mass: wp.array(dtype=S),
         elem_inv_inertia: wp.array(dtype=S),
-        elem_bond_start: wp.array(dtype=wp.int32),
-        elem_bond_list: wp.array(dtype=wp.int32),
         elem_pos0: wp.array(dtype=vec3),
         elem_gap0: wp.array(dtype=vec2),
         elem_role: wp.array(dtype=wp.int32),
@@ -492,9 +472,8 @@ def _elem_correct(p: Precision):
         world_drag_in: wp.array(dtype=S),
         elem_disp_in: wp.array(dtype=vec3),
         elem_quat_in: wp.array(dtype=quat),
-        bond_force_j_in: wp.array(dtype=vec3),
-        bond_torque_i_in: wp.array(dtype=vec3),
-        bond_torque_j_in: wp.array(dtype=vec3),
+        elem_bond_force_in: wp.array(dtype=vec3),
+        elem_bond_torque_in: wp.array(dtype=vec3),
         # Data out:
         elem_vel_out: wp.array(dtype=vec3),
         elem_angvel_out: wp.array(dtype=vec3),
@@ -515,8 +494,8 @@ def _elem_correct(p: Precision):
         react = wp.vec2d(wp.float64(0.0), wp.float64(0.0))  # and of the plate reactions
         flags = world_flags[w] * loads
         if live:
-            f, t = gather_bonds(i, elem_bond_start, elem_bond_list, bond_force_j_in, bond_torque_i_in,
-                                bond_torque_j_in)
+            f = elem_bond_force_in[i]
+            t = elem_bond_torque_in[i]
             v = elem_vel_out[i]
             om = elem_angvel_out[i]
             a = world_axis[w]

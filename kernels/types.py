@@ -436,12 +436,10 @@ class BatchData:
     """(N,) vec3 [N m]: total torque of the last step."""
     elem_contact: wp.array
     """(N,) int32: 0 free, 1 held by the fixed plate, 2 by the moving plate (rigid contact)."""
-    bond_force_j: wp.array
-    """(B,) vec3 [N]: force of each bond on its j end (-that on i)."""
-    bond_torque_i: wp.array
-    """(B,) vec3 [N m]: torque on the i end."""
-    bond_torque_j: wp.array
-    """(B,) vec3 [N m]: torque on the j end."""
+    elem_bond_force: wp.array
+    """(N,) vec3 [N]: the sum of the forces of the element's bonds (``beam.bond_forces``)."""
+    elem_bond_torque: wp.array
+    """(N,) vec3 [N m]: the sum of the torques of the element's bonds."""
     world_drag_now: wp.array
     """(W,) [1/s]: the mass-proportional damping rate now: the model's ``world_drag``, lowered by
     ``measure.adapted_drag`` where ``FLAG_ADAPT_DRAG``."""

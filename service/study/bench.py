@@ -118,16 +118,17 @@ def traffic_bytes(scalar_bytes: int, n_bond: int, n_elem: int) -> tuple[int, int
     """Bytes the bond kernel and a whole step must move at least once (each array
     element read or written once; re-reads served by caches are not counted).
 
-    Bond kernel: per bond the pair and world index (12 B), ``len0, dir, ref,
-    stiff, damp`` (14 scalars) read and three vec3 written; per element the
-    position, quaternion, velocity and angular velocity (13 scalars) read.
+    Bond kernel: per bond the pair and world index (12 B) and ``len0, dir, ref,
+    stiff, damp`` (14 scalars) read; per element the position, quaternion,
+    velocity and angular velocity (13 scalars) read and the bond sums (6
+    scalars) zeroed and added to (the atomics' read and write of each sum).
     Step: the bond kernel, plus ``elem_predict`` (per element 4 B + 33
-    scalars) and ``elem_correct`` (per element 12 B + 25 scalars, per bond two
-    CSR entries and the three results read, 8 B + 12 scalars).
+    scalars) and ``elem_correct`` (per element 12 B + 25 scalars, and the
+    bond sums read, 6 scalars).
     """
     s = scalar_bytes
-    bond_kernel = n_bond * (12 + 23 * s) + n_elem * 13 * s
-    step = bond_kernel + n_elem * (4 + 33 * s) + n_elem * (12 + 25 * s) + n_bond * (8 + 12 * s)
+    bond_kernel = n_bond * (12 + 14 * s) + n_elem * (13 + 3 * 6) * s
+    step = bond_kernel + n_elem * (4 + 33 * s) + n_elem * (12 + 31 * s)
     return bond_kernel, step
 
 
