@@ -399,22 +399,19 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
     empty = lambda count, dtype: wp.empty(count, dtype=dtype, device=device)  # noqa: E731
     out = dict(elem_world=empty(n, wp.int32), elem_pos0=empty(n, p.vec3), elem_radius=empty(n, p.scalar),
                elem_mass=empty(n, p.scalar), elem_inv_mass=empty(n, p.scalar), elem_inv_inertia=empty(n, p.scalar),
-               elem_bond_start=empty(n + 1, wp.int32), elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32),
-               elem_drive=empty(n, p.vec3), elem_bond_list=empty(2 * nb, wp.int32),
+               elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32), elem_drive=empty(n, p.vec3),
                bond_world=empty(nb, wp.int32), bond_elem=empty(nb, wp.vec2i), bond_len0=empty(nb, p.scalar),
                bond_dir=empty(nb, p.vec3), bond_ref=empty(nb, p.vec3), bond_stiff=empty(nb, p.vec4),
                bond_damp=empty(nb, p.vec3))
     kern = expand_kernels(p)
     wp.launch(kern.expand_elements, n, device=device, inputs=[
-        W, n, elem_offset, bond_offset, up.i32(e.source), up.i32(e.start_source), up.i32(e.shear_source),
+        W, elem_offset, up.i32(e.source), up.i32(e.shear_source),
         up.i32(h["axis"]), up.i32((s.flags & FLAG_PLATES) != 0), up.arr(s.lo[np.arange(W), h["axis"]], wp.float64),
         up.arr(s.hi[np.arange(W), h["axis"]], wp.float64), up.arr(e.position, wp.vec3d), up.arr(e.radius, wp.float64),
         up.arr(e.mass, wp.float64), up.arr(e.inv_mass, wp.float64), up.arr(e.inv_inertia, wp.float64),
-        up.i32(e.starts), up.i32(e.role), up.arr(e.drive, wp.vec3d),
+        up.i32(e.role), up.arr(e.drive, wp.vec3d),
     ], outputs=[out[k] for k in ("elem_world", "elem_pos0", "elem_radius", "elem_mass", "elem_inv_mass",
-                                 "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
-    wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
-                                                                up.i32(e.entries)], outputs=[out["elem_bond_list"]])
+                                 "elem_inv_inertia", "elem_gap0", "elem_role", "elem_drive")])
     real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
     f64 = lambda parts: upload_parts(parts, np.float64, wp.float64, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[

@@ -337,10 +337,6 @@ class BatchModel:
     """(N,) [1/kg]."""
     elem_inv_inertia: wp.array
     """(N,) [1/(kg m^2)]."""
-    elem_bond_start: wp.array
-    """(N + 1,) int32: CSR row starts of each element's bonds in ``elem_bond_list``."""
-    elem_bond_list: wp.array
-    """(2 B,) int32: bond b where the element is its j end, -(b + 1) where it is its i end."""
     elem_pos0: wp.array
     """(N,) vec3 [m]: positions before the test (the state holds displacements from them)."""
     elem_gap0: wp.array

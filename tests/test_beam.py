@@ -186,3 +186,39 @@ def test_timoshenko_tends_to_euler_bernoulli(device, rng):
     b = load_on_j(eb, pos, dx=dx, rot_axis=axis, angle=1e-4)
     for x, y in zip(a, b):
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * np.abs(y).max())
+
+
+LINEAR_RTOL = 1e-6  # the loads' second-order terms at deformations of 1e-7 of a bond's length and rotations of 1e-7 rad
+
+
+def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rng):
+    """Every element's loads, its bonds' added at both their ends (``bond_forces``' atomics), against
+    ``-K d`` of the independently assembled stiffness (tests/reference_static.py) for a small random
+    displacement and rotation of every element of two packed specimens in one batch (elements of 4 to
+    12 bonds, each the i end of some and the j end of others; the second specimen's numbers shifted by
+    the first's). Fails with one end's share left out or added with the wrong sign."""
+    from orthodem.kernels.packing import pack_specimen
+    from tests.reference_static import stiffness_matrix
+
+    worlds = []
+    for seed in (3, 4):
+        pk = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=seed)
+        young = np.where(np.arange(len(pk.bond_pairs)) % 3 == 0, 1e8, 5e6)
+        worlds.append(free_world(pk.position, pk.radius, pk.bond_pairs, young, poisson=NU))
+    counts = np.bincount(worlds[0].bonds.pairs.ravel())
+    assert counts.min() >= 1 and counts.max() >= 6
+    batch = Batch(worlds, **f64(device))
+    u = [1e-7 * R * rng.standard_normal((len(w.radius), 3)) for w in worlds]
+    theta = [1e-7 * rng.standard_normal((len(w.radius), 3)) for w in worlds]
+    quat = [np.stack([quat_of(t, np.linalg.norm(t)) for t in th]) for th in theta]
+    batch.set_state(position=np.concatenate([w.position + d for w, d in zip(worlds, u)]),
+                    quaternion=np.concatenate(quat))
+    f, t = batch.evaluate_forces()
+    first = 0
+    for w, d, th in zip(worlds, u, theta):
+        n = len(w.radius)
+        want = -(stiffness_matrix(w) @ np.concatenate([d, th], 1).ravel()).reshape(n, 6)
+        scale = np.abs(want).max(0)
+        np.testing.assert_allclose(f[first:first + n] / scale[:3], want[:, :3] / scale[:3], rtol=0, atol=LINEAR_RTOL)
+        np.testing.assert_allclose(t[first:first + n] / scale[3:], want[:, 3:] / scale[3:], rtol=0, atol=LINEAR_RTOL)
+        first += n
