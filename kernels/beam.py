@@ -50,9 +50,9 @@ swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 The loads reach the elements by atomic adds: ``bond_forces`` adds ``f_j`` to its
 ``j`` end's sum and subtracts it from its ``i`` end's, and adds each end's torque
 (``elem_bond_force``, ``elem_bond_torque``, zeroed by ``stages.bond_forces`` first).
-The brief allows atomics where they are measured faster than a gather: they
-replace the three vec3 a bond wrote in bond order and the CSR list each element
-read them through (``README``, "Measured"). On a CPU one thread adds in bond order,
+They replaced, as measured faster (``README``, "Measured"), a gather: the three
+vec3 a bond wrote in bond order, read by each element through its row of a CSR
+list. On a CPU one thread adds in bond order,
 which is, for bonds sorted by their ``i`` end, each element's CSR row order, so the
 sums are the gather's bit for bit; on a GPU the order of the adds varies from run
 to run, and so do the last bits of a sum.
@@ -298,7 +298,7 @@ def _bond_energy(p: Precision):
                 inside = wp.where(elem_role[e[0]] == ROLE_INTERIOR, 1, 0) + wp.where(elem_role[e[1]] == ROLE_INTERIOR, 1, 0)
                 if inside > 0:
                     d = n * length  # the chord
-                    f, t_i, t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
+                    f, _t_i, _t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
                     x = world_axis[w]
                     y = world_axis_b[w]
                     virial = wp.float64(S(0.25) * S(float(inside)) * (d[x] * f[y] + d[y] * f[x]))
