@@ -47,15 +47,15 @@ deformations themselves.
 Every bond is stored with ``i < j``; the formulas are also symmetric under the
 swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 
-The loads reach the elements by atomic adds: ``bond_forces`` adds ``f_j`` to its
-``j`` end's sum and subtracts it from its ``i`` end's, and adds each end's torque
-(``elem_bond_force``, ``elem_bond_torque``, zeroed by ``stages.bond_forces`` first).
-They replaced, as measured faster (``README``, "Measured"), a gather: the three
-vec3 a bond wrote in bond order, read by each element through its row of a CSR
-list. On a CPU one thread adds in bond order,
-which is, for bonds sorted by their ``i`` end, each element's CSR row order, so the
-sums are the gather's bit for bit; on a GPU the order of the adds varies from run
-to run, and so do the last bits of a sum.
+The loads reach the elements' sums (``elem_bond_force``, ``elem_bond_torque``) in
+one of two ways (``build.bond_exchange``): by atomic adds (``bond_forces``: ``f_j``
+added to the ``j`` end's sum and subtracted from the ``i`` end's, each end's torque
+added; ``stages.bond_forces`` zeroes the sums first), or written in bond order
+(``bond_forces_ordered``) and gathered by each element through its row of a CSR
+list (``gather_bond_loads``, no atomics). A CPU's one thread adds in bond order,
+which is each element's CSR row order for bonds sorted by their ``i`` end, so the
+two give the same sums bit for bit there; on a GPU the order of the atomics, and
+so a sum's last bits, would vary from run to run.
 
 Bond constants per bond (``Model``):
   ``bond_elem (B,) vec2i``; ``bond_len0 (B,) [m]``; ``bond_dir (B,) vec3`` the
@@ -90,9 +90,13 @@ class BeamFuncs(NamedTuple):
 
 
 class BeamKernels(NamedTuple):
-    """``bond_forces``: forces and torques of every bond; ``bond_energy``: their elastic energy per world."""
+    """Every bond's loads added to its elements' sums: by atomics (``bond_forces``), or written in bond order
+    (``bond_forces_ordered``) and gathered per element (``gather_bond_loads``); ``bond_energy``: their elastic
+    energy per world."""
 
     bond_forces: wp.Kernel
+    bond_forces_ordered: wp.Kernel
+    gather_bond_loads: wp.Kernel
     bond_energy: wp.Kernel
 
 
@@ -180,14 +184,53 @@ def beam_funcs(p: Precision):
 @functools.cache
 def beam_kernels(p: Precision) -> BeamKernels:
     """Bond force and bond energy kernels for precision ``p``."""
-    return BeamKernels(_bond_forces(p), _bond_energy(p))
+    return BeamKernels(_bond_forces(p), _bond_forces_ordered(p), _gather_bond_loads(p), _bond_energy(p))
+
+
+@functools.cache
+def _bond_load(p: Precision):
+    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
+    funcs = beam_funcs(p)
+    perp, beam_deformation, beam_load = funcs.perp, funcs.beam_deformation, funcs.beam_load
+
+    @wp.func
+    def bond_load(b: int, bond_elem: wp.array(dtype=wp.vec2i), bond_len0: wp.array(dtype=S),
+                  bond_dir: wp.array(dtype=vec3), bond_ref: wp.array(dtype=vec3), bond_stiff: wp.array(dtype=vec4),
+                  bond_damp: wp.array(dtype=vec3), elem_disp: wp.array(dtype=vec3), elem_quat: wp.array(dtype=quat),
+                  elem_vel: wp.array(dtype=vec3), elem_angvel: wp.array(dtype=vec3)):
+        """Bond ``b``'s ends ``i, j``, its force on ``j`` (``-`` that on ``i``) and its torques on ``i`` and ``j``:
+        the beam's elastic load and its viscous damping."""
+        e = bond_elem[b]
+        i = e[0]
+        j = e[1]
+        n, length, ext, th_i, th_j, tw = beam_deformation(
+            elem_disp[i], elem_disp[j], elem_quat[i], elem_quat[j], bond_len0[b], bond_dir[b], bond_ref[b],
+        )
+        k = bond_stiff[b]
+        f_j, t_i, t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
+
+        # viscous damping on the rates of the same measures (zero for rigid motion)
+        c = bond_damp[b]
+        dv = elem_vel[j] - elem_vel[i]
+        chord_rate = wp.cross(n, dv) / length
+        w_i = elem_angvel[i]
+        w_j = elem_angvel[j]
+        dth_i = perp(n, w_i - chord_rate)
+        dth_j = perp(n, w_j - chord_rate)
+        dtw = wp.dot(w_j - w_i, n)
+        df_j, dt_i, dt_j = beam_load(n, length, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0), k[3])
+        f_j = f_j + df_j - (c[0] * wp.dot(dv, n)) * n
+        t_i = t_i + dt_i + (c[2] * dtw) * n
+        t_j = t_j + dt_j - (c[2] * dtw) * n
+        return i, j, f_j, t_i, t_j
+
+    return bond_load
 
 
 @functools.cache
 def _bond_forces(p: Precision):
     S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
-    funcs = beam_funcs(p)
-    perp, beam_deformation, beam_load = funcs.perp, funcs.beam_deformation, funcs.beam_load
+    bond_load = _bond_load(p)
 
     @wp.kernel(module="unique", **kernel_options("bond_forces", p.name))
     def bond_forces(
@@ -214,36 +257,96 @@ def _bond_forces(p: Precision):
         b = bond_lo + wp.tid()  # a launch per segment of ``LaunchSize.segments``
         if world_active_in[bond_world[b]] == 0:
             return
-        e = bond_elem[b]
-        i = e[0]
-        j = e[1]
-        n, length, ext, th_i, th_j, tw = beam_deformation(
-            elem_disp_in[i], elem_disp_in[j], elem_quat_in[i], elem_quat_in[j],
-            bond_len0[b], bond_dir[b], bond_ref[b],
-        )
-        k = bond_stiff[b]
-        f_j, t_i, t_j = beam_load(n, length, ext, th_i, th_j, tw, k[0], k[1], k[2], k[3])
-
-        # viscous damping on the rates of the same measures (zero for rigid motion)
-        c = bond_damp[b]
-        dv = elem_vel_in[j] - elem_vel_in[i]
-        chord_rate = wp.cross(n, dv) / length
-        w_i = elem_angvel_in[i]
-        w_j = elem_angvel_in[j]
-        dth_i = perp(n, w_i - chord_rate)
-        dth_j = perp(n, w_j - chord_rate)
-        dtw = wp.dot(w_j - w_i, n)
-        df_j, dt_i, dt_j = beam_load(n, length, S(0.0), dth_i, dth_j, S(0.0), S(0.0), c[1] * k[1], S(0.0), k[3])
-        f_j = f_j + df_j - (c[0] * wp.dot(dv, n)) * n
-        t_i = t_i + dt_i + (c[2] * dtw) * n
-        t_j = t_j + dt_j - (c[2] * dtw) * n
-
+        i, j, f_j, t_i, t_j = bond_load(b, bond_elem, bond_len0, bond_dir, bond_ref, bond_stiff, bond_damp,
+                                        elem_disp_in, elem_quat_in, elem_vel_in, elem_angvel_in)
         wp.atomic_add(elem_bond_force_out, j, f_j)
         wp.atomic_sub(elem_bond_force_out, i, f_j)
         wp.atomic_add(elem_bond_torque_out, i, t_i)
         wp.atomic_add(elem_bond_torque_out, j, t_j)
 
     return bond_forces
+
+
+@functools.cache
+def _bond_forces_ordered(p: Precision):
+    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
+    bond_load = _bond_load(p)
+
+    @wp.kernel(module="unique", **kernel_options("bond_forces", p.name))
+    def bond_forces_ordered(
+        # Model:
+        bond_elem: wp.array(dtype=wp.vec2i),
+        bond_world: wp.array(dtype=wp.int32),
+        bond_len0: wp.array(dtype=S),
+        bond_dir: wp.array(dtype=vec3),
+        bond_ref: wp.array(dtype=vec3),
+        bond_stiff: wp.array(dtype=vec4),
+        bond_damp: wp.array(dtype=vec3),
+        bond_lo: int,
+        # Data in:
+        world_active_in: wp.array(dtype=wp.int32),
+        elem_disp_in: wp.array(dtype=vec3),
+        elem_quat_in: wp.array(dtype=quat),
+        elem_vel_in: wp.array(dtype=vec3),
+        elem_angvel_in: wp.array(dtype=vec3),
+        # Data out:
+        bond_force_j_out: wp.array(dtype=vec3),
+        bond_torque_i_out: wp.array(dtype=vec3),
+        bond_torque_j_out: wp.array(dtype=vec3),
+    ):
+        """Writes each bond's loads in bond order (``gather_bond_loads`` adds them per element)."""
+        b = bond_lo + wp.tid()
+        if world_active_in[bond_world[b]] == 0:
+            return
+        i, j, f_j, t_i, t_j = bond_load(b, bond_elem, bond_len0, bond_dir, bond_ref, bond_stiff, bond_damp,
+                                        elem_disp_in, elem_quat_in, elem_vel_in, elem_angvel_in)
+        bond_force_j_out[b] = f_j
+        bond_torque_i_out[b] = t_i
+        bond_torque_j_out[b] = t_j
+
+    return bond_forces_ordered
+
+
+@functools.cache
+def _gather_bond_loads(p: Precision):
+    S, vec3 = p.scalar, p.vec3
+
+    @wp.kernel(module="unique")
+    def gather_bond_loads(
+        # Model:
+        elem_world: wp.array(dtype=wp.int32),
+        elem_bond_start: wp.array(dtype=wp.int32),
+        elem_bond_list: wp.array(dtype=wp.int32),
+        elem_lo: int,
+        # Data in:
+        world_active_in: wp.array(dtype=wp.int32),
+        bond_force_j_in: wp.array(dtype=vec3),
+        bond_torque_i_in: wp.array(dtype=vec3),
+        bond_torque_j_in: wp.array(dtype=vec3),
+        # Data out:
+        elem_bond_force_out: wp.array(dtype=vec3),
+        elem_bond_torque_out: wp.array(dtype=vec3),
+    ):
+        """Element ``i``'s bond sums from its CSR row (``b`` where it is the bond's j end, ``-(b + 1)`` where
+        its i end), in row order."""
+        i = elem_lo + wp.tid()
+        if world_active_in[elem_world[i]] == 0:
+            return
+        f = vec3(S(0.0), S(0.0), S(0.0))
+        t = vec3(S(0.0), S(0.0), S(0.0))
+        for k in range(elem_bond_start[i], elem_bond_start[i + 1]):
+            entry = elem_bond_list[k]
+            if entry >= 0:  # this element is the bond's j end
+                f = f + bond_force_j_in[entry]
+                t = t + bond_torque_j_in[entry]
+            else:  # the i end: entry = -(b + 1)
+                b = -entry - 1
+                f = f - bond_force_j_in[b]
+                t = t + bond_torque_i_in[b]
+        elem_bond_force_out[i] = f
+        elem_bond_torque_out[i] = t
+
+    return gather_bond_loads
 
 
 @functools.cache

@@ -365,6 +365,21 @@ whose one-lane blocks gain nothing from it (measured: the block path made ``elem
 there)."""
 
 
+BOND_EXCHANGE = {"cpu": "atomics", "cuda": "gather"}
+"""How the bond loads reach the elements' sums on each kind of device (``beam.py``): ``"atomics"`` (added
+at both ends by the bond kernel) or ``"gather"`` (written in bond order, gathered through the CSR list).
+Measured on a 2-core CPU, alternated in one run: a step of a paper-size packed world 7.66 / 6.33 ms with
+the atomics against 7.99 / 7.38 ms with the gather (``elem_correct``'s fused gather then), the 3 mm sweep's
+stepping 20.0 / 19.9 s against 23.5 / 20.6 s, the same sums bit for bit. On a GPU the gather stays until
+the atomics are measured there: an earlier layout whose bond kernel scattered its writes (to CSR slots)
+made that kernel 1.4x slower on an H200 (``README``, "Measured")."""
+
+
+def bond_exchange(device) -> str:
+    """``BOND_EXCHANGE`` of ``device``'s kind."""
+    return BOND_EXCHANGE["cuda" if wp.get_device(device).is_cuda else "cpu"]
+
+
 def element_block(device) -> int:
     """Threads per block of ``elem_correct``: ``CUDA_ELEMENT_BLOCK`` on a GPU, 1 on a CPU (a CPU
     thread runs one lane per block: every element adds its own sums, in element order)."""
@@ -399,19 +414,22 @@ def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
     empty = lambda count, dtype: wp.empty(count, dtype=dtype, device=device)  # noqa: E731
     out = dict(elem_world=empty(n, wp.int32), elem_pos0=empty(n, p.vec3), elem_radius=empty(n, p.scalar),
                elem_mass=empty(n, p.scalar), elem_inv_mass=empty(n, p.scalar), elem_inv_inertia=empty(n, p.scalar),
-               elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32), elem_drive=empty(n, p.vec3),
+               elem_bond_start=empty(n + 1, wp.int32), elem_gap0=empty(n, p.vec2), elem_role=empty(n, wp.int32),
+               elem_drive=empty(n, p.vec3), elem_bond_list=empty(2 * nb, wp.int32),
                bond_world=empty(nb, wp.int32), bond_elem=empty(nb, wp.vec2i), bond_len0=empty(nb, p.scalar),
                bond_dir=empty(nb, p.vec3), bond_ref=empty(nb, p.vec3), bond_stiff=empty(nb, p.vec4),
                bond_damp=empty(nb, p.vec3))
     kern = expand_kernels(p)
     wp.launch(kern.expand_elements, n, device=device, inputs=[
-        W, elem_offset, up.i32(e.source), up.i32(e.shear_source),
+        W, n, elem_offset, bond_offset, up.i32(e.source), up.i32(e.start_source), up.i32(e.shear_source),
         up.i32(h["axis"]), up.i32((s.flags & FLAG_PLATES) != 0), up.arr(s.lo[np.arange(W), h["axis"]], wp.float64),
         up.arr(s.hi[np.arange(W), h["axis"]], wp.float64), up.arr(e.position, wp.vec3d), up.arr(e.radius, wp.float64),
         up.arr(e.mass, wp.float64), up.arr(e.inv_mass, wp.float64), up.arr(e.inv_inertia, wp.float64),
-        up.i32(e.role), up.arr(e.drive, wp.vec3d),
+        up.i32(e.starts), up.i32(e.role), up.arr(e.drive, wp.vec3d),
     ], outputs=[out[k] for k in ("elem_world", "elem_pos0", "elem_radius", "elem_mass", "elem_inv_mass",
-                                 "elem_inv_inertia", "elem_gap0", "elem_role", "elem_drive")])
+                                 "elem_inv_inertia", "elem_bond_start", "elem_gap0", "elem_role", "elem_drive")])
+    wp.launch(kern.expand_csr, 2 * nb, device=device, inputs=[W, bond_offset, up.i32(e.entry_source),
+                                                                up.i32(e.entries)], outputs=[out["elem_bond_list"]])
     real = lambda parts, dtype: upload_parts(parts, p.np_dtype, dtype, device)  # noqa: E731
     f64 = lambda parts: upload_parts(parts, np.float64, wp.float64, device)  # noqa: E731
     wp.launch(kern.expand_bonds, nb, device=device, inputs=[
@@ -432,7 +450,7 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
     W = len(worlds)
     return BatchModel(
         p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
-        momentum_slots=momentum_slots(device), elem_block=element_block(device),
+        momentum_slots=momentum_slots(device), elem_block=element_block(device), bond_exchange=bond_exchange(device),
         sums_block=sums_block(device), block_sums=block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
         **_expanded(p, device, s, h),
@@ -461,6 +479,8 @@ def _data(m: BatchModel, records: int) -> BatchData:
         elem_force=zeros(m.n_elem, p.vec3), elem_torque=zeros(m.n_elem, p.vec3),
         elem_contact=zeros(m.n_elem, wp.int32),
         elem_bond_force=zeros(m.n_elem, p.vec3), elem_bond_torque=zeros(m.n_elem, p.vec3),
+        **{name: zeros(m.n_bond if m.bond_exchange == "gather" else 0, p.vec3)
+           for name in ("bond_force_j", "bond_torque_i", "bond_torque_j")},
         world_active=up.i32(np.ones(W)), world_status=up.i32(np.zeros(W)), world_step=up.i32(np.zeros(W)),
         world_nrec=up.i32(np.zeros(W)), world_plate=zeros(W, p.scalar), world_plate_vel=zeros(W, p.scalar),
         world_reaction=zeros((W, 2), wp.float64), world_drag_now=zeros(W, p.scalar),

@@ -2,13 +2,13 @@
 
 The worlds of one specimen share its arrays (by identity): its spheres
 (positions, radii, masses), its bond geometry (pairs, rest lengths,
-directions, torsion references, sections, reduced masses);
+directions, torsion references, sections, reduced masses) and its CSR list;
 the worlds that differ only by their load axis (in-axis X, Y, Z, their
 small-strain reads) share the bond moduli too. Measured on the paper's sweep
 (10 replicates, 1,253 worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct
 geometry rows and 18 M distinct moduli. The host keeps each distinct array once, and for
 every world the first row of its array in their concatenation
-(``shared_elements`` concatenates the spheres;
+(``shared_elements`` concatenates the spheres and CSR templates;
 ``shared_bonds`` keeps the bond arrays as they are, copied into slices of
 one device array by ``upload_parts``); the kernels here write the batch's
 arrays from them, each world's rows shifted to the batch's element and bond
@@ -26,9 +26,11 @@ expansion included, 0.25 s (``bench --sweep --sweep-size 0.005``, two
 processes).
 
 Per element (``expand_elements``): world, position, radius, mass, inverse
-mass and inertia, the gaps to the plates (``gap0``: ``x - r -
+mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -
 lo`` and ``hi - x - r`` along the load axis, in float64, ``NO_PLATE`` in a
-world without plates) and a shear test's role and drive. Per bond
+world without plates) and a shear test's role and drive. Per CSR entry
+(``expand_csr``): bond ``b`` of the world's own list becomes ``b`` plus the
+world's first bond (``-(b + 1)`` for an i end likewise). Per bond
 (``expand_bonds``): world, pairs, geometry, and the beam constants from the
 modulus and the geometry (``beam_row``: the host's ``bonds.beam_constants``, bit for bit).
 """
@@ -93,7 +95,8 @@ def upload_parts(parts: list, np_dtype, dtype, device) -> wp.array:
 class SharedElements:
     """The distinct element arrays of a batch's worlds, concatenated, float64: position (E, 3) [m],
     radius (E,) [m], mass (E,) [kg], inv_mass (E,) [1/kg], inv_inertia (E,) [1/(kg m^2)] and their
-    source (W,); a shear test's roles (R,)
+    source (W,); the CSR templates of the distinct bond lists (``csr_template``): entries (2 G,) and
+    local row starts (S,) int32 with entry_source and start_source (W,); a shear test's roles (R,)
     int32 and drives (R, 3) [m] with shear_source (W,), -1 for a world without."""
 
     position: np.ndarray
@@ -102,6 +105,10 @@ class SharedElements:
     inv_mass: np.ndarray
     inv_inertia: np.ndarray
     source: np.ndarray
+    entries: np.ndarray
+    starts: np.ndarray
+    entry_source: np.ndarray
+    start_source: np.ndarray
     role: np.ndarray
     drive: np.ndarray
     shear_source: np.ndarray
@@ -132,13 +139,28 @@ def shared_bonds(worlds: list) -> SharedBonds:
                        kappa=scalar(lambda b: b.kappa))
 
 
+def csr_template(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """One world's CSR list of its ``n`` elements' bonds ``pairs`` (B, 2): entries (2 B,) int32,
+    ``b`` where the element is the bond's j end, ``-(b + 1)`` where it is its i end, each element's
+    j ends first, and the row starts (n,) int32 (the world's own numbers)."""
+    ends = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    b = np.arange(len(pairs), dtype=np.int32)
+    entries = np.concatenate([b, -b - 1])[np.argsort(ends, kind="stable")].astype(np.int32)
+    starts = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))[:-1]]).astype(np.int32)
+    return entries, starts
+
+
 def shared_elements(worlds: list, masses, shear: dict) -> SharedElements:
     """Each distinct element array of ``worlds`` once (by identity of positions, radii and density),
-    and the shear tests' roles and
+    each distinct CSR template once (by identity of the bond pairs), and the shear tests' roles and
     drives; ``masses(world)``: the masses [kg] and moments of inertia [kg m^2] (N,) of a world's
     elements; ``shear``: ``{w: (role (N,), drive (N, 3) [m])}``."""
     rows = [len(w.radius) for w in worlds]
     spheres, e_source = _distinct([(id(w.position), id(w.radius), float(w.density)) for w in worlds], rows)
+    lists = [(id(w.bonds.pairs), len(w.radius)) for w in worlds]
+    firsts, start_source = _distinct(lists, rows)
+    _, entry_source = _distinct(lists, [2 * len(w.bonds.pairs) for w in worlds])
+    templates = [csr_template(worlds[w].bonds.pairs, rows[w]) for w in firsts]
     mass = np.concatenate([masses(worlds[w])[0] for w in spheres])
     inertia = np.concatenate([masses(worlds[w])[1] for w in spheres])
     shear_source, total = np.full(len(worlds), -1, dtype=np.int32), 0
@@ -149,6 +171,9 @@ def shared_elements(worlds: list, masses, shear: dict) -> SharedElements:
         position=np.concatenate([worlds[w].position for w in spheres], dtype=np.float64),
         radius=np.concatenate([worlds[w].radius for w in spheres], dtype=np.float64),
         mass=mass, inv_mass=1.0 / mass, inv_inertia=1.0 / inertia, source=e_source,
+        entries=np.concatenate([t[0] for t in templates], dtype=np.int32),
+        starts=np.concatenate([t[1] for t in templates], dtype=np.int32),
+        entry_source=entry_source, start_source=start_source,
         role=np.concatenate([shear[w][0] for w in sorted(shear)], dtype=np.int32) if shear else empty_i,
         drive=np.concatenate([shear[w][1] for w in sorted(shear)], dtype=np.float64) if shear else empty_r,
         shear_source=shear_source,
@@ -156,16 +181,17 @@ def shared_elements(worlds: list, masses, shear: dict) -> SharedElements:
 
 
 class ExpandKernels(NamedTuple):
-    """``expand_elements``, ``expand_bonds`` (see the module docstring)."""
+    """``expand_elements``, ``expand_csr``, ``expand_bonds`` (see the module docstring)."""
 
     expand_elements: wp.Kernel
+    expand_csr: wp.Kernel
     expand_bonds: wp.Kernel
 
 
 @functools.cache
 def expand_kernels(p: Precision) -> ExpandKernels:
     """The expansion kernels for precision ``p``."""
-    return ExpandKernels(_expand_elements(p), _expand_bonds(p))
+    return ExpandKernels(_expand_elements(p), _expand_csr(p), _expand_bonds(p))
 
 
 @wp.func
@@ -191,8 +217,11 @@ def _expand_elements(p: Precision):
     def expand_elements(
         # Model:
         n_world: int,
+        n_elem: int,
         elem_offset: wp.array(dtype=wp.int32),
+        bond_offset: wp.array(dtype=wp.int32),
         elem_source: wp.array(dtype=wp.int32),
+        start_source: wp.array(dtype=wp.int32),
         shear_source: wp.array(dtype=wp.int32),
         world_axis: wp.array(dtype=wp.int32),
         world_plated: wp.array(dtype=wp.int32),
@@ -203,6 +232,7 @@ def _expand_elements(p: Precision):
         mass_in: wp.array(dtype=wp.float64),
         inv_mass_in: wp.array(dtype=wp.float64),
         inv_inertia_in: wp.array(dtype=wp.float64),
+        starts_in: wp.array(dtype=wp.int32),
         role_in: wp.array(dtype=wp.int32),
         drive_in: wp.array(dtype=wp.vec3d),
         # Data out:
@@ -212,12 +242,13 @@ def _expand_elements(p: Precision):
         mass_out: wp.array(dtype=S),
         inv_mass_out: wp.array(dtype=S),
         inv_inertia_out: wp.array(dtype=S),
+        bond_start_out: wp.array(dtype=wp.int32),
         gap0_out: wp.array(dtype=vec2),
         role_out: wp.array(dtype=wp.int32),
         drive_out: wp.array(dtype=vec3),
     ):
-        """Element ``i`` of the batch: row ``k`` of its world's sphere arrays; its gaps to the plates; its
-        shear role."""
+        """Element ``i`` of the batch: row ``k`` of its world's sphere arrays and CSR starts (the
+        starts shifted by twice the world's first bond); its gaps to the plates; its shear role."""
         i = wp.tid()
         w = world_of_item(elem_offset, n_world, i, 1)
         k = i - elem_offset[w]
@@ -230,6 +261,9 @@ def _expand_elements(p: Precision):
         mass_out[i] = S(mass_in[e])
         inv_mass_out[i] = S(inv_mass_in[e])
         inv_inertia_out[i] = S(inv_inertia_in[e])
+        bond_start_out[i] = starts_in[start_source[w] + k] + 2 * bond_offset[w]
+        if i == n_elem - 1:
+            bond_start_out[n_elem] = 2 * bond_offset[n_world]
         gap = wp.vec2d(wp.float64(NO_PLATE), wp.float64(NO_PLATE))
         if world_plated[w] != 0:
             a = world_axis[w]
@@ -245,6 +279,31 @@ def _expand_elements(p: Precision):
             drive_out[i] = vec3(S(0.0), S(0.0), S(0.0))
 
     return expand_elements
+
+
+@functools.cache
+def _expand_csr(p: Precision):
+    @wp.kernel(module="unique")
+    def expand_csr(
+        # Model:
+        n_world: int,
+        bond_offset: wp.array(dtype=wp.int32),
+        entry_source: wp.array(dtype=wp.int32),
+        entries_in: wp.array(dtype=wp.int32),
+        # Data out:
+        bond_list_out: wp.array(dtype=wp.int32),
+    ):
+        """CSR entry ``j`` of the batch: entry ``k`` of its world's list, its bond shifted by the
+        world's first bond (``b + first`` for a j end, ``-(b + 1) - first`` for an i end)."""
+        j = wp.tid()
+        w = world_of_item(bond_offset, n_world, j, 2)
+        t = entries_in[entry_source[w] + j - 2 * bond_offset[w]]
+        if t >= 0:
+            bond_list_out[j] = t + bond_offset[w]
+        else:
+            bond_list_out[j] = t - bond_offset[w]
+
+    return expand_csr
 
 
 @wp.func

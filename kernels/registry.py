@@ -37,21 +37,28 @@ BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "su
 ``build.element_block`` or ``build.sums_block``; every other kernel launches with Warp's default."""
 
 
-def batch_kernels(p: Precision) -> dict[str, object]:
-    """Every kernel of a batch of precision ``p`` by name: what ``Batch`` and ``build_batch`` launch."""
-    return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)}
+UNUSED = {"atomics": ("bond_forces_ordered", "gather_bond_loads"), "gather": ("bond_forces",)}
+"""The bond kernels a batch does not launch, by its ``build.bond_exchange``."""
+
+
+def batch_kernels(p: Precision, exchange: str | None = None) -> dict[str, object]:
+    """Every kernel of a batch of precision ``p`` by name: what ``Batch`` and ``build_batch`` launch (with
+    ``exchange``, a ``build.bond_exchange``, those of its bond kernels alone)."""
+    unused = UNUSED[exchange] if exchange else ()
+    return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)
+            if name not in unused}
 
 
 def module_loads(device, p: Precision | None, packing: bool = False) -> list[tuple[object, int | None]]:
     """``(module, block size)`` of every module a batch of precision ``p`` launches on ``device``
     (none for ``p`` None), and of the packing kernels' if ``packing``, first; a block size of
     ``None`` is Warp's default (every kernel not in ``BLOCKED``)."""
-    from .build import element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
+    from .build import bond_exchange, element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
 
     device = wp.get_device(device)
     blocks = {"element": element_block(device), "sums": sums_block(device)}
     loads = [(k.module, None) for k in packing_kernels()] if packing else []
-    for name, kernel in (batch_kernels(p) if p is not None else {}).items():
+    for name, kernel in (batch_kernels(p, bond_exchange(device)) if p is not None else {}).items():
         loads.append((kernel.module, blocks[BLOCKED[name]] if name in BLOCKED else None))
     return list(dict.fromkeys(loads))
 

@@ -28,15 +28,26 @@ def _contact_model(m: BatchModel) -> int:
 
 def bond_forces(m: BatchModel, d: BatchData) -> None:
     """The sums of every live bond's forces and torques on each of its elements, into ``d.elem_bond_force``
-    and ``d.elem_bond_torque`` (zeroed over the running segments first)."""
-    for e_lo, e_hi, _, _ in d.live.segments:
-        d.elem_bond_force[e_lo:e_hi].zero_()
-        d.elem_bond_torque[e_lo:e_hi].zero_()
+    and ``d.elem_bond_torque``: by atomics (zeroed over the running segments first), or written in bond
+    order and gathered per element (``m.bond_exchange``, ``beam.py``)."""
+    k = beam_kernels(m.p)
+    gather = m.bond_exchange == "gather"
+    if not gather:
+        for e_lo, e_hi, _, _ in d.live.segments:
+            d.elem_bond_force[e_lo:e_hi].zero_()
+            d.elem_bond_torque[e_lo:e_hi].zero_()
     for _, _, lo, hi in d.live.segments:
-        wp.launch(beam_kernels(m.p).bond_forces, hi - lo, device=m.device, inputs=[
+        wp.launch(k.bond_forces_ordered if gather else k.bond_forces, hi - lo, device=m.device, inputs=[
             m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp, lo,
             d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-        ], outputs=[d.elem_bond_force, d.elem_bond_torque])
+        ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j] if gather else
+           [d.elem_bond_force, d.elem_bond_torque])
+    if gather:
+        for e_lo, e_hi, _, _ in d.live.segments:
+            wp.launch(k.gather_bond_loads, e_hi - e_lo, device=m.device, inputs=[
+                m.elem_world, m.elem_bond_start, m.elem_bond_list, e_lo,
+                d.world_active, d.bond_force_j, d.bond_torque_i, d.bond_torque_j,
+            ], outputs=[d.elem_bond_force, d.elem_bond_torque])
 
 
 def world_begin(m: BatchModel, d: BatchData) -> None:

@@ -337,6 +337,10 @@ class BatchModel:
     """(N,) [1/kg]."""
     elem_inv_inertia: wp.array
     """(N,) [1/(kg m^2)]."""
+    elem_bond_start: wp.array
+    """(N + 1,) int32: CSR row starts of each element's bonds in ``elem_bond_list``."""
+    elem_bond_list: wp.array
+    """(2 B,) int32: bond b where the element is its j end, -(b + 1) where it is its i end."""
     elem_pos0: wp.array
     """(N,) vec3 [m]: positions before the test (the state holds displacements from them)."""
     elem_gap0: wp.array
@@ -406,6 +410,8 @@ class BatchModel:
     """Rows of ``world_momentum`` per world (``step.py``: the constraint's sums spread over rows)."""
     elem_block: int = 1
     """Threads per block of ``elem_correct`` (``build.element_block``)."""
+    bond_exchange: str = "atomics"
+    """How the bond loads reach the elements' sums: ``"atomics"`` or ``"gather"`` (``build.BOND_EXCHANGE``)."""
     sums_block: int = 1
     """Threads per block of a check's ``elem_sums`` (``build.sums_block``)."""
     block_sums: bool = True
@@ -433,9 +439,16 @@ class BatchData:
     elem_contact: wp.array
     """(N,) int32: 0 free, 1 held by the fixed plate, 2 by the moving plate (rigid contact)."""
     elem_bond_force: wp.array
-    """(N,) vec3 [N]: the sum of the forces of the element's bonds (``beam.bond_forces``)."""
+    """(N,) vec3 [N]: the sum of the forces of the element's bonds (``beam.py``)."""
     elem_bond_torque: wp.array
     """(N,) vec3 [N m]: the sum of the torques of the element's bonds."""
+    bond_force_j: wp.array
+    """(B,) vec3 [N]: force of each bond on its j end (-that on i), where ``BatchModel.bond_exchange`` is
+    ``"gather"`` (else empty)."""
+    bond_torque_i: wp.array
+    """(B,) vec3 [N m]: torque on the i end (likewise)."""
+    bond_torque_j: wp.array
+    """(B,) vec3 [N m]: torque on the j end (likewise)."""
     world_drag_now: wp.array
     """(W,) [1/s]: the mass-proportional damping rate now: the model's ``world_drag``, lowered by
     ``measure.adapted_drag`` where ``FLAG_ADAPT_DRAG``."""

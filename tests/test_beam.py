@@ -191,28 +191,46 @@ def test_timoshenko_tends_to_euler_bernoulli(device, rng):
 LINEAR_RTOL = 1e-6  # the loads' second-order terms at deformations of 1e-7 of a bond's length and rotations of 1e-7 rad
 
 
-def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rng):
-    """Every element's loads, its bonds' added at both their ends (``bond_forces``' atomics), against
-    ``-K d`` of the independently assembled stiffness (tests/reference_static.py) for a small random
-    displacement and rotation of every element of two packed specimens in one batch (elements of 4 to
-    12 bonds, each the i end of some and the j end of others; the second specimen's numbers shifted by
-    the first's). Fails with one end's share left out or added with the wrong sign."""
+def two_packings():
+    """Two small packed specimens without plates (elements of 1 to 12 bonds, each bond's ends sorted)."""
     from orthodem.kernels.packing import pack_specimen
-    from tests.reference_static import stiffness_matrix
 
     worlds = []
     for seed in (3, 4):
         pk = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=seed)
         young = np.where(np.arange(len(pk.bond_pairs)) % 3 == 0, 1e8, 5e6)
         worlds.append(free_world(pk.position, pk.radius, pk.bond_pairs, young, poisson=NU))
-    counts = np.bincount(worlds[0].bonds.pairs.ravel())
-    assert counts.min() >= 1 and counts.max() >= 6
-    batch = Batch(worlds, **f64(device))
+    return worlds
+
+
+def deformed(batch, worlds, rng):
+    """A small random displacement (1e-7 of a radius) and rotation (1e-7 rad) of every element; returns them."""
     u = [1e-7 * R * rng.standard_normal((len(w.radius), 3)) for w in worlds]
     theta = [1e-7 * rng.standard_normal((len(w.radius), 3)) for w in worlds]
     quat = [np.stack([quat_of(t, np.linalg.norm(t)) for t in th]) for th in theta]
     batch.set_state(position=np.concatenate([w.position + d for w, d in zip(worlds, u)]),
                     quaternion=np.concatenate(quat))
+    return u, theta
+
+
+@pytest.mark.parametrize("exchange", ["atomics", "gather"])
+def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rng, monkeypatch, exchange):
+    """Every element's loads, its bonds' added at both their ends (by atomics, or written in bond order
+    and gathered through the CSR list: ``build.BOND_EXCHANGE``), against ``-K d`` of the independently
+    assembled stiffness (tests/reference_static.py) for a small random displacement and rotation of
+    every element of two packed specimens in one batch (each element the i end of some bonds and the j
+    end of others; the second specimen's numbers shifted by the first's). Fails with one end's share
+    left out or added with the wrong sign (checked, atomics)."""
+    from orthodem.kernels import build
+    from tests.reference_static import stiffness_matrix
+
+    monkeypatch.setitem(build.BOND_EXCHANGE, "cuda" if device.startswith("cuda") else "cpu", exchange)
+    worlds = two_packings()
+    counts = np.bincount(worlds[0].bonds.pairs.ravel())
+    assert counts.min() >= 1 and counts.max() >= 6
+    batch = Batch(worlds, **f64(device))
+    assert batch.model.bond_exchange == exchange
+    u, theta = deformed(batch, worlds, rng)
     f, t = batch.evaluate_forces()
     first = 0
     for w, d, th in zip(worlds, u, theta):
@@ -222,3 +240,20 @@ def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rn
         np.testing.assert_allclose(f[first:first + n] / scale[:3], want[:, :3] / scale[:3], rtol=0, atol=LINEAR_RTOL)
         np.testing.assert_allclose(t[first:first + n] / scale[3:], want[:, 3:] / scale[3:], rtol=0, atol=LINEAR_RTOL)
         first += n
+
+
+def test_the_two_exchanges_add_alike_on_a_cpu(monkeypatch):
+    """On a CPU the atomics add in bond order, which for bonds sorted by their i end is each element's
+    CSR row order: the two exchanges give the same loads bit for bit (``beam.py``)."""
+    from orthodem.kernels import build
+
+    worlds = two_packings()
+    loads = {}
+    for exchange in ("atomics", "gather"):
+        monkeypatch.setitem(build.BOND_EXCHANGE, "cpu", exchange)
+        batch = Batch(worlds, **f64("cpu"))
+        deformed(batch, worlds, np.random.default_rng(7))
+        loads[exchange] = batch.evaluate_forces()
+    for a, b in zip(loads["atomics"], loads["gather"]):
+        np.testing.assert_array_equal(a, b)
+        assert np.abs(a).max() > 0.0

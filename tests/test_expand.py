@@ -1,4 +1,4 @@
-"""The batch's element and bond arrays expanded on the device from each distinct specimen
+"""The batch's element, CSR and bond arrays expanded on the device from each distinct specimen
 (``kernels/expand.py``) against the plain concatenation of every world's arrays on the host."""
 
 from dataclasses import replace
@@ -50,11 +50,24 @@ def test_expanded_bond_arrays_are_the_concatenation_of_the_worlds(device):
             np.testing.assert_array_equal(getattr(m, name).numpy(), want, err_msg=f"{name} {precision}")
 
 
+def reference_csr(pairs_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The batch's CSR list by a plain loop over elements: each element's bonds where it is the j end
+    (entry ``b``), then where it is the i end (``-(b + 1)``), in bond order; row starts (N + 1,)."""
+    rows, first_elem, first_bond = [], 0, 0
+    for pairs, n in zip(pairs_list, counts):
+        for e in range(n):
+            js = [first_bond + b for b in range(len(pairs)) if pairs[b, 1] == e]
+            is_ = [-(first_bond + b) - 1 for b in range(len(pairs)) if pairs[b, 0] == e]
+            rows.append(js + is_)
+        first_elem, first_bond = first_elem + n, first_bond + len(pairs)
+    return np.cumsum([0] + [len(r) for r in rows]), np.array([x for r in rows for x in r])
+
+
 def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
-    """Every per-element array of a batch of worlds sharing their spheres (a lattice
+    """Every per-element array and the CSR list of a batch of worlds sharing their spheres (a lattice
     along X and Y), a world of its own, a world without plates and a shear test: the concatenation
     over the worlds (positions, radii, masses in the state's precision as numpy rounds them; gaps to
-    the plates from the sphere bounds; the shear roles and drives)."""
+    the plates from the sphere bounds; the shear roles and drives; the CSR list by a plain loop)."""
     x = lattice_world(4, axis=0)
     y = replace(x, axis=1)
     other = lattice_world(3, axis=2)
@@ -77,6 +90,7 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
         n_other = sum(len(w.radius) for w in worlds[:-1])
         roles = np.concatenate([np.zeros(n_other, np.int32), role])
         drives = np.concatenate([np.zeros((n_other, 3)), drive * shear.strain])
+        start, entries = reference_csr([w.bonds.pairs for w in worlds], [len(w.radius) for w in worlds])
         expected = {
             "elem_world": np.repeat(np.arange(len(worlds)), [len(w.radius) for w in worlds]),
             "elem_pos0": np.concatenate([w.position for w in worlds]).astype(dtype),
@@ -84,6 +98,7 @@ def test_expanded_element_arrays_are_the_concatenation_of_the_worlds(device):
             "elem_mass": mass.astype(dtype), "elem_inv_mass": (1.0 / mass).astype(dtype),
             "elem_inv_inertia": (1.0 / inertia).astype(dtype),
             "elem_gap0": np.concatenate(gaps).astype(dtype), "elem_role": roles, "elem_drive": drives.astype(dtype),
+            "elem_bond_start": start, "elem_bond_list": entries,
             "bond_world": np.repeat(np.arange(len(worlds)), [len(w.bonds.len0) for w in worlds]),
         }
         for name, want in expected.items():

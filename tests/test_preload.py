@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from orthodem.kernels.batch import Batch
+from orthodem.kernels.build import bond_exchange
 from orthodem.kernels.precision import precision
 from orthodem.kernels.registry import batch_kernels, preload
 from orthodem.kernels.types import SolverOptions
@@ -19,7 +20,7 @@ EXAMPLE = Path(__file__).parent.parent / "examples" / "regular_in_axis_small.jso
 
 def test_a_run_after_the_preload_loads_no_module(device):
     options = SolverOptions(precision="float64", time_step="power", max_steps=400)
-    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision("float64")).values()))
+    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision("float64"), bond_exchange(device)).values()))
     for m in modules:
         m.unload()  # loaded by earlier tests: the preload must load them itself
     preload(device, precision("float64"), workers=2)
@@ -34,7 +35,7 @@ def test_a_set_stepped_elsewhere_loads_no_batch_kernels(device):
     """Runs stepped in Ray tasks (``RayRunner.steps_here`` False) leave this process's batch
     modules unloaded; a set stepped here loads them all before it starts."""
     spec = parse_spec(json.loads(EXAMPLE.read_text()))
-    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision(spec.solver.precision)).values()))
+    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision(spec.solver.precision), bond_exchange(device)).values()))
     for m in modules:
         m.unload()
     load_kernels([spec], device, batches=False)
