@@ -114,22 +114,30 @@ def stage_times(batch: Batch, steps: int, device: str) -> dict:
     return out
 
 
-def traffic_bytes(scalar_bytes: int, n_bond: int, n_elem: int) -> tuple[int, int]:
-    """Bytes the bond kernel and a whole step must move at least once (each array
-    element read or written once; re-reads served by caches are not counted).
+def traffic_bytes(scalar_bytes: int, n_bond: int, n_elem: int, exchange: str = "atomics") -> tuple[int, int]:
+    """Bytes the bond stage and a whole step must move at least once (each array
+    element read or written once; re-reads served by caches are not counted), for the
+    bond loads' ``exchange`` (``build.BOND_EXCHANGE``).
 
-    Bond kernel: per bond the pair and world index (12 B) and ``len0, dir, ref,
+    Bond stage: per bond the pair and world index (12 B) and ``len0, dir, ref,
     stiff, damp`` (14 scalars) read; per element the position, quaternion,
-    velocity and angular velocity (13 scalars) read and the bond sums (6
-    scalars) zeroed and added to (the atomics' read and write of each sum).
-    Step: the bond kernel, plus ``elem_predict`` (per element 4 B + 33
-    scalars) and ``elem_correct`` (per element 12 B + 25 scalars, and the
-    bond sums read, 6 scalars).
+    velocity and angular velocity (13 scalars) read and its bond sums (6
+    scalars) written. With ``"atomics"`` the sums are zeroed first and each
+    atomic reads and writes them (12 scalars more); with ``"gather"`` the bond
+    kernel writes three vec3 per bond and the gather reads them and two CSR
+    entries per bond (8 B + 18 scalars a bond) and each element's row start (4 B).
+    Step: the bond stage, plus ``elem_predict`` (per element 4 B + 33 scalars)
+    and ``elem_correct`` (per element 12 B + 25 scalars, and the bond sums read,
+    6 scalars).
     """
     s = scalar_bytes
-    bond_kernel = n_bond * (12 + 14 * s) + n_elem * (13 + 3 * 6) * s
-    step = bond_kernel + n_elem * (4 + 33 * s) + n_elem * (12 + 31 * s)
-    return bond_kernel, step
+    bond_stage = n_bond * (12 + 14 * s) + n_elem * (13 + 6) * s
+    if exchange == "atomics":
+        bond_stage += n_elem * 12 * s
+    else:
+        bond_stage += n_bond * (8 + 18 * s) + n_elem * 4
+    step = bond_stage + n_elem * (4 + 33 * s) + n_elem * (12 + 31 * s)
+    return bond_stage, step
 
 
 def peak_bandwidth(device: str) -> float | None:
@@ -189,7 +197,7 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 
     t_kernel = _timed(kernel_only, device)
     t_step = full_steps()
-    bytes_kernel, bytes_step = traffic_bytes(m.p.np_dtype().itemsize, m.n_bond, m.n_elem)
+    bytes_kernel, bytes_step = traffic_bytes(m.p.np_dtype().itemsize, m.n_bond, m.n_elem, m.bond_exchange)
     out = {
         "device": device, "worlds": k, "bonds": m.n_bond, "elements": m.n_elem, "precision": precision,
         "specimen": "packed" if packed else "regular", "stage_ms": stage_times(batch, steps, device),
@@ -252,6 +260,7 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     """Wall time of the paper's full sweep as one set with the default solver (``solver``: fields
     overriding it), and its phases (``small_strain``: each run also read at that strain, twice the
     runs)."""
+    from orthodem.kernels.build import bond_exchange
     from orthodem.service.study.driver import run_studies
     from orthodem.service.study.summary import stepped_once
     from orthodem.service.study.sweep import paper_sweep
@@ -266,7 +275,9 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     phases["summary"] = wall - sum(phases.values())
     phases = {"start": start_time(), **phases}
     scalar = 4 if precision == "float32" else 8
-    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"])[1] for r in stepped)
+    exchange = bond_exchange(device)
+    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"], exchange)[1]
+                for r in stepped)
     return {"device": device, "sweep_runs": len(runs), "sweep_s": wall, "sweep_replicates": replicates,
             "sweep_size": size, "sweep_precision": precision, "sweep_converged": sum(r["converged"] for r in runs),
             "sweep_max_steps": max(r["steps"] for r in runs),
