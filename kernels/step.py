@@ -10,7 +10,8 @@
    velocity) and renormalised; elements that reach a rigid plate are held by
    it (``contacts.py``).
 3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond, added to
-   the sums of its two elements (``elem_bond_force``, ``elem_bond_torque``).
+   the sums of its two elements (``elem_bond_force``, ``elem_bond_torque``) by
+   atomics, or through a gather per element (``build.BOND_EXCHANGE``).
 4. ``elem_correct``  (N threads): the element's bond sums, plate contact,
    damping, second half kick.
 
