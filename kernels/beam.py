@@ -51,7 +51,7 @@ The loads reach the elements' sums (``elem_bond_force``, ``elem_bond_torque``) i
 one of two ways (``build.bond_exchange``): by atomic adds (``bond_forces``: ``f_j``
 added to the ``j`` end's sum and subtracted from the ``i`` end's, each end's torque
 added; ``stages.bond_forces`` zeroes the sums first), or written in bond order
-(``bond_forces_ordered``) and gathered by each element through its row of a CSR
+(``bond_forces`` with ``ordered``) and gathered by each element through its row of a CSR
 list (``gather_bond_loads``, no atomics). A CPU's one thread adds in bond order,
 which is each element's CSR row order for bonds sorted by their ``i`` end, so the
 two give the same sums bit for bit there; on a GPU the order of the atomics, and
@@ -91,11 +91,10 @@ class BeamFuncs(NamedTuple):
 
 class BeamKernels(NamedTuple):
     """Every bond's loads added to its elements' sums: by atomics (``bond_forces``), or written in bond order
-    (``bond_forces_ordered``) and gathered per element (``gather_bond_loads``); ``bond_energy``: their elastic
-    energy per world."""
+    (``bond_forces`` with ``ordered``) and gathered per element (``gather_bond_loads``); ``bond_energy``: their
+    elastic energy per world."""
 
     bond_forces: wp.Kernel
-    bond_forces_ordered: wp.Kernel
     gather_bond_loads: wp.Kernel
     bond_energy: wp.Kernel
 
@@ -184,7 +183,7 @@ def beam_funcs(p: Precision):
 @functools.cache
 def beam_kernels(p: Precision) -> BeamKernels:
     """Bond force and bond energy kernels for precision ``p``."""
-    return BeamKernels(_bond_forces(p), _bond_forces_ordered(p), _gather_bond_loads(p), _bond_energy(p))
+    return BeamKernels(_bond_forces(p), _gather_bond_loads(p), _bond_energy(p))
 
 
 @functools.cache
@@ -243,6 +242,7 @@ def _bond_forces(p: Precision):
         bond_stiff: wp.array(dtype=vec4),
         bond_damp: wp.array(dtype=vec3),
         bond_lo: int,
+        ordered: int,
         # Data in:
         world_active_in: wp.array(dtype=wp.int32),
         elem_disp_in: wp.array(dtype=vec3),
@@ -252,59 +252,28 @@ def _bond_forces(p: Precision):
         # Data out:
         elem_bond_force_out: wp.array(dtype=vec3),
         elem_bond_torque_out: wp.array(dtype=vec3),
+        bond_force_j_out: wp.array(dtype=vec3),
+        bond_torque_i_out: wp.array(dtype=vec3),
+        bond_torque_j_out: wp.array(dtype=vec3),
     ):
-        """Adds each bond's loads to its two ends' sums (atomics; ``stages.bond_forces`` zeroes them first)."""
+        """Adds each bond's loads to its two ends' sums (atomics; ``stages.bond_forces`` zeroes them first),
+        or with ``ordered`` = 1 writes them in bond order (``gather_bond_loads`` then adds them per element)."""
         b = bond_lo + wp.tid()  # a launch per segment of ``LaunchSize.segments``
         if world_active_in[bond_world[b]] == 0:
             return
         i, j, f_j, t_i, t_j = bond_load(b, bond_elem, bond_len0, bond_dir, bond_ref, bond_stiff, bond_damp,
                                         elem_disp_in, elem_quat_in, elem_vel_in, elem_angvel_in)
-        wp.atomic_add(elem_bond_force_out, j, f_j)
-        wp.atomic_sub(elem_bond_force_out, i, f_j)
-        wp.atomic_add(elem_bond_torque_out, i, t_i)
-        wp.atomic_add(elem_bond_torque_out, j, t_j)
+        if ordered != 0:
+            bond_force_j_out[b] = f_j
+            bond_torque_i_out[b] = t_i
+            bond_torque_j_out[b] = t_j
+        else:
+            wp.atomic_add(elem_bond_force_out, j, f_j)
+            wp.atomic_sub(elem_bond_force_out, i, f_j)
+            wp.atomic_add(elem_bond_torque_out, i, t_i)
+            wp.atomic_add(elem_bond_torque_out, j, t_j)
 
     return bond_forces
-
-
-@functools.cache
-def _bond_forces_ordered(p: Precision):
-    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
-    bond_load = _bond_load(p)
-
-    @wp.kernel(module="unique", **kernel_options("bond_forces", p.name))
-    def bond_forces_ordered(
-        # Model:
-        bond_elem: wp.array(dtype=wp.vec2i),
-        bond_world: wp.array(dtype=wp.int32),
-        bond_len0: wp.array(dtype=S),
-        bond_dir: wp.array(dtype=vec3),
-        bond_ref: wp.array(dtype=vec3),
-        bond_stiff: wp.array(dtype=vec4),
-        bond_damp: wp.array(dtype=vec3),
-        bond_lo: int,
-        # Data in:
-        world_active_in: wp.array(dtype=wp.int32),
-        elem_disp_in: wp.array(dtype=vec3),
-        elem_quat_in: wp.array(dtype=quat),
-        elem_vel_in: wp.array(dtype=vec3),
-        elem_angvel_in: wp.array(dtype=vec3),
-        # Data out:
-        bond_force_j_out: wp.array(dtype=vec3),
-        bond_torque_i_out: wp.array(dtype=vec3),
-        bond_torque_j_out: wp.array(dtype=vec3),
-    ):
-        """Writes each bond's loads in bond order (``gather_bond_loads`` adds them per element)."""
-        b = bond_lo + wp.tid()
-        if world_active_in[bond_world[b]] == 0:
-            return
-        i, j, f_j, t_i, t_j = bond_load(b, bond_elem, bond_len0, bond_dir, bond_ref, bond_stiff, bond_damp,
-                                        elem_disp_in, elem_quat_in, elem_vel_in, elem_angvel_in)
-        bond_force_j_out[b] = f_j
-        bond_torque_i_out[b] = t_i
-        bond_torque_j_out[b] = t_j
-
-    return bond_forces_ordered
 
 
 @functools.cache

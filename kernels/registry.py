@@ -37,7 +37,7 @@ BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "su
 ``build.element_block`` or ``build.sums_block``; every other kernel launches with Warp's default."""
 
 
-UNUSED = {"atomics": ("bond_forces_ordered", "gather_bond_loads"), "gather": ("bond_forces",)}
+UNUSED = {"atomics": ("gather_bond_loads",), "gather": ()}
 """The bond kernels a batch does not launch, by its ``build.bond_exchange``."""
 
 

@@ -37,11 +37,10 @@ def bond_forces(m: BatchModel, d: BatchData) -> None:
             d.elem_bond_force[e_lo:e_hi].zero_()
             d.elem_bond_torque[e_lo:e_hi].zero_()
     for _, _, lo, hi in d.live.segments:
-        wp.launch(k.bond_forces_ordered if gather else k.bond_forces, hi - lo, device=m.device, inputs=[
+        wp.launch(k.bond_forces, hi - lo, device=m.device, inputs=[
             m.bond_elem, m.bond_world, m.bond_len0, m.bond_dir, m.bond_ref, m.bond_stiff, m.bond_damp, lo,
-            d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
-        ], outputs=[d.bond_force_j, d.bond_torque_i, d.bond_torque_j] if gather else
-           [d.elem_bond_force, d.elem_bond_torque])
+            int(gather), d.world_active, d.elem_disp, d.elem_quat, d.elem_vel, d.elem_angvel,
+        ], outputs=[d.elem_bond_force, d.elem_bond_torque, d.bond_force_j, d.bond_torque_i, d.bond_torque_j])
     if gather:
         for e_lo, e_hi, _, _ in d.live.segments:
             wp.launch(k.gather_bond_loads, e_hi - e_lo, device=m.device, inputs=[
