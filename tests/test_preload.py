@@ -35,7 +35,8 @@ def test_a_set_stepped_elsewhere_loads_no_batch_kernels(device):
     """Runs stepped in Ray tasks (``RayRunner.steps_here`` False) leave this process's batch
     modules unloaded; a set stepped here loads them all before it starts."""
     spec = parse_spec(json.loads(EXAMPLE.read_text()))
-    modules = list(dict.fromkeys(k.module for k in batch_kernels(precision(spec.solver.precision), bond_exchange(device)).values()))
+    kernels = batch_kernels(precision(spec.solver.precision), bond_exchange(device))
+    modules = list(dict.fromkeys(k.module for k in kernels.values()))
     for m in modules:
         m.unload()
     load_kernels([spec], device, batches=False)
