@@ -87,6 +87,7 @@ class BeamFuncs(NamedTuple):
     beam_deformation: Callable
     beam_load: Callable
     beam_energy: Callable
+    bond_load: Callable
 
 
 class BeamKernels(NamedTuple):
@@ -102,7 +103,7 @@ class BeamKernels(NamedTuple):
 @functools.cache
 def beam_funcs(p: Precision):
     """Warp functions of the beam model for precision ``p``."""
-    S, vec3, quat = p.scalar, p.vec3, p.quat
+    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
 
     @wp.func
     def rotated_change(q: quat, a: vec3) -> vec3:
@@ -177,21 +178,6 @@ def beam_funcs(p: Precision):
             + S(0.5) * k_tor * tw * tw
         )
 
-    return BeamFuncs(end_rotation, twist, perp, beam_deformation, beam_load, beam_energy)
-
-
-@functools.cache
-def beam_kernels(p: Precision) -> BeamKernels:
-    """Bond force and bond energy kernels for precision ``p``."""
-    return BeamKernels(_bond_forces(p), _gather_bond_loads(p), _bond_energy(p))
-
-
-@functools.cache
-def _bond_load(p: Precision):
-    S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
-    funcs = beam_funcs(p)
-    perp, beam_deformation, beam_load = funcs.perp, funcs.beam_deformation, funcs.beam_load
-
     @wp.func
     def bond_load(b: int, bond_elem: wp.array(dtype=wp.vec2i), bond_len0: wp.array(dtype=S),
                   bond_dir: wp.array(dtype=vec3), bond_ref: wp.array(dtype=vec3), bond_stiff: wp.array(dtype=vec4),
@@ -223,13 +209,19 @@ def _bond_load(p: Precision):
         t_j = t_j + dt_j - (c[2] * dtw) * n
         return i, j, f_j, t_i, t_j
 
-    return bond_load
+    return BeamFuncs(end_rotation, twist, perp, beam_deformation, beam_load, beam_energy, bond_load)
+
+
+@functools.cache
+def beam_kernels(p: Precision) -> BeamKernels:
+    """Bond force and bond energy kernels for precision ``p``."""
+    return BeamKernels(_bond_forces(p), _gather_bond_loads(p), _bond_energy(p))
 
 
 @functools.cache
 def _bond_forces(p: Precision):
     S, vec3, vec4, quat = p.scalar, p.vec3, p.vec4, p.quat
-    bond_load = _bond_load(p)
+    bond_load = beam_funcs(p).bond_load
 
     @wp.kernel(module="unique", **kernel_options("bond_forces", p.name))
     def bond_forces(

@@ -370,7 +370,8 @@ BOND_EXCHANGE = {"cpu": "atomics", "cuda": "gather"}
 at both ends by the bond kernel) or ``"gather"`` (written in bond order, gathered through the CSR list).
 Measured on a 2-core CPU, alternated in one run: a step of a paper-size packed world 7.66 / 6.33 ms with
 the atomics against 7.99 / 7.38 ms with the gather (``elem_correct``'s fused gather then), the 3 mm sweep's
-stepping 20.0 / 19.9 s against 23.5 / 20.6 s, the same sums bit for bit. On a GPU the gather stays until
+stepping 20.0 / 19.9 s against 23.5 / 20.6 s, the same sums bit for bit where the bonds are listed by their
+i end (a packing's; a lattice's differ in the last bit). On a GPU the gather stays until
 the atomics are measured there: an earlier layout whose bond kernel scattered its writes (to CSR slots)
 made that kernel 1.4x slower on an H200 (``README``, "Measured")."""
 
