@@ -97,10 +97,11 @@ import sys
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
 from orthodem.service.study.parallel import ProcessRunner
-spec = parse_spec({"name": "long", "specimen": {"arrangement": "regular", "size": 0.008},
-                   "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "small_strain": None},
-                   "solver": {"tolerance": 1e-12, "residual_tol": 1e-12, "e_change_tol": 1e-12}})
-run_studies([spec], device="cpu", runner=ProcessRunner(["cpu", "cpu"]))
+spec = parse_spec({"name": "long", "specimen": {"arrangement": "regular", "size": 0.004},
+                   "tests": {"in_axis": [], "off_axis_deg": [30, 45, 60], "small_strain": None},
+                   "solver": {"tolerance": 1e-12, "residual_tol": 1e-12, "e_change_tol": 1e-12,
+                              "precision": "float32"}})  # float32 never settles to 1e-12: to max_steps
+run_studies([spec], device="cpu", runner=ProcessRunner(["cpu", "cpu", "cpu"]))  # 1st run here, 2 in processes
 """
 
 
@@ -127,8 +128,8 @@ def _alive(pid: int) -> bool:
 @pytest.mark.parametrize("signal_", [signal.SIGTERM, signal.SIGKILL])
 def test_the_processes_end_with_their_parent(tmp_path, signal_):
     """``kill`` of a sweep (SIGTERM, as docker and systemd send, or SIGKILL) leaves no process
-    stepping its worlds: each watches its parent and exits. The runs read far past their
-    expected length (unreachable tolerances), where the progress a process sends has stopped
+    stepping its worlds: each watches its parent and exits. The runs never converge (float32 at
+    the finest tolerances) and read past their expected length, where the progress a process sends has stopped
     at 0.99 and a closed pipe would not stop it (an orphan ran on for minutes before the fix)."""
     parent = subprocess.Popen([sys.executable, "-c", PARENT], cwd=tmp_path)
     workers: list[int] = []
@@ -140,6 +141,7 @@ def test_the_processes_end_with_their_parent(tmp_path, signal_):
                        if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
         assert len(workers) == 2, "the two processes did not start"
         time.sleep(8.0)                    # stepping, past the runs' expected length
+        assert parent.poll() is None and all(map(_alive, workers)), "the runs ended before the signal"
         parent.send_signal(signal_)
         parent.wait(timeout=10)
         deadline = time.monotonic() + 10

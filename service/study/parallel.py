@@ -1,22 +1,29 @@
-"""A set's worlds over several devices at once: one process per device.
+"""A set's worlds over several devices at once: one group of worlds per device.
 
 ``ProcessRunner(devices)`` splits the worlds into one group per device,
 balanced by their predicted cost (``predicted_cost``: steps times the bonds
-and elements each step moves), and steps each group in a process of its own
-(``multiprocessing`` spawn: CUDA and Warp are never forked) with the local
-runner on that device. Devices are all GPUs of the host (``cuda:0`` ...
-``cuda:N-1``) or, on a CPU, as many ``cpu`` processes as it has cores:
+and elements each step moves). Devices are all GPUs of the host (``cuda:0``
+... ``cuda:N-1``) or, on a CPU, as many ``cpu`` devices as it has cores:
 Warp's CPU kernels run on one thread, so the cores of a CPU are put to work
-by processes. A world's result does not depend on its batch
+by processes.
+
+The first group steps in this process, in a thread, on the first device;
+each other group steps in a process of its own (``multiprocessing`` spawn:
+CUDA and Warp are never forked) with the local runner on its device. A
+process takes about 1 s to start (Python, Warp, the kernels' load); this
+process steps through that second instead of waiting for it (16 paper
+lattices on 2 cores: 14.3 s, against 14.5-16.4 s with a process per group
+and 26.8 s in one process). A world's result does not depend on its batch
 (``kernels/batch.py``), so the answer is the single-process one, world by
 world.
 
 Worlds go to a process in one pickle per group, so arrays shared by its
 worlds (a specimen's positions, a bond set read along X, Y and Z) travel
-once. Progress: each process reports its share; cancel terminates them. A
-process ends by itself when its parent does, however the parent ended
-(SIGTERM or SIGKILL of ``orthodem sweep``, a worker killed): it watches the
-parent's sentinel, so no orphan keeps a core or a GPU busy.
+once. Progress: each group reports its share; cancel terminates the
+processes and stops the thread at its next check. A process ends by itself
+when its parent does, however the parent ended (SIGTERM or SIGKILL of
+``orthodem sweep``, a worker killed): it watches the parent's sentinel, so
+no orphan keeps a core or a GPU busy.
 """
 
 from __future__ import annotations
@@ -25,6 +32,8 @@ import heapq
 import multiprocessing as mp
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import wait as futures_wait
 from typing import Callable
 
 from orthodem.kernels.build import duration_key
@@ -95,25 +104,29 @@ def _serve(device: str, conn) -> None:
 
 
 class ProcessRunner:
-    """Runs worlds over ``devices``, one process each (see the module docstring)."""
+    """Runs worlds over ``devices``: the first here, in a thread, each other one in a process of its
+    own (see the module docstring)."""
 
     def __init__(self, devices: list[str], poll_s: float = 0.2):
         self.devices = devices
         self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
         self.poll_s = poll_s
         self.phases: dict[str, float] = {}
-        self.processes = 0  # how many stepped the last run
+        self.processes = 0  # how many groups stepped the last run (this process and the others)
         self.launches: dict[str, float] = {}
         """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
+        from .runner import LocalRunner
+
         groups = balanced_groups(worlds, len(self.devices))
-        ctx = mp.get_context("spawn")
         total = sum(predicted_cost(w) for w in worlds)
         share = [sum(predicted_cost(worlds[k]) for k in g) / total for g in groups]
+        # the first group steps here, in a thread, while the others' processes start and step
+        ctx = mp.get_context("spawn")
         procs, conns = [], []
-        for device, group in zip(self.devices, groups):
+        for device, group in zip(self.devices[1:], groups[1:]):
             parent, child = ctx.Pipe()
             proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
             proc.start()
@@ -123,9 +136,27 @@ class ProcessRunner:
             conns.append(parent)
         results: list[WorldResult | None] = [None] * len(worlds)
         done, fraction = [False] * len(groups), [0.0] * len(groups)
+        stop = threading.Event()
+
+        def collect(g: int, answers: list[WorldResult], phases: dict, launches: dict) -> None:
+            for k, res in zip(groups[g], answers):
+                results[k] = res
+            for name, t in phases.items():  # the slowest process's phase times
+                self.phases[name] = max(self.phases.get(name, 0.0), t)
+            for name, x in launches.items():
+                merge = max if name == "tail_s" else (lambda a, b: a + b)
+                self.launches[name] = merge(self.launches.get(name, 0.0), x)
+            done[g], fraction[g] = True, 1.0
+
+        local = LocalRunner(self.devices[0])
+        pool = ThreadPoolExecutor(max_workers=1)
+        here = pool.submit(local.run, [worlds[k] for k in groups[0]], options,
+                           lambda f: fraction.__setitem__(0, f), stop.is_set)
         try:
             while not all(done):
-                for g, conn in enumerate(conns):
+                if not done[0] and here.done():
+                    collect(0, here.result(), local.phases, local.launches)
+                for g, conn in enumerate(conns, start=1):
                     while not done[g] and conn.poll():
                         msg = conn.recv()
                         if msg[0] == "progress":
@@ -133,29 +164,27 @@ class ProcessRunner:
                         elif msg[0] == "error":
                             raise RuntimeError(f"the process on {self.devices[g]} failed: {msg[1]}")
                         else:
-                            for k, res in zip(groups[g], msg[1]):
-                                results[k] = res
-                            for name, t in msg[2].items():  # the slowest process's phase times
-                                self.phases[name] = max(self.phases.get(name, 0.0), t)
-                            for name, x in msg[3].items():
-                                merge = max if name == "tail_s" else (lambda a, b: a + b)
-                                self.launches[name] = merge(self.launches.get(name, 0.0), x)
-                            done[g], fraction[g] = True, 1.0
-                    if not done[g] and not procs[g].is_alive() and not conn.poll():
+                            collect(g, *msg[1:])
+                    if not done[g] and not procs[g - 1].is_alive() and not conn.poll():
                         raise RuntimeError(f"the process on {self.devices[g]} ended without an answer "
-                                           f"(exit code {procs[g].exitcode})")
+                                           f"(exit code {procs[g - 1].exitcode})")
                 progress(sum(s * f for s, f in zip(share, fraction)))
                 if cancelled is not None and cancelled():
                     raise InterruptedError("run cancelled")
                 if not all(done):
-                    conns[done.index(False)].poll(self.poll_s)
+                    if conns and not all(done[1:]):
+                        conns[done[1:].index(False)].poll(self.poll_s)
+                    else:
+                        futures_wait([here], timeout=self.poll_s)
         finally:
+            stop.set()  # the thread stops at its next check
             for proc in procs:
                 if proc.is_alive():
                     proc.terminate()
                 proc.join(timeout=5)
             for conn in conns:
                 conn.close()
+            pool.shutdown(wait=True)
         self.processes = len(groups)
         return results
 
