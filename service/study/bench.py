@@ -223,24 +223,31 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 def measure_processes(n: int, k: int, processes: int) -> dict:
     """CPU: bond-steps/s of ``k`` worlds (paper lattice, ``n`` per side, X) stepped to their certified
     answer in this process alone and in ``processes`` processes (``parallel.ProcessRunner``), the same
-    worlds and answers both ways."""
+    worlds and answers both ways. Timed in the order one, all, all, one, so that a drift of the
+    machine's speed (up to 2x within minutes on a shared host) weighs on both alike; each figure is
+    the sum of its two runs."""
     import os
 
     from orthodem.service.study.parallel import ProcessRunner
     from orthodem.service.study.runner import LocalRunner
 
     worlds = paper_worlds(k, n)
-    out = {"device": "cpu", "cores": os.cpu_count(), "processes": processes, "worlds": k, "n": n}
+    bonds = len(worlds[0].bonds.len0)
+    out = {"device": "cpu", "cores": os.cpu_count(), "processes": processes, "worlds": k, "n": n,
+           "one_s": 0.0, "all_s": 0.0}
     answers = {}
-    for label, runner in (("one", LocalRunner("cpu")), ("all", ProcessRunner(["cpu"] * processes))):
+    for label in ("one", "all", "all", "one"):
+        runner = LocalRunner("cpu") if label == "one" else ProcessRunner(["cpu"] * processes)
         t0 = time.perf_counter()
         res = runner.run(worlds, SolverOptions(), lambda f: None, None)
-        wall = time.perf_counter() - t0
-        out[f"{label}_bond_steps_per_s"] = sum(r.steps for r in res) * len(worlds[0].bonds.len0) / wall
-        out[f"{label}_s"] = wall
-        answers[label] = [r.E for r in res]
+        out[f"{label}_s"] += time.perf_counter() - t0
+        answers.setdefault(label, []).append([(r.E, r.steps) for r in res])
+    for label in ("one", "all"):
+        steps = sum(s for _, s in answers[label][0])
+        out[f"{label}_bond_steps_per_s"] = 2 * steps * bonds / out[f"{label}_s"]
+        out[f"{label}_s"] /= 2
     out["speedup"] = out["all_bond_steps_per_s"] / out["one_bond_steps_per_s"]
-    out["same_answers"] = answers["one"] == answers["all"]
+    out["same_answers"] = all(a == answers["one"][0] for a in answers["one"] + answers["all"])
     return out
 
 
