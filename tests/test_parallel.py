@@ -92,15 +92,37 @@ def test_several_batches_in_one_process_give_the_one_batch_answer():
     assert split.phases["host_build"] > 0 and n_worlds > 4
 
 
-PARENT = """
-import sys
+LONG = {"name": "long", "specimen": {"arrangement": "regular", "size": 0.004},
+        "tests": {"in_axis": [], "off_axis_deg": [30, 45, 60], "small_strain": None},
+        "solver": {"tolerance": 1e-12, "residual_tol": 1e-12, "e_change_tol": 1e-12,
+                   "precision": "float32"}}  # float32 never settles to 1e-12: each run to max_steps (minutes)
+
+
+def test_cancel_stops_the_thread_and_the_processes():
+    """Cancelled a second in, a run over three devices (the first group in this process's thread, two
+    processes) raises InterruptedError within seconds, and no process or thread keeps stepping."""
+    import threading
+
+    from orthodem.service.study.driver import solver_options
+    from orthodem.service.study.specimens import plan_regular
+
+    spec = parse_spec(LONG)
+    worlds = [run.world for run in plan_regular(spec, None)[1]]
+    threads = threading.active_count()
+    t0 = time.monotonic()
+    with pytest.raises(InterruptedError):
+        ProcessRunner(["cpu"] * 3).run(worlds, solver_options(spec), lambda f: None,
+                                       lambda: time.monotonic() - t0 > 1.0)
+    assert time.monotonic() - t0 < 20.0
+    assert threading.active_count() == threads
+    assert not [p for p in _workers(os.getpid()) if _alive(p)]
+
+
+PARENT = f"""
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
 from orthodem.service.study.parallel import ProcessRunner
-spec = parse_spec({"name": "long", "specimen": {"arrangement": "regular", "size": 0.004},
-                   "tests": {"in_axis": [], "off_axis_deg": [30, 45, 60], "small_strain": None},
-                   "solver": {"tolerance": 1e-12, "residual_tol": 1e-12, "e_change_tol": 1e-12,
-                              "precision": "float32"}})  # float32 never settles to 1e-12: to max_steps
+spec = parse_spec({LONG!r})
 run_studies([spec], device="cpu", runner=ProcessRunner(["cpu", "cpu", "cpu"]))  # 1st run here, 2 in processes
 """
 
@@ -115,6 +137,17 @@ def _children(pid: int) -> list[int]:
         if int(fields[1]) == pid:
             out.append(int(stat.parent.name))
     return out
+
+
+def _workers(pid: int) -> list[int]:
+    """The spawned worker processes among ``pid``'s children (not multiprocessing's resource tracker)."""
+    def cmdline(p: int) -> str:
+        try:
+            return Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:  # ended meanwhile
+            return ""
+
+    return [p for p in _children(pid) if "spawn_main" in cmdline(p)]
 
 
 def _alive(pid: int) -> bool:
@@ -137,8 +170,7 @@ def test_the_processes_end_with_their_parent(tmp_path, signal_):
         deadline = time.monotonic() + 120
         while len(workers) < 2 and time.monotonic() < deadline and parent.poll() is None:
             time.sleep(0.2)
-            workers = [p for p in _children(parent.pid)
-                       if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
+            workers = _workers(parent.pid)
         assert len(workers) == 2, "the two processes did not start"
         time.sleep(8.0)                    # stepping, past the runs' expected length
         assert parent.poll() is None and all(map(_alive, workers)), "the runs ended before the signal"

@@ -123,17 +123,6 @@ class ProcessRunner:
         groups = balanced_groups(worlds, len(self.devices))
         total = sum(predicted_cost(w) for w in worlds)
         share = [sum(predicted_cost(worlds[k]) for k in g) / total for g in groups]
-        # the first group steps here, in a thread, while the others' processes start and step
-        ctx = mp.get_context("spawn")
-        procs, conns = [], []
-        for device, group in zip(self.devices[1:], groups[1:]):
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
-            proc.start()
-            child.close()
-            parent.send(([worlds[k] for k in group], options))
-            procs.append(proc)
-            conns.append(parent)
         results: list[WorldResult | None] = [None] * len(worlds)
         done, fraction = [False] * len(groups), [0.0] * len(groups)
         stop = threading.Event()
@@ -148,11 +137,22 @@ class ProcessRunner:
                 self.launches[name] = merge(self.launches.get(name, 0.0), x)
             done[g], fraction[g] = True, 1.0
 
+        # the first group steps here, in a thread, while the others' processes start and step
         local = LocalRunner(self.devices[0])
         pool = ThreadPoolExecutor(max_workers=1)
         here = pool.submit(local.run, [worlds[k] for k in groups[0]], options,
                            lambda f: fraction.__setitem__(0, f), stop.is_set)
+        ctx = mp.get_context("spawn")
+        procs, conns = [], []
         try:
+            for device, group in zip(self.devices[1:], groups[1:]):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
+                proc.start()
+                procs.append(proc)
+                conns.append(parent)
+                child.close()
+                parent.send(([worlds[k] for k in group], options))
             while not all(done):
                 if not done[0] and here.done():
                     collect(0, here.result(), local.phases, local.launches)
