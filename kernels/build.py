@@ -371,9 +371,10 @@ at both ends by the bond kernel) or ``"gather"`` (written in bond order, gathere
 Measured on a 2-core CPU, alternated in one run: a step of a paper-size packed world 7.66 / 6.33 ms with
 the atomics against 7.99 / 7.38 ms with the gather (``elem_correct``'s fused gather then), the 3 mm sweep's
 stepping 20.0 / 19.9 s against 23.5 / 20.6 s, the same sums bit for bit where the bonds are listed by their
-i end (a packing's; a lattice's differ in the last bit). On a GPU the gather stays until
-the atomics are measured there: an earlier layout whose bond kernel scattered its writes (to CSR slots)
-made that kernel 1.4x slower on an H200 (``README``, "Measured")."""
+i end (a packing's; a lattice's differ in the last bit). On an H100 the gather wins: the paper sweep's
+stepping (``bench --sweep``, one call, alternated) 8.47 / 8.43 s with it against 10.57 / 10.29 s with the
+atomics in float32, 14.25 against 17.67 s in float64, the moduli within 0.0013 % of each other; the
+gather as a kernel of its own steps as fast as it did fused into ``elem_correct`` (8.48 s)."""
 
 
 def bond_exchange(device) -> str:
