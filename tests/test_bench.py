@@ -27,5 +27,6 @@ def test_processes_figure_counts_the_answers_bond_steps():
     assert row["same_answers"] and row["processes"] == 2 and row["worlds"] == 2
     for label in ("one", "all"):
         steps = row[f"{label}_bond_steps_per_s"] * row[f"{label}_s"] / (3 * 5 * 5 * 4)
-        assert steps >= 2 * 50 and abs(steps - round(steps)) < 1e-6  # two worlds of at least 50 steps (a load ramp and checks)
+        # a whole number of steps, of two worlds of at least 50 (a load ramp and its checks)
+        assert steps >= 2 * 50 and abs(steps - round(steps)) < 1e-6
     assert row["speedup"] == row["all_bond_steps_per_s"] / row["one_bond_steps_per_s"]
