@@ -53,13 +53,13 @@ def test_expanded_bond_arrays_are_the_concatenation_of_the_worlds(device):
 def reference_csr(pairs_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
     """The batch's CSR list by a plain loop over elements: each element's bonds where it is the j end
     (entry ``b``), then where it is the i end (``-(b + 1)``), in bond order; row starts (N + 1,)."""
-    rows, first_elem, first_bond = [], 0, 0
+    rows, first_bond = [], 0
     for pairs, n in zip(pairs_list, counts):
         for e in range(n):
             js = [first_bond + b for b in range(len(pairs)) if pairs[b, 1] == e]
             is_ = [-(first_bond + b) - 1 for b in range(len(pairs)) if pairs[b, 0] == e]
             rows.append(js + is_)
-        first_elem, first_bond = first_elem + n, first_bond + len(pairs)
+        first_bond += len(pairs)
     return np.cumsum([0] + [len(r) for r in rows]), np.array([x for r in rows for x in r])
 
 
