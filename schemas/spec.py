@@ -344,7 +344,10 @@ class Solver(_Strict):
     preset: Literal["converged", "paper"] = DEFAULT_PRESET
     damping: Annotated[float, Field(ge=0, le=1, description="fraction of critical damping of each bond mode")] = 0.2
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d{1,2})?)$")] = "auto"
-    precision: Literal["float32", "float64"] = "float64"
+    precision: Annotated[Literal["auto", "float32", "float64"], Field(description=(
+        "precision of the state: 'auto' (the default) steps in float32 on a GPU where float32 is measured "
+        "to read float64's moduli within 0.1 % (float32_limits: none apply) and in float64 elsewhere, and "
+        "re-runs in float64 a run float32 did not certify"))] = "auto"
     safety: positive(0.1, "the step count grows as 1 / safety: 1e-3 did not end a 5^3 lattice in minutes",
                      le=1, description="fraction of the stable time step") | None = None
     tolerance: positive(1e-12, "a smaller ratio is below what the runs settle to and never converges", le=1e-2,
@@ -411,18 +414,49 @@ class Solver(_Strict):
         return self
 
 
-def _precision_rules(specimen: Specimen, e_max: float, tests: Tests, solver: Solver) -> None:
-    """Limits of float32 (measured: README, "Limits of a spec"); e_max: the largest bond modulus [Pa]."""
-    if solver.precision != "float32":
-        return
-    if tests.strain < 1e-3:
-        raise ValueError("tests.strain must be >= 0.001 with solver.precision float32 "
-                         "(smaller strains stall in float32: use float64)")
-    omega2 = e_max / (specimen.density * specimen.element_radius**2)
+FLOAT32_AUTO_MAX_CONTRAST = 1e4
+"""Largest bond-modulus contrast (largest / smallest) at which ``precision: auto`` steps in float32:
+float32 read float64's moduli within 2.0e-6 at 1e3 and 1e4 (CPU: a 4 mm lattice in-axis X/Y/Z,
+30 deg, ij shear; a 3 mm Hankinson packing X/Y/Z, 60 deg; ``tests/test_precision.py``), 1.7e-4 at
+1e6, the schema's largest."""
+
+
+def float32_limits(specimen: Specimen, moduli: list[float], tests: Tests, solver: Solver,
+                   auto: bool = False) -> list[str]:
+    """Why a study cannot step in float32 (empty: it can); moduli: its bond moduli [Pa].
+
+    The first reasons are the limits of float32 itself (measured: README, "Limits of a spec"); with
+    ``auto`` also where float32 was not measured to read as float64 does: a contrast above
+    ``FLOAT32_AUTO_MAX_CONTRAST`` or a certificate tighter than the converged preset's (float32
+    settles to a floor of its own: at a kinetic/elastic tolerance of 1e-12 it never converges)."""
+    out = []
+    for name in ("strain", "small_strain", "shear_strain"):
+        value = getattr(tests, name)
+        if value is not None and value < 1e-3:
+            out.append(f"tests.{name} must be >= 0.001 with solver.precision float32 (it is {value:g}: smaller "
+                       f"strains stall in float32)")
+    omega2 = max(moduli) / (specimen.density * specimen.element_radius**2)
     if solver.time_step == "power" and omega2 > FLOAT32_MAX_OMEGA2:
-        raise ValueError(f"the largest bond modulus over (specimen.density * specimen.element_radius^2) must be "
-                         f"<= {FLOAT32_MAX_OMEGA2:g} 1/s^2 with solver.precision float32 and time_step 'power' "
-                         f"(it is {omega2:.3g}): use float64")
+        out.append(f"the largest bond modulus over (specimen.density * specimen.element_radius^2) must be "
+                   f"<= {FLOAT32_MAX_OMEGA2:g} 1/s^2 with solver.precision float32 and time_step 'power' "
+                   f"(it is {omega2:.3g})")
+    if not auto:
+        return out
+    if max(moduli) > FLOAT32_AUTO_MAX_CONTRAST * min(moduli):
+        out.append(f"the bond-modulus contrast is {max(moduli) / min(moduli):.3g}, above the "
+                   f"{FLOAT32_AUTO_MAX_CONTRAST:g} float32 was measured at")
+    converged = SOLVER_PRESETS["converged"]
+    tighter = [n for n in ("tolerance", "residual_tol", "e_change_tol")
+               if getattr(solver, n) is not None and getattr(solver, n) < converged[n]]
+    if tighter:
+        out.append(f"solver.{tighter[0]} is tighter than the converged preset's {converged[tighter[0]]:g}")
+    return out
+
+
+def _precision_rules(specimen: Specimen, moduli: list[float], tests: Tests, solver: Solver) -> None:
+    """A spec that asks for float32 where float32 cannot step is refused (``float32_limits``)."""
+    if solver.precision == "float32" and (why := float32_limits(specimen, moduli, tests, solver)):
+        raise ValueError(f"{why[0]}: use float64 or auto")
 
 
 class StudySpec(_Strict):
@@ -438,9 +472,17 @@ class StudySpec(_Strict):
         if self.specimen.arrangement == "regular":
             _no_table_on_lattice(self.bonds)
             self.specimen.replicates = 1
-        y = self.bonds.young_modulus
-        _precision_rules(self.specimen, max(y.i, y.j, y.k), self.tests, self.solver)
+        _precision_rules(self.specimen, self.bond_moduli(), self.tests, self.solver)
         return self
+
+    def bond_moduli(self) -> list[float]:
+        """The bond moduli E_bi, E_bj, E_bk [Pa]."""
+        y = self.bonds.young_modulus
+        return [y.i, y.j, y.k]
+
+    def float32_limits(self) -> list[str]:
+        """Why ``precision: auto`` steps this study in float64 on a GPU (empty: in float32)."""
+        return float32_limits(self.specimen, self.bond_moduli(), self.tests, self.solver, auto=True)
 
     def runs(self) -> int:
         """Runs (worlds) of the study, as the planner makes them (``service/study/specimens.py``): per
@@ -674,7 +716,7 @@ class CalibrationSpec(_Strict):
         else:
             _newton_target(self.bonds, targets)
             e_max = max(targets.values())
-        _precision_rules(self.specimen, e_max, self.tests, self.solver)
+        _precision_rules(self.specimen, [e_max], self.tests, self.solver)
         return self
 
     def runs(self) -> int:

@@ -214,8 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
-    p.add_argument("--precision", choices=["float64", "float32"], help="solver.precision of every study (float32: "
-                   "the state in float32, the sums in float64; README, 'Measured')")
+    p.add_argument("--precision", choices=["auto", "float64", "float32"], help="solver.precision of every study "
+                   "(default: each study's own, auto: float32 on a GPU where it reads as float64; float32: the "
+                   "state in float32, the sums in float64; README, 'Precision')")
     p.add_argument("--preset", choices=["converged", "paper"], help="solver.preset of every study (default: "
                    "each study's own; the studies' other solver fields still apply)")
     p.add_argument("--device", help="solver.device of every study")
@@ -247,7 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-answer", action="store_true", help="skip the time-to-answer runs")
     p.add_argument("--packed", action="store_true", help="kernel figures on copies of a paper-size packed on-off "
                    "specimen (X) instead of the regular lattice")
-    p.add_argument("--precision", default="float64", choices=["float32", "float64"])
+    p.add_argument("--precision", default="auto", choices=["auto", "float32", "float64"],
+                   help="the state's precision (auto: float32 on a GPU, float64 on a CPU, as the default solver)")
     p.add_argument("--sweep", action="store_true", help="also time the paper's full sweep (the default solver)")
     p.add_argument("--certificate", action="store_true", help="default and paper preset against a tight read at "
                    "paper size (X/Y/Z, 30/45/60 deg; --sweep-replicates packings per law)")

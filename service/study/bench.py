@@ -177,6 +177,13 @@ def _timed(fn, device) -> float:
     return time.perf_counter() - t0
 
 
+def kernel_precision(name: str, device: str) -> str:
+    """The precision of the kernel figures: ``auto`` as the default solver picks it (float32 on a GPU)."""
+    if name != "auto":
+        return name
+    return "float32" if device.startswith("cuda") else "float64"
+
+
 def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: str = "float64",
             packed: list[World] | None = None) -> dict:
     """Kernel figures of ``k`` paper lattices of ``n`` per side (or of ``packed``: worlds of a packing)."""
@@ -281,10 +288,11 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     phases = dict(outcomes[0].result["timing"]["phases"])
     phases["summary"] = wall - sum(phases.values())
     phases = {"start": start_time(), **phases}
-    scalar = 4 if precision == "float32" else 8
     exchange = bond_exchange(device)
-    moved = sum(traffic_bytes(scalar, r["steps"] * r["bonds"], r["steps"] * r["elements"], exchange)[1]
-                for r in stepped)
+    moved = sum(traffic_bytes(4 if r["precision"] == "float32" else 8, r["steps"] * r["bonds"],
+                              r["steps"] * r["elements"], exchange)[1] for r in stepped)
+    precision = " + ".join(f"{sum(r['precision'] == p for r in runs)} {p}" for p in ("float32", "float64")
+                           if any(r["precision"] == p for r in runs)) if precision == "auto" else precision
     return {"device": device, "sweep_runs": len(runs), "sweep_s": wall, "sweep_replicates": replicates,
             "sweep_size": size, "sweep_precision": precision, "sweep_converged": sum(r["converged"] for r in runs),
             "sweep_max_steps": max(r["steps"] for r in runs),
@@ -361,8 +369,8 @@ def main(args) -> int:
         print(f"{device:>6}  copy bandwidth {copy / 1e9:.0f} GB/s" + (f", peak {peak / 1e9:.0f} GB/s" if peak else ""))
         packing = packed_worlds(1, device=device) if getattr(args, "packed", False) else None
         for k in ([1] if device == "cpu" else worlds):
-            row = measure(device, k, args.n, args.steps, not args.skip_answer, args.precision,
-                          packing and packing * k)
+            row = measure(device, k, args.n, args.steps, not args.skip_answer,
+                          kernel_precision(args.precision, device), packing and packing * k)
             row.update(copy_bandwidth=copy, peak_bandwidth=peak)
             rows.append(row)
             print(format_row(row), flush=True)

@@ -18,6 +18,7 @@ batched search of ``search.py`` instead.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Callable
 
 import numpy as np
@@ -25,7 +26,7 @@ import numpy as np
 from orthodem.kernels.laws import in_axis_bond_moduli
 from orthodem.schemas.result import with_finite_numbers
 from orthodem.schemas.spec import CalibrationSpec, StudySpec, parse_calibration
-from orthodem.service.study.driver import resolve_device, solver_options
+from orthodem.service.study.driver import rerun_in_float64, resolve_device, run_precision, solver_options
 from orthodem.service.study.runner import LocalRunner
 from orthodem.service.study.specimens import (
     bond_model,
@@ -58,17 +59,23 @@ def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cance
     """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all run together by ``runner``,
     and the number of runs that did not give a certified reading (their E is not used; an axis without a
     certified run makes the point's modulus NaN, which stops the iteration)."""
-    worlds = []
+    worlds, at_points = [], []
     geometry = [geometry_of(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
     for e_b in points:
         s = spec.model_copy(deep=True)
         s.bonds.young_modulus.i, s.bonds.young_modulus.j, s.bonds.young_modulus.k = (float(v) for v in e_b)
+        at_points.append(s)
         for sp, g in zip(specimens, geometry):
             young = packed_bond_moduli(s, sp.position, sp.bond_pairs) if spec.specimen.arrangement == "packed" \
                 else np.asarray(e_b)[_lattice_axis(sp)]
             bonds = bond_model(s, g, young)
             worlds += [world_of(s, sp.position, sp.radius, bonds, a, np.eye(3)) for a in range(3)]
-    res = runner.run(worlds, solver_options(spec), lambda f: None, cancelled)
+    # one precision for the points (driver.run_precision): float64 where any point needs it
+    names = {run_precision(s, runner.device) for s in at_points}
+    options = replace(solver_options(spec), precision="float64" if "float64" in names else "float32")
+    res = runner.run(worlds, options, lambda f: None, cancelled)
+    rerun_in_float64(runner, worlds, res, [spec.solver.precision == "auto"] * len(worlds), options, cancelled,
+                     lambda f: None)
     e = np.array([r.E if r.converged and r.E > 0 else np.nan for r in res]).reshape(len(points), len(specimens), 3)
     with np.errstate(all="ignore"):
         return np.nanmean(e, axis=1), sum(not r.converged for r in res)

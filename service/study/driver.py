@@ -13,7 +13,7 @@ import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -61,6 +61,29 @@ def solver_options(spec: StudySpec) -> SolverOptions:
     s = spec.solver
     fields = {name: (math.inf if getattr(s, name) is None else getattr(s, name)) for name in SOLVER_PRESETS[s.preset]}
     return SolverOptions(**fields, max_steps=s.max_steps, precision=s.precision)
+
+
+CPU_FLOAT32_GAIN = "11.6 / 12.0 s against 11.9 / 12.7 s in float64"
+"""float32 against float64 on this project's 2-core CPU, the 3 mm paper sweep (137 runs) alternated
+in one run: no gain, so ``auto`` keeps float64 on a CPU."""
+
+
+def run_precision(spec: StudySpec, device: str) -> str:
+    """The precision ``spec``'s runs step in on ``device`` (where they step): ``solver.precision``
+    where it names one; ``auto``: float32 on a GPU where ``spec.float32_limits()`` is empty, else
+    float64. On an H100 float32 steps the paper's sweep 1.7x faster (8.4 against 14.3 s) with
+    every modulus within 0.021 % of float64's; on a CPU it gains nothing (``CPU_FLOAT32_GAIN``)."""
+    if spec.solver.precision != "auto":
+        return spec.solver.precision
+    return "float32" if device.startswith("cuda") and not spec.float32_limits() else "float64"
+
+
+def with_precision(spec: StudySpec, device: str) -> StudySpec:
+    """``spec`` with ``solver.precision`` the one it steps in on ``device`` (``run_precision``)."""
+    name = run_precision(spec, device)
+    if name == spec.solver.precision:
+        return spec
+    return spec.model_copy(update={"solver": spec.solver.model_copy(update={"precision": name})})
 
 
 def run_study(
@@ -147,7 +170,7 @@ class KernelLoads:
     def __init__(self, specs: list[StudySpec], device: str, batches: bool = True):
         packs = any(spec.specimen.arrangement != "regular" for spec in specs)
         packing = module_loads(device, None, True) if packs else []
-        names = dict.fromkeys(spec.solver.precision for spec in specs) if batches else {}
+        names = dict.fromkeys(run_precision(spec, device) for spec in specs) if batches else {}
         batch = [load for name in names for load in module_loads(device, precision(name))]
         self.pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
         futures = submit_loads(self.pool, device, packing + batch)
@@ -193,6 +216,8 @@ def run_studies(
     generations of a search, which then re-use every compaction."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
+    auto = [spec.solver.precision == "auto" for spec in specs]
+    specs = [with_precision(spec, getattr(runner, "device", None) or device) for spec in specs]
     report = progress or (lambda f, m: None)
     report(0.0, "loading kernels")
     packings = {} if packings is None else packings
@@ -217,11 +242,17 @@ def run_studies(
         check_budgets([run.world for k in members for run in plans[k][1]], options,
                       [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
     finished = 0
+    rerun: set[int] = set()  # ids of the results re-run in float64
     for options, members in groups.items():
         worlds, index = distinct_worlds([run.world for k in members for run in plans[k][1]])
         share = len(index) / n_runs
         out = runner.run(worlds, options, lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"),
                          cancelled)
+        retry = [False] * len(worlds)
+        for i, k in zip(index, (k for k in members for _ in plans[k][1])):
+            retry[i] |= auto[k]
+        rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
+                                  lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
         out = [out[i] for i in index]
         for k in members:
             results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
@@ -232,9 +263,40 @@ def run_studies(
                 for spec, (specimens, runs), res in zip(specs, plans, results)]
     batch_phases = dict(getattr(runner, "phases", {}))
     phases = {"kernel_load": t_load + batch_phases.pop("kernel_load", 0.0), "specimens": t_plan, **batch_phases}
-    for o in outcomes:
+    for o, spec in zip(outcomes, specs):
+        mark_precision(o, spec.solver.precision, rerun)
         o.result["timing"]["phases"] = phases
         o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
         o.result["timing"]["processes"] = getattr(runner, "processes", 1)
     report(1.0, "done")
     return outcomes
+
+
+def rerun_in_float64(runner, worlds: list[World], out: list[WorldResult], retry: list[bool],
+                     options: SolverOptions, cancelled, progress) -> set[int]:
+    """Run again in float64 the worlds of ``out`` that float32 did not certify, where ``retry``
+    (the worlds of ``precision: auto`` studies), replacing their results in ``out``; returns the
+    ids of the new results. float32 settles to a round-off floor of its own, so a run that ends
+    on its step budget (or diverges) in float32 may certify in float64."""
+    if options.precision != "float32":
+        return set()
+    redo = [i for i, res in enumerate(out) if retry[i] and not res.converged]
+    if not redo:
+        return set()
+    again = runner.run([worlds[i] for i in redo], replace(options, precision="float64"), progress, cancelled)
+    for i, res in zip(redo, again):
+        out[i] = res
+    return {id(res) for res in again}
+
+
+def mark_precision(outcome: StudyOutcome, name: str, rerun: set[int]) -> None:
+    """Each run record's ``precision``: the study's, or float64 where it was re-run
+    (``rerun_in_float64``), with a warning that says how many."""
+    again = 0
+    for record, res in zip(outcome.result["runs"], outcome.run_results):
+        record["precision"] = "float64" if id(res) in rerun else name
+        again += id(res) in rerun
+    if again:
+        outcome.result["warnings"].append(
+            f"{again} run(s) did not certify in float32 and were re-run in float64 (solver.precision 'auto'); "
+            f"see runs[].precision")
