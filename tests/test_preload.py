@@ -11,7 +11,7 @@ from orthodem.kernels.precision import precision
 from orthodem.kernels.registry import batch_kernels, preload
 from orthodem.kernels.types import SolverOptions
 from orthodem.schemas.spec import parse_spec
-from orthodem.service.study.driver import load_kernels
+from orthodem.service.study.driver import load_kernels, run_precision
 
 from .helpers import lattice_world
 
@@ -35,7 +35,7 @@ def test_a_set_stepped_elsewhere_loads_no_batch_kernels(device):
     """Runs stepped in Ray tasks (``RayRunner.steps_here`` False) leave this process's batch
     modules unloaded; a set stepped here loads them all before it starts."""
     spec = parse_spec(json.loads(EXAMPLE.read_text()))
-    kernels = batch_kernels(precision(spec.solver.precision), bond_exchange(device))
+    kernels = batch_kernels(precision(run_precision(spec, device)), bond_exchange(device))
     modules = list(dict.fromkeys(k.module for k in kernels.values()))
     for m in modules:
         m.unload()
