@@ -172,7 +172,9 @@ def test_packed_specimen_command(tmp_path):
     out = tmp_path / "p.h5"
     assert main(["specimen", _write(tmp_path, spec), "--out", str(out), "--replicate", "2"]) == 0
     from orthodem.kernels.packing import pack_specimen
-    ref = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=6)
+    from orthodem.service.study.driver import resolve_device
+    # a packing is reproducible on one device: the command packed on the spec's (auto: a GPU where there is one)
+    ref = pack_specimen(0.002, R, 0.05, 0.654, 4.53, seed=6, device=resolve_device("auto"))
     with h5py.File(out) as f:
         np.testing.assert_array_equal(f["position"][:], ref.position)
         assert f.attrs["seed"] == 6
