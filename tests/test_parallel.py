@@ -184,3 +184,64 @@ def test_the_processes_end_with_their_parent(tmp_path, signal_):
         parent.kill()
         for pid in filter(_alive, workers):   # no orphan left behind by a failure
             os.kill(pid, signal.SIGKILL)
+
+
+class _Events:
+    """A stand-in for multiprocessing's spawn context that logs when each process starts and when it is
+    sent its worlds; each process answers at once (its worlds' results are placeholders)."""
+
+    def __init__(self):
+        self.log = []
+        events = self
+
+        class Conn:
+            def __init__(self):
+                self.worlds, self.answered = None, False
+
+            def send(self, message):
+                events.log.append("send")
+                self.worlds = message[0]
+
+            def poll(self, timeout=0.0):
+                return self.worlds is not None and not self.answered
+
+            def recv(self):
+                self.answered = True
+                return ("done", [None] * len(self.worlds), {}, {})
+
+            def close(self):
+                pass
+
+        class Process:
+            exitcode = 0
+
+            def __init__(self, **kw):
+                pass
+
+            def start(self):
+                events.log.append("start")
+
+            def is_alive(self):
+                return False
+
+            def join(self, timeout=None):
+                pass
+
+        self.Pipe = lambda: (lambda c: (c, c))(Conn())
+        self.Process = Process
+
+
+def test_every_process_starts_before_any_is_sent_its_worlds(monkeypatch):
+    """A send waits until its process has started (Python, Warp, the kernels: about 1 s) and reads;
+    sending as each started made the starts one after another: 16 lattices over 16 processes of a
+    16-core host took 15.7 s, against 4.1 s with every process started first (19.1 s in one)."""
+    from orthodem.service.study import parallel
+    from orthodem.service.study.specimens import plan_regular
+
+    events = _Events()
+    monkeypatch.setattr(parallel.mp, "get_context", lambda method: events)
+    spec = parse_spec({**SPECS[0], "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [30]}})
+    worlds = [run.world for run in plan_regular(spec, None)[1]]
+    out = ProcessRunner(["cpu"] * 4).run(worlds, parallel.SolverOptions(), lambda f: None, None)
+    assert events.log == ["start"] * 3 + ["send"] * 3
+    assert sum(r is not None for r in out) == len(balanced_groups(worlds, 4)[0])  # the group stepped here

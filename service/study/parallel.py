@@ -13,7 +13,10 @@ CUDA and Warp are never forked) with the local runner on its device. A
 process takes about 1 s to start (Python, Warp, the kernels' load); this
 process steps through that second instead of waiting for it (16 paper
 lattices on 2 cores: 14.3 s, against 14.5-16.4 s with a process per group
-and 26.8 s in one process). A world's result does not depend on its batch
+and 26.8 s in one process). Every process starts before any is sent its
+worlds: a send waits until its process has started and reads, so sending
+as each started made the starts one after another (16 lattices on a
+16-core host, 8 processes: 9.3 s against 19.1 s in one process). A world's result does not depend on its batch
 (``kernels/batch.py``), so the answer is the single-process one, world by
 world.
 
@@ -145,14 +148,15 @@ class ProcessRunner:
         ctx = mp.get_context("spawn")
         procs, conns = [], []
         try:
-            for device, group in zip(self.devices[1:], groups[1:]):
+            for device in self.devices[1 : len(groups)]:  # every process starts before any is sent its worlds
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
                 proc.start()
                 procs.append(proc)
                 conns.append(parent)
                 child.close()
-                parent.send(([worlds[k] for k in group], options))
+            for conn, group in zip(conns, groups[1:]):  # a send waits until its process has started
+                conn.send(([worlds[k] for k in group], options))
             while not all(done):
                 if not done[0] and here.done():
                     collect(0, here.result(), local.phases, local.launches)
