@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from orthodem.kernels.types import SolverOptions
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
 from orthodem.service.study.parallel import ProcessRunner, balanced_groups, default_runner, predicted_cost
@@ -119,6 +120,7 @@ def test_cancel_stops_the_thread_and_the_processes():
 
 
 PARENT = f"""
+from orthodem.kernels.types import SolverOptions
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
 from orthodem.service.study.parallel import ProcessRunner
@@ -245,3 +247,64 @@ def test_every_process_starts_before_any_is_sent_its_worlds(monkeypatch):
     out = ProcessRunner(["cpu"] * 4).run(worlds, parallel.SolverOptions(), lambda f: None, None)
     assert events.log == ["start"] * 3 + ["send"] * 3
     assert sum(r is not None for r in out) == len(balanced_groups(worlds, 4)[0])  # the group stepped here
+
+
+def test_a_set_over_processes_starts_them_before_its_specimens(monkeypatch):
+    """``run_studies`` over two CPU processes starts the other process before it builds the specimens
+    (``parallel.early_runner``), so that its start overlaps them, and gives the one-process answer;
+    no process is left after."""
+    from orthodem.service.study import driver
+
+    order = []
+    plan, start = driver.plan_studies, ProcessRunner.start
+
+    def logged_start(self, *args, **kwargs):
+        before = len(self._started)
+        out = start(self, *args, **kwargs)
+        order.extend(["start"] * (len(self._started) - before))
+        return out
+
+    monkeypatch.setattr(driver, "plan_studies", lambda *a, **k: (order.append("plan"), plan(*a, **k))[1])
+    monkeypatch.setattr(ProcessRunner, "start", logged_start)
+    specs = [parse_spec(s) for s in SPECS]
+    two = run_studies(specs, device="cpu", processes=2)
+    assert order == ["start", "plan"] and two[0].result["timing"]["processes"] == 2
+    assert not [p for p in _workers(os.getpid()) if _alive(p)]
+    assert _records(two) == _records(run_studies(specs, device="cpu", processes=1))
+
+
+def test_processes_started_and_not_needed_end():
+    """A runner started over three devices that steps a set of two worlds uses one process and ends
+    the other; one started and closed without a run ends its process."""
+    from orthodem.service.study.specimens import plan_regular
+
+    spec = parse_spec({**SPECS[0], "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "small_strain": None}})
+    worlds = [run.world for run in plan_regular(spec, None)[1]]
+    runner = ProcessRunner(["cpu"] * 3).start()
+    assert len(_workers(os.getpid())) == 2
+    out = runner.run(worlds, SolverOptions(), lambda f: None, None)
+    assert runner.processes == 2 and not [p for p in _workers(os.getpid()) if _alive(p)]
+    assert [(r.E, r.steps) for r in out] == [(r.E, r.steps) for r in LocalRunner("cpu").run(
+        worlds, SolverOptions(), lambda f: None, None)]
+    unused = ProcessRunner(["cpu", "cpu"]).start(precisions=("float64",))
+    assert len(_workers(os.getpid())) == 1
+    unused.close()
+    assert not [p for p in _workers(os.getpid()) if _alive(p)]
+
+
+def test_only_a_set_that_will_use_processes_starts_them_early():
+    from orthodem.service.study.parallel import early_runner, estimated_bonds
+    from orthodem.service.study.specimens import plan_regular
+
+    small = parse_spec(SPECS[0])  # 10 runs of a 6^3 lattice and its cuts: below PARALLEL_MIN_BONDS
+    built = sum(len(run.world.bonds.len0) for run in plan_regular(small, None)[1])
+    assert estimated_bonds(small) == pytest.approx(built, rel=0.05)
+    assert early_runner("cpu", [small]) is None
+    assert early_runner("cpu", [small], processes=1) is None
+    one_run = parse_spec({**SPECS[0], "tests": {"in_axis": ["x"], "off_axis_deg": [], "small_strain": None}})
+    assert early_runner("cpu", [one_run], processes=2) is None
+    runner = early_runner("cpu", [small], processes=2)
+    try:
+        assert isinstance(runner, ProcessRunner) and len(_workers(os.getpid())) == 1
+    finally:
+        runner.close()

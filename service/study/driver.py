@@ -25,7 +25,7 @@ from orthodem.kernels.types import SolverOptions, World, WorldResult
 from orthodem.presets import SOLVER_PRESETS
 from orthodem.schemas.spec import SpecError, StudySpec
 
-from .parallel import default_runner
+from .parallel import default_runner, early_runner
 from .preflight import check_budgets
 from .specimens import Run, SpecimenData, plan_packed, plan_regular, prepare_packings
 from .summary import summarize
@@ -219,57 +219,64 @@ def run_studies(
     auto = [spec.solver.precision == "auto" for spec in specs]
     specs = [with_precision(spec, getattr(runner, "device", None) or device) for spec in specs]
     report = progress or (lambda f, m: None)
-    report(0.0, "loading kernels")
-    packings = {} if packings is None else packings
-    with KernelLoads(specs, device, batches=getattr(runner, "steps_here", True)) as loads:
-        loads.wait(loads.packing)
-        t_load = time.perf_counter() - t0
-        report(0.0, "building specimens")
-        plans = plan_studies(specs, device, report, cancelled, packings)
-        t_planned = time.perf_counter()
-        t_plan = t_planned - t0 - t_load
-        loads.wait(loads.batch)
-    t_load += time.perf_counter() - t_planned  # what the batch kernels took past the specimens
-    runner = runner or default_runner(device, [run.world for _, runs in plans for run in runs], processes)
-    n_runs = sum(len(runs) for _, runs in plans)
-    report(0.05, f"{n_runs} runs on {runner.device}")
-    t_run = time.perf_counter()
-    results: list[list] = [[] for _ in specs]
-    groups: dict[SolverOptions, list[int]] = {}
-    for k, spec in enumerate(specs):
-        groups.setdefault(solver_options(spec), []).append(k)
-    for options, members in groups.items():
-        check_budgets([run.world for k in members for run in plans[k][1]], options,
-                      [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
-    finished = 0
-    rerun: set[int] = set()  # ids of the results re-run in float64
-    for options, members in groups.items():
-        worlds, index = distinct_worlds([run.world for k in members for run in plans[k][1]])
-        share = len(index) / n_runs
-        out = runner.run(worlds, options, lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"),
-                         cancelled)
-        retry = [False] * len(worlds)
-        for i, k in zip(index, (k for k in members for _ in plans[k][1])):
-            retry[i] |= auto[k]
-        rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
-                                  lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
-        out = [out[i] for i in index]
-        for k in members:
-            results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
-        finished += share
-    wall_run = time.perf_counter() - t_run
-    wall = time.perf_counter() - t0
-    outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run), specimens, runs, res)
-                for spec, (specimens, runs), res in zip(specs, plans, results)]
-    batch_phases = dict(getattr(runner, "phases", {}))
-    phases = {"kernel_load": t_load + batch_phases.pop("kernel_load", 0.0), "specimens": t_plan, **batch_phases}
-    for o, spec in zip(outcomes, specs):
-        mark_precision(o, spec.solver.precision, rerun)
-        o.result["timing"]["phases"] = phases
-        o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
-        o.result["timing"]["processes"] = getattr(runner, "processes", 1)
-    report(1.0, "done")
-    return outcomes
+    # a set that will step over several processes starts them now, to start while its specimens are built
+    early = None if runner is not None else early_runner(device, specs, processes)
+    try:
+        report(0.0, "loading kernels")
+        packings = {} if packings is None else packings
+        with KernelLoads(specs, device, batches=getattr(runner, "steps_here", True)) as loads:
+            loads.wait(loads.packing)
+            t_load = time.perf_counter() - t0
+            report(0.0, "building specimens")
+            plans = plan_studies(specs, device, report, cancelled, packings)
+            t_planned = time.perf_counter()
+            t_plan = t_planned - t0 - t_load
+            loads.wait(loads.batch)
+        t_load += time.perf_counter() - t_planned  # what the batch kernels took past the specimens
+        runner = runner or early or default_runner(device, [run.world for _, runs in plans for run in runs],
+                                                   processes)
+        n_runs = sum(len(runs) for _, runs in plans)
+        report(0.05, f"{n_runs} runs on {runner.device}")
+        t_run = time.perf_counter()
+        results: list[list] = [[] for _ in specs]
+        groups: dict[SolverOptions, list[int]] = {}
+        for k, spec in enumerate(specs):
+            groups.setdefault(solver_options(spec), []).append(k)
+        for options, members in groups.items():
+            check_budgets([run.world for k in members for run in plans[k][1]], options,
+                          [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
+        finished = 0
+        rerun: set[int] = set()  # ids of the results re-run in float64
+        for options, members in groups.items():
+            worlds, index = distinct_worlds([run.world for k in members for run in plans[k][1]])
+            share = len(index) / n_runs
+            out = runner.run(worlds, options,
+                             lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"), cancelled)
+            retry = [False] * len(worlds)
+            for i, k in zip(index, (k for k in members for _ in plans[k][1])):
+                retry[i] |= auto[k]
+            rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
+                                      lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
+            out = [out[i] for i in index]
+            for k in members:
+                results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
+            finished += share
+        wall_run = time.perf_counter() - t_run
+        wall = time.perf_counter() - t0
+        outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run),
+                                 specimens, runs, res) for spec, (specimens, runs), res in zip(specs, plans, results)]
+        batch_phases = dict(getattr(runner, "phases", {}))
+        phases = {"kernel_load": t_load + batch_phases.pop("kernel_load", 0.0), "specimens": t_plan, **batch_phases}
+        for o, spec in zip(outcomes, specs):
+            mark_precision(o, spec.solver.precision, rerun)
+            o.result["timing"]["phases"] = phases
+            o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
+            o.result["timing"]["processes"] = getattr(runner, "processes", 1)
+        report(1.0, "done")
+        return outcomes
+    finally:
+        if early is not None:
+            early.close()
 
 
 def rerun_in_float64(runner, worlds: list[World], out: list[WorldResult], retry: list[bool],

@@ -85,13 +85,24 @@ def _exit_with_parent() -> None:
         threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
 
 
-def _serve(device: str, conn) -> None:
-    """A child process: receive (worlds, options), step them on ``device``, send the results back."""
+def _serve(device: str, conn, precisions: tuple[str, ...] = ()) -> None:
+    """A child process: load the batch kernels of ``precisions``, receive (worlds, options), step them
+    on ``device``, send the results back; None instead of worlds ends it (not needed after all)."""
     _exit_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import warp as wp
+
+    from orthodem.kernels.precision import precision
+    from orthodem.kernels.registry import preload
     from orthodem.service.study.runner import LocalRunner
 
-    worlds, options = conn.recv()
+    wp.init()
+    for name in precisions:  # while the parent builds the worlds (``ProcessRunner.start``)
+        preload(device, precision(name))
+    message = conn.recv()
+    if message is None:
+        return
+    worlds, options = message
     runner = LocalRunner(device)
     last = [0.0]
 
@@ -112,12 +123,40 @@ class ProcessRunner:
 
     def __init__(self, devices: list[str], poll_s: float = 0.2):
         self.devices = devices
+        self._started: list[tuple] = []  # (process, connection) of devices[1:], started ahead of ``run``
         self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
         self.poll_s = poll_s
         self.phases: dict[str, float] = {}
         self.processes = 0  # how many groups stepped the last run (this process and the others)
         self.launches: dict[str, float] = {}
         """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
+
+    def start(self, n: int | None = None, precisions: tuple[str, ...] = ()) -> "ProcessRunner":
+        """Start now the processes of ``devices[1:n]`` (default: all), each loading the batch kernels
+        of ``precisions`` and then waiting for its worlds: a process's start (Python, Warp, the
+        kernels: about 1.3 s on a 2-core CPU) then overlaps the caller's work, such as building a
+        set's specimens. The next ``run`` uses them; ``close`` ends those it does not."""
+        ctx = mp.get_context("spawn")
+        for device in self.devices[1 + len(self._started): n or len(self.devices)]:
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_serve, args=(device, child, tuple(precisions)), daemon=True)
+            proc.start()
+            child.close()
+            self._started.append((proc, parent))
+        return self
+
+    def close(self) -> None:
+        """End the processes started (``start``) that no ``run`` has used."""
+        started, self._started = self._started, []
+        for proc, conn in started:
+            try:
+                conn.send(None)
+            except OSError:  # it has ended already
+                pass
+            conn.close()
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
@@ -145,16 +184,12 @@ class ProcessRunner:
         pool = ThreadPoolExecutor(max_workers=1)
         here = pool.submit(local.run, [worlds[k] for k in groups[0]], options,
                            lambda f: fraction.__setitem__(0, f), stop.is_set)
-        ctx = mp.get_context("spawn")
         procs, conns = [], []
         try:
-            for device in self.devices[1 : len(groups)]:  # every process starts before any is sent its worlds
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
-                proc.start()
-                procs.append(proc)
-                conns.append(parent)
-                child.close()
+            self.start(len(groups))  # every process starts before any is sent its worlds
+            started, self._started = self._started[: len(groups) - 1], self._started[len(groups) - 1:]
+            self.close()  # those started ahead for more groups than this set has
+            procs, conns = [p for p, _ in started], [c for _, c in started]
             for conn, group in zip(conns, groups[1:]):  # a send waits until its process has started
                 conn.send(([worlds[k] for k in group], options))
             while not all(done):
@@ -181,6 +216,7 @@ class ProcessRunner:
                     else:
                         futures_wait([here], timeout=self.poll_s)
         finally:
+            self.close()  # any started ahead that a failed start left unused
             stop.set()  # the thread stops at its next check
             for proc in procs:
                 if proc.is_alive():
@@ -204,3 +240,29 @@ def default_runner(device: str, worlds: list[World], processes: int | None = Non
     if len(devices) > 1 and len(worlds) > 1 and (processes is not None or bonds >= PARALLEL_MIN_BONDS):
         return ProcessRunner(devices[: len(worlds)])
     return LocalRunner(device)
+
+
+def estimated_bonds(spec) -> float:
+    """Bonds of all of a study spec's worlds, before they are built: runs times a specimen's bonds,
+    ``3 n^2 (n - 1)`` on a lattice of ``n`` per side (its cuts hold about as many), half the
+    coordination per element in a packing."""
+    if spec.specimen.arrangement == "regular":
+        n = spec.specimen.lattice_n()
+        return spec.runs() * 3.0 * n * n * (n - 1)
+    return spec.runs() * spec.specimen.estimated_elements() * spec.specimen.coordination / 2
+
+
+def early_runner(device: str, specs, processes: int | None = None) -> ProcessRunner | None:
+    """A ``ProcessRunner`` with its processes started (``ProcessRunner.start``), loading the kernels
+    of the specs' precisions, where ``default_runner`` will choose one (on the bonds the specs are
+    estimated to hold: ``estimated_bonds``), so that the processes start while the specimens are
+    built; else None. The caller closes it. Measured: see ``README``, "the processes start with
+    the specimens"."""
+    devices = devices_for(device, processes)
+    runs = sum(spec.runs() for spec in specs)
+    if len(devices) < 2 or runs < 2:
+        return None
+    if processes is None and sum(estimated_bonds(spec) for spec in specs) < PARALLEL_MIN_BONDS:
+        return None
+    precisions = tuple(dict.fromkeys(spec.solver.precision for spec in specs))
+    return ProcessRunner(devices[:runs]).start(precisions=precisions)
