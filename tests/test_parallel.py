@@ -286,7 +286,7 @@ def test_processes_started_and_not_needed_end():
     assert runner.processes == 2 and not [p for p in _workers(os.getpid()) if _alive(p)]
     assert [(r.E, r.steps) for r in out] == [(r.E, r.steps) for r in LocalRunner("cpu").run(
         worlds, SolverOptions(), lambda f: None, None)]
-    unused = ProcessRunner(["cpu", "cpu"]).start(precisions=("float64",))
+    unused = ProcessRunner(["cpu", "cpu"]).start()
     assert len(_workers(os.getpid())) == 1
     unused.close()
     assert not [p for p in _workers(os.getpid()) if _alive(p)]

@@ -85,20 +85,18 @@ def _exit_with_parent() -> None:
         threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
 
 
-def _serve(device: str, conn, precisions: tuple[str, ...] = ()) -> None:
-    """A child process: load the batch kernels of ``precisions``, receive (worlds, options), step them
-    on ``device``, send the results back; None instead of worlds ends it (not needed after all)."""
+def _serve(device: str, conn) -> None:
+    """A child process: start Warp, receive (worlds, options), step them on ``device``, send the
+    results back; None instead of worlds ends it (not needed after all). Its kernels load once its
+    worlds have come: by then the parent has loaded (on a cold cache: compiled) them all, while 16
+    processes loading them beside the parent's compiles took its kernel load from 0.1 to 28 s."""
     _exit_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import warp as wp
 
-    from orthodem.kernels.precision import precision
-    from orthodem.kernels.registry import preload
     from orthodem.service.study.runner import LocalRunner
 
-    wp.init()
-    for name in precisions:  # while the parent builds the worlds (``ProcessRunner.start``)
-        preload(device, precision(name))
+    wp.init()  # while the parent builds the worlds (``ProcessRunner.start``)
     message = conn.recv()
     if message is None:
         return
@@ -131,15 +129,15 @@ class ProcessRunner:
         self.launches: dict[str, float] = {}
         """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
 
-    def start(self, n: int | None = None, precisions: tuple[str, ...] = ()) -> "ProcessRunner":
-        """Start now the processes of ``devices[1:n]`` (default: all), each loading the batch kernels
-        of ``precisions`` and then waiting for its worlds: a process's start (Python, Warp, the
-        kernels: about 1.3 s on a 2-core CPU) then overlaps the caller's work, such as building a
-        set's specimens. The next ``run`` uses them; ``close`` ends those it does not."""
+    def start(self, n: int | None = None) -> "ProcessRunner":
+        """Start now the processes of ``devices[1:n]`` (default: all), each importing orthodem and
+        starting Warp, then waiting for its worlds: that part of a process's start (0.8 of its 1.3 s
+        on a 2-core CPU) then overlaps the caller's work, such as building a set's specimens. The
+        next ``run`` uses them; ``close`` ends those it does not."""
         ctx = mp.get_context("spawn")
         for device in self.devices[1 + len(self._started): n or len(self.devices)]:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(device, child, tuple(precisions)), daemon=True)
+            proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
             proc.start()
             child.close()
             self._started.append((proc, parent))
@@ -253,16 +251,14 @@ def estimated_bonds(spec) -> float:
 
 
 def early_runner(device: str, specs, processes: int | None = None) -> ProcessRunner | None:
-    """A ``ProcessRunner`` with its processes started (``ProcessRunner.start``), loading the kernels
-    of the specs' precisions, where ``default_runner`` will choose one (on the bonds the specs are
-    estimated to hold: ``estimated_bonds``), so that the processes start while the specimens are
-    built; else None. The caller closes it. Measured: see ``README``, "the processes start with
-    the specimens"."""
+    """A ``ProcessRunner`` with its processes started (``ProcessRunner.start``) where
+    ``default_runner`` will choose one (on the bonds the specs are estimated to hold:
+    ``estimated_bonds``), so that the processes start while the specimens are built; else None.
+    The caller closes it. Measured: README, "the processes start with the specimens"."""
     devices = devices_for(device, processes)
     runs = sum(spec.runs() for spec in specs)
     if len(devices) < 2 or runs < 2:
         return None
     if processes is None and sum(estimated_bonds(spec) for spec in specs) < PARALLEL_MIN_BONDS:
         return None
-    precisions = tuple(dict.fromkeys(spec.solver.precision for spec in specs))
-    return ProcessRunner(devices[:runs]).start(precisions=precisions)
+    return ProcessRunner(devices[:runs]).start()
