@@ -213,7 +213,9 @@ def run_studies(
     ``cuda``, the cores of a CPU, for a set large enough; ``processes`` sets
     the number of processes, 1 for this process alone). packings: a cache of
     packings to share with later calls (``plan_packed``), e.g. the
-    generations of a search, which then re-use every compaction."""
+    generations of a search, which then re-use every compaction. A spec's
+    ``precision: auto`` is resolved on the device its runs step on
+    (``run_precision``); its outcome's spec holds the precision it stepped in."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
     auto = [spec.solver.precision == "auto" for spec in specs]
@@ -235,32 +237,9 @@ def run_studies(
         t_load += time.perf_counter() - t_planned  # what the batch kernels took past the specimens
         runner = runner or early or default_runner(device, [run.world for _, runs in plans for run in runs],
                                                    processes)
-        n_runs = sum(len(runs) for _, runs in plans)
-        report(0.05, f"{n_runs} runs on {runner.device}")
+        report(0.05, f"{sum(len(runs) for _, runs in plans)} runs on {runner.device}")
         t_run = time.perf_counter()
-        results: list[list] = [[] for _ in specs]
-        groups: dict[SolverOptions, list[int]] = {}
-        for k, spec in enumerate(specs):
-            groups.setdefault(solver_options(spec), []).append(k)
-        for options, members in groups.items():
-            check_budgets([run.world for k in members for run in plans[k][1]], options,
-                          [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k][1]])
-        finished = 0
-        rerun: set[int] = set()  # ids of the results re-run in float64
-        for options, members in groups.items():
-            worlds, index = distinct_worlds([run.world for k in members for run in plans[k][1]])
-            share = len(index) / n_runs
-            out = runner.run(worlds, options,
-                             lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"), cancelled)
-            retry = [False] * len(worlds)
-            for i, k in zip(index, (k for k in members for _ in plans[k][1])):
-                retry[i] |= auto[k]
-            rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
-                                      lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
-            out = [out[i] for i in index]
-            for k in members:
-                results[k], out = out[: len(plans[k][1])], out[len(plans[k][1]):]
-            finished += share
+        results, rerun = step_studies(specs, auto, [runs for _, runs in plans], runner, report, cancelled)
         wall_run = time.perf_counter() - t_run
         wall = time.perf_counter() - t0
         outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run),
@@ -277,6 +256,40 @@ def run_studies(
     finally:
         if early is not None:
             early.close()
+
+
+def step_studies(specs: list[StudySpec], auto: list[bool], plans: list[list[Run]], runner, report,
+                 cancelled) -> tuple[list[list[WorldResult]], set[int]]:
+    """Every run of every study stepped by ``runner`` (plans: each study's runs): the studies of equal
+    solver options as one set, whose equal worlds step once (``distinct_worlds``), their step budgets
+    checked first; a float32 run of a study whose precision was ``auto`` (``auto``: per study) that
+    did not certify re-runs in float64 (``rerun_in_float64``). Returns each study's results and the
+    ids of the results re-run."""
+    n_runs = sum(len(runs) for runs in plans)
+    results: list[list[WorldResult]] = [[] for _ in specs]
+    groups: dict[SolverOptions, list[int]] = {}
+    for k, spec in enumerate(specs):
+        groups.setdefault(solver_options(spec), []).append(k)
+    for options, members in groups.items():
+        check_budgets([run.world for k in members for run in plans[k]], options,
+                      [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k]])
+    finished = 0.0
+    rerun: set[int] = set()
+    for options, members in groups.items():
+        worlds, index = distinct_worlds([run.world for k in members for run in plans[k]])
+        share = len(index) / n_runs
+        out = runner.run(worlds, options,
+                         lambda f, b=finished, s=share: report(0.05 + 0.95 * (b + s * f), "running"), cancelled)
+        retry = [False] * len(worlds)
+        for i, k in zip(index, (k for k in members for _ in plans[k])):
+            retry[i] |= auto[k]
+        rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
+                                  lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
+        out = [out[i] for i in index]
+        for k in members:
+            results[k], out = out[: len(plans[k])], out[len(plans[k]):]
+        finished += share
+    return results, rerun
 
 
 def rerun_in_float64(runner, worlds: list[World], out: list[WorldResult], retry: list[bool],
