@@ -476,7 +476,10 @@ class StudySpec(_Strict):
         return self
 
     def bond_moduli(self) -> list[float]:
-        """The bond moduli E_bi, E_bj, E_bk [Pa]."""
+        """The bond moduli [Pa] that bound every bond's: E_bi, E_bj, E_bk, or a table law's nodes (its
+        bilinear interpolation stays within them)."""
+        if self.bonds.law == TABLE_LAW:
+            return [v for row in self.bonds.table.young_modulus for v in row]
         y = self.bonds.young_modulus
         return [y.i, y.j, y.k]
 

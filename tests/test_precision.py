@@ -134,3 +134,18 @@ def test_auto_reruns_in_float64_what_float32_did_not_certify(device):
     out = run_studies([parse_spec({**spec, "solver": {"precision": "float32"}})], device=device, runner=explicit)
     assert explicit.calls == [("float32", 2)]
     assert not any(r["converged"] for r in out[0].result["runs"])
+
+
+def test_a_table_laws_moduli_set_its_float32_limits():
+    """A table law's bond moduli are its nodes, not ``bonds.young_modulus`` (which it ignores): a
+    contrast of 1e5 in the table steps in float64 under auto, and a node too stiff for the power
+    step in float32 is refused there."""
+    def spec(values, precision="auto"):
+        return parse_spec({"specimen": {"size": 0.003, "replicates": 1}, "solver": {"precision": precision},
+                           "bonds": {"law": "table", "table": {"theta_deg": [0, 90], "phi_deg": [0],
+                                                               "young_modulus": values}}})
+
+    assert run_precision(spec([[1e6], [1e6 * FLOAT32_AUTO_MAX_CONTRAST]]), "cuda") == "float32"
+    assert run_precision(spec([[1e6], [1e6 * FLOAT32_AUTO_MAX_CONTRAST * 10]]), "cuda") == "float64"
+    with pytest.raises(SpecError, match="must be <= 1e\\+17 1/s\\^2 with solver.precision float32"):
+        spec([[1e6], [1e13]], "float32")  # 1e13 / (1000 kg/m^3 * (0.25 mm)^2) = 1.6e17 1/s^2
