@@ -432,6 +432,8 @@ def float32_limits(specimen: Specimen, moduli: list[float], tests: Tests, solver
     out = []
     for name in ("strain", "small_strain", "shear_strain"):
         value = getattr(tests, name)
+        if name == "shear_strain" and not tests.shear:
+            continue  # no shear test reads it
         if value is not None and value < 1e-3:
             out.append(f"tests.{name} must be >= 0.001 with solver.precision float32 (it is {value:g}: smaller "
                        f"strains stall in float32)")
