@@ -125,7 +125,7 @@ class ProcessRunner:
         self.device = devices[0].split(":")[0] if len(set(devices)) > 1 else devices[0]
         self.poll_s = poll_s
         self.phases: dict[str, float] = {}
-        self.processes = 0  # how many groups stepped the last run (this process and the others)
+        self.processes = 0  # the most groups a run stepped at once (this process and the others)
         self.launches: dict[str, float] = {}
         """Bond-steps summed over the processes, the tail's wall time the slowest process's."""
 
@@ -135,16 +135,21 @@ class ProcessRunner:
         on a 2-core CPU) then overlaps the caller's work, such as building a set's specimens. The
         next ``run`` uses them; ``close`` ends those it does not."""
         ctx = mp.get_context("spawn")
-        for device in self.devices[1 + len(self._started): n or len(self.devices)]:
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
-            proc.start()
-            child.close()
-            self._started.append((proc, parent))
+        try:
+            for device in self.devices[1 + len(self._started): n or len(self.devices)]:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_serve, args=(device, child), daemon=True)
+                proc.start()
+                child.close()
+                self._started.append((proc, parent))
+        except BaseException:
+            self.close()  # those started before the failure
+            raise
         return self
 
     def close(self) -> None:
-        """End the processes started (``start``) that no ``run`` has used."""
+        """End the processes started (``start``) that no ``run`` has used: each is told so at once
+        (a message that never blocks), then all are joined together."""
         started, self._started = self._started, []
         for proc, conn in started:
             try:
@@ -152,6 +157,7 @@ class ProcessRunner:
             except OSError:  # it has ended already
                 pass
             conn.close()
+        for proc, _ in started:
             proc.join(timeout=5)
             if proc.is_alive():
                 proc.terminate()
@@ -186,10 +192,10 @@ class ProcessRunner:
         try:
             self.start(len(groups))  # every process starts before any is sent its worlds
             started, self._started = self._started[: len(groups) - 1], self._started[len(groups) - 1:]
-            self.close()  # those started ahead for more groups than this set has
             procs, conns = [p for p, _ in started], [c for _, c in started]
             for conn, group in zip(conns, groups[1:]):  # a send waits until its process has started
                 conn.send(([worlds[k] for k in group], options))
+            self.close()  # those started ahead for more groups than this set has
             while not all(done):
                 if not done[0] and here.done():
                     collect(0, here.result(), local.phases, local.launches)
@@ -223,7 +229,7 @@ class ProcessRunner:
             for conn in conns:
                 conn.close()
             pool.shutdown(wait=True)
-        self.processes = len(groups)
+        self.processes = max(self.processes, len(groups))
         return results
 
 
