@@ -215,10 +215,11 @@ def run_studies(
     packings to share with later calls (``plan_packed``), e.g. the
     generations of a search, which then re-use every compaction. A spec's
     ``precision: auto`` is resolved on the device its runs step on
-    (``run_precision``); its outcome's spec holds the precision it stepped in."""
+    (``run_precision``); its outcome keeps the spec as given, and each run
+    record says the precision it stepped in (``mark_precision``)."""
     t0 = time.perf_counter()
     device = resolve_device(device or specs[0].solver.device)
-    auto = [spec.solver.precision == "auto" for spec in specs]
+    given, auto = specs, [spec.solver.precision == "auto" for spec in specs]
     specs = [with_precision(spec, getattr(runner, "device", None) or device) for spec in specs]
     report = progress or (lambda f, m: None)
     # a set that will step over several processes starts them now, to start while its specimens are built
@@ -243,7 +244,7 @@ def run_studies(
         wall_run = time.perf_counter() - t_run
         wall = time.perf_counter() - t0
         outcomes = [StudyOutcome(summarize(spec, specimens, runs, res, runner.device, wall, wall_run),
-                                 specimens, runs, res) for spec, (specimens, runs), res in zip(specs, plans, results)]
+                                 specimens, runs, res) for spec, (specimens, runs), res in zip(given, plans, results)]
         batch_phases = dict(getattr(runner, "phases", {}))
         phases = {"kernel_load": t_load + batch_phases.pop("kernel_load", 0.0), "specimens": t_plan, **batch_phases}
         for o, spec in zip(outcomes, specs):
