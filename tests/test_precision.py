@@ -12,6 +12,7 @@ import pytest
 from orthodem.kernels.types import Status
 from orthodem.schemas.spec import FLOAT32_AUTO_MAX_CONTRAST, SpecError, parse_spec
 from orthodem.service.study.driver import run_precision, run_studies, with_precision
+from orthodem.service.study.calibrate import calibrate
 from orthodem.service.study.runner import LocalRunner
 
 PRECISION_RTOL = 1e-3
@@ -99,6 +100,11 @@ def test_float32_is_refused_where_its_strains_stall():
         field = next(iter(k for k in tests if k != "shear"))
         with pytest.raises(SpecError, match=f"tests.{field} must be >= 0.001 with solver.precision float32"):
             parse_spec({"tests": tests, "solver": {"precision": "float32"}})
+    parse_spec({"tests": {"shear_strain": 5e-4}, "solver": {"precision": "float32"}})  # no shear test reads it
+    with pytest.raises(SpecError, match="tests.shear_strain must be >= 0.001 with solver.precision float32"):
+        calibrate({"specimen": {"size": 0.003, "replicates": 1}, "bonds": {"target": {"G_ij": 1e5}},
+                   "search": {"budget": 2, "popsize": 2}, "tests": {"shear": ["ij"], "shear_strain": 5e-4},
+                   "solver": {"precision": "float32", "device": "cpu"}})  # a calibration's spec too
 
 
 class _AsGpu:
@@ -124,7 +130,7 @@ def test_auto_reruns_in_float64_what_float32_did_not_certify(device):
     runner = _AsGpu(device)
     out = run_studies([parse_spec(spec)], device=device, runner=runner)[0].result
     assert runner.calls == [("float32", 2), ("float64", 2)]
-    assert out["spec"]["solver"]["precision"] == "float32"
+    assert out["spec"]["solver"]["precision"] == "auto"  # the spec as given: it runs the same way again
     assert [r["precision"] for r in out["runs"]] == ["float64", "float64"]
     assert all(r["converged"] for r in out["runs"])
     exact = math.pi / 4 * out["spec"]["bonds"]["young_modulus"]["i"]  # the lattice along X: E_b pi / 4
@@ -149,3 +155,33 @@ def test_a_table_laws_moduli_set_its_float32_limits():
     assert run_precision(spec([[1e6], [1e6 * FLOAT32_AUTO_MAX_CONTRAST * 10]]), "cuda") == "float64"
     with pytest.raises(SpecError, match="must be <= 1e\\+17 1/s\\^2 with solver.precision float32"):
         spec([[1e6], [1e13]], "float32")  # 1e13 / (1000 kg/m^3 * (0.25 mm)^2) = 1.6e17 1/s^2
+
+
+def test_only_the_auto_studies_of_a_set_rerun_in_float64(device):
+    """An auto study and an explicit float32 study of the same spec step as one float32 set; only the
+    auto study's uncertified runs re-run in float64."""
+    spec = {"specimen": {"arrangement": "regular", "size": 0.004},
+            "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "small_strain": None}}
+    runner = _AsGpu(device)
+    auto, explicit = run_studies([parse_spec(spec), parse_spec({**spec, "solver": {"precision": "float32"}})],
+                                 device=device, runner=runner)
+    assert runner.calls == [("float32", 4), ("float64", 2)]
+    assert [r["precision"] for r in auto.result["runs"]] == ["float64"] * 2
+    assert all(r["converged"] for r in auto.result["runs"])
+    assert [(r["precision"], r["converged"]) for r in explicit.result["runs"]] == [("float32", False)] * 2
+
+
+def test_an_auto_calibration_reruns_in_float64_and_says_so(device):
+    """The Newton calibration on a GPU steps in float32 under auto and re-runs in float64 what float32
+    did not certify; its answer counts the runs by precision and warns."""
+    target = {"E_i": 5.0e7, "E_j": 5.0e6, "E_k": 1.0e6}
+    data = {"specimen": {"arrangement": "regular", "size": 0.0025}, "bonds": {"target": target}, "tolerance": 0.01}
+    runner = _AsGpu(device)
+    answer = calibrate(data, device=device, runner=runner)
+    assert runner.calls == [("float32", 3), ("float64", 3)]
+    assert answer["reachable"] and answer["runs_by_precision"] == {"float64": 3}
+    assert any("re-run in float64" in w for w in answer["warnings"])
+    for name, value in target.items():  # the lattice's closed form (eq. 2), read by the float64 re-run
+        assert answer["achieved"][name] == pytest.approx(value, rel=0.01)
+    plain = calibrate({**data, "solver": {"precision": "float64"}}, device=device, runner=_AsGpu(device))
+    assert plain["runs_by_precision"] == {"float64": 3} and not plain["warnings"]

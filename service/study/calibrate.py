@@ -18,6 +18,7 @@ batched search of ``search.py`` instead.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import replace
 from typing import Callable
 
@@ -55,10 +56,12 @@ def newton_target(cal: CalibrationSpec) -> tuple[StudySpec, np.ndarray, float]:
     return cal.study(), np.array([t.E_i, t.E_j, t.E_k]), cal.tolerance
 
 
-def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cancelled) -> tuple[np.ndarray, int]:
+def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cancelled,
+             tally: Counter) -> tuple[np.ndarray, int]:
     """Mean in-axis moduli (len(points), 3) [Pa] for bond moduli ``points``, all run together by ``runner``,
     and the number of runs that did not give a certified reading (their E is not used; an axis without a
-    certified run makes the point's modulus NaN, which stops the iteration)."""
+    certified run makes the point's modulus NaN, which stops the iteration). ``tally`` counts the runs
+    by the precision they stepped in, and those re-run in float64 (``"re-run"``)."""
     worlds, at_points = [], []
     geometry = [geometry_of(spec, sp.position, sp.radius, sp.bond_pairs) for sp in specimens]
     for e_b in points:
@@ -74,8 +77,11 @@ def _measure(spec: StudySpec, specimens, points: list[np.ndarray], runner, cance
     names = {run_precision(s, runner.device) for s in at_points}
     options = replace(solver_options(spec), precision="float64" if "float64" in names else "float32")
     res = runner.run(worlds, options, lambda f: None, cancelled)
-    rerun_in_float64(runner, worlds, res, [spec.solver.precision == "auto"] * len(worlds), options, cancelled,
-                     lambda f: None)
+    again = rerun_in_float64(runner, worlds, res, [spec.solver.precision == "auto"] * len(worlds), options,
+                             cancelled, lambda f: None)
+    tally[options.precision] += len(res) - len(again)
+    tally["float64"] += len(again)
+    tally["re-run"] += len(again)
     e = np.array([r.E if r.converged and r.E > 0 else np.nan for r in res]).reshape(len(points), len(specimens), 3)
     with np.errstate(all="ignore"):
         return np.nanmean(e, axis=1), sum(not r.converged for r in res)
@@ -91,11 +97,17 @@ def _entry(e_b, achieved) -> dict:
     return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, achieved))}
 
 
-def certified(answer: dict, unconverged: int) -> dict:
-    """The answer with its ``warnings`` and the count of runs without a certified reading."""
+def certified(answer: dict, unconverged: int, tally: Counter | None = None) -> dict:
+    """The answer with its ``warnings``, the count of runs without a certified reading and, from
+    ``tally`` (``_measure``), the runs by the precision they stepped in (``runs_by_precision``)."""
     answer["unconverged_runs"] = unconverged
     answer["warnings"] = [f"{unconverged} run(s) did not give a certified reading and were left out"] \
         if unconverged else []
+    if tally is not None:
+        answer["runs_by_precision"] = {name: tally[name] for name in ("float32", "float64") if tally[name]}
+        if tally["re-run"]:
+            answer["warnings"].append(f"{tally['re-run']} run(s) did not certify in float32 and were re-run in "
+                                      f"float64 (solver.precision 'auto')")
     return answer
 
 
@@ -121,16 +133,17 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
 
         return search(cal, device, runner, report, cancelled)
     spec, target, tol = newton_target(cal)
+    tally: Counter = Counter()
     if spec.specimen.arrangement == "regular":
         e_b = np.array(in_axis_bond_moduli(tuple(target), spec.bonds.axis_radius_ratios()))
         specimens = plan_regular(spec, cancelled)[0]
-        e, bad = _measure(spec, specimens, [e_b], runner, cancelled)
+        e, bad = _measure(spec, specimens, [e_b], runner, cancelled, tally)
         achieved = e[0]
         ok = bool(np.all(np.abs(achieved / target - 1) <= tol))
         report(1.0, "done")
         return certified({"reachable": ok, **_entry(e_b, achieved), "iterations": [_entry(e_b, achieved)],
                            "message": "" if ok else "the regular lattice missed the closed form (eq. 2): "
-                                                    "check the solver settings"}, bad)
+                                                    "check the solver settings"}, bad, tally)
 
     specimens = [packed_specimen(spec, r, device, cancelled) for r in range(spec.specimen.replicates)]
     x = np.log(target)
@@ -139,7 +152,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
     for it in range(max_iterations):
         report(it / max_iterations, f"iteration {it + 1}")
         points = [np.exp(x)] + [np.exp(x + STEP * np.eye(3)[m]) for m in range(3)]
-        e, n_bad = _measure(spec, specimens, points, runner, cancelled)
+        e, n_bad = _measure(spec, specimens, points, runner, cancelled, tally)
         bad += n_bad
         if not np.all(np.isfinite(e)):
             break
@@ -150,7 +163,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
         if err.max() <= tol:
             report(1.0, "done")
             return certified({"reachable": True, **_entry(points[0], e[0]), "iterations": iterations,
-                               "message": ""}, bad)
+                               "message": ""}, bad, tally)
         y = np.log(e)
         jac = (y[1:] - y[0]).T / STEP          # J[a, m] = d log E_a / d log E_bm
         try:
@@ -163,7 +176,7 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
     if best is None:
         report(1.0, "done")
         return certified({"reachable": False, **_entry(np.exp(x), np.full(3, np.nan)), "iterations": iterations,
-                           "message": "no certified reading of the starting point: see the warnings"}, bad)
+                           "message": "no certified reading of the starting point: see the warnings"}, bad, tally)
     e_b, achieved, err = best
     ratios = {"E_i/E_j": (0, 1), "E_i/E_k": (0, 2), "E_j/E_k": (1, 2)}
     miss = {name: (achieved[a] / achieved[b], target[a] / target[b]) for name, (a, b) in ratios.items()}
@@ -174,4 +187,4 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
                        "message": (f"{worst} = {want:.3g} is out of reach of the packed arrangement with the "
                                    f"{spec.bonds.law} law (closest reached: {got:.3g}, moduli within "
                                    f"{100 * err.max():.1f} %); try another law, or the regular arrangement, whose "
-                                   f"anisotropy is the bond moduli's own")}, bad)
+                                   f"anisotropy is the bond moduli's own")}, bad, tally)
