@@ -16,7 +16,8 @@ lattices on 2 cores: 14.3 s, against 14.5-16.4 s with a process per group
 and 26.8 s in one process). Every process starts before any is sent its
 worlds: a send waits until its process has started and reads, so sending
 as each started made the starts one after another (16 lattices on a
-16-core host, 8 processes: 9.3 s against 19.1 s in one process). A world's result does not depend on its batch
+16-core host, 8 processes: 10.0 s that way, 4.8 s now, 19.1 s in one
+process). A world's result does not depend on its batch
 (``kernels/batch.py``), so the answer is the single-process one, world by
 world.
 
@@ -240,10 +241,15 @@ def default_runner(device: str, worlds: list[World], processes: int | None = Non
     from .runner import LocalRunner
 
     devices = devices_for(device, processes)
-    bonds = sum(len(w.bonds.len0) for w in worlds)
-    if len(devices) > 1 and len(worlds) > 1 and (processes is not None or bonds >= PARALLEL_MIN_BONDS):
+    if uses_processes(len(devices), len(worlds), sum(len(w.bonds.len0) for w in worlds), processes):
         return ProcessRunner(devices[: len(worlds)])
     return LocalRunner(device)
+
+
+def uses_processes(devices: int, worlds: int, bonds: float, processes: int | None) -> bool:
+    """Whether a set of ``worlds`` holding ``bonds`` steps over several of ``devices``: where there
+    are several and the set is large enough to repay the processes, or ``processes`` asks for them."""
+    return devices > 1 and worlds > 1 and (processes is not None or bonds >= PARALLEL_MIN_BONDS)
 
 
 def estimated_bonds(spec) -> float:
@@ -263,8 +269,6 @@ def early_runner(device: str, specs, processes: int | None = None) -> ProcessRun
     The caller closes it. Measured: README, "the processes start with the specimens"."""
     devices = devices_for(device, processes)
     runs = sum(spec.runs() for spec in specs)
-    if len(devices) < 2 or runs < 2:
-        return None
-    if processes is None and sum(estimated_bonds(spec) for spec in specs) < PARALLEL_MIN_BONDS:
+    if not uses_processes(len(devices), runs, sum(estimated_bonds(spec) for spec in specs), processes):
         return None
     return ProcessRunner(devices[:runs]).start()
