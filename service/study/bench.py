@@ -178,10 +178,13 @@ def _timed(fn, device) -> float:
 
 
 def kernel_precision(name: str, device: str) -> str:
-    """The precision of the kernel figures: ``auto`` as the default solver picks it (float32 on a GPU)."""
+    """The precision of the kernel figures: ``auto`` as the default solver picks it on ``device``
+    for a spec within float32's limits (``driver.float32_gains``)."""
+    from orthodem.service.study.driver import float32_gains
+
     if name != "auto":
         return name
-    return "float32" if device.startswith("cuda") else "float64"
+    return "float32" if float32_gains(device) else "float64"
 
 
 def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: str = "float64",

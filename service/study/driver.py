@@ -63,19 +63,21 @@ def solver_options(spec: StudySpec) -> SolverOptions:
     return SolverOptions(**fields, max_steps=s.max_steps, precision=s.precision)
 
 
-CPU_FLOAT32_GAIN = "11.6 / 12.0 s against 11.9 / 12.7 s in float64"
-"""float32 against float64 on this project's 2-core CPU, the 3 mm paper sweep (137 runs) alternated
-in one run: no gain, so ``auto`` keeps float64 on a CPU."""
+def float32_gains(device: str) -> bool:
+    """Whether float32 steps faster than float64 on ``device``: on a GPU (an H100 steps the paper's
+    sweep 1.7x faster, 8.4 against 14.3 s, every modulus within 0.021 % of float64's), not on a CPU
+    (this project's 2 cores, the 3 mm paper sweep of 137 runs alternated in one run: 11.6 / 12.0 s
+    against 11.9 / 12.7 s in float64)."""
+    return device.startswith("cuda")
 
 
 def run_precision(spec: StudySpec, device: str) -> str:
     """The precision ``spec``'s runs step in on ``device`` (where they step): ``solver.precision``
-    where it names one; ``auto``: float32 on a GPU where ``spec.float32_limits()`` is empty, else
-    float64. On an H100 float32 steps the paper's sweep 1.7x faster (8.4 against 14.3 s) with
-    every modulus within 0.021 % of float64's; on a CPU it gains nothing (``CPU_FLOAT32_GAIN``)."""
+    where it names one; ``auto``: float32 where it gains (``float32_gains``) and
+    ``spec.float32_limits()`` is empty, else float64."""
     if spec.solver.precision != "auto":
         return spec.solver.precision
-    return "float32" if device.startswith("cuda") and not spec.float32_limits() else "float64"
+    return "float32" if float32_gains(device) and not spec.float32_limits() else "float64"
 
 
 def with_precision(spec: StudySpec, device: str) -> StudySpec:
