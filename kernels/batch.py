@@ -241,14 +241,10 @@ def running_segments(elem_offset: np.ndarray, bond_offset: np.ndarray, active: n
 
 def narrow(m, d, active: np.ndarray) -> bool:
     """Launch over the running worlds' segments only (``running_segments``) once that saves a
-    quarter of the elements launched; returns whether the launch sizes changed.
-
-    Measured on a 2-core CPU (one process, the 5 mm paper sweep of 137 runs, one call): the
-    running bond-steps are 49 % of those launched against 14.5 % with the running prefix alone
-    (2.04e9 against 6.87e9 launched), stepping 266 / 270 s against 324 s, the same steps and
-    moduli bit for bit; a finished world inside a launch costs about 4 % of a running one there
-    (40 copies of a 1,442-sphere packing, one running: 2.2 ms a step against 0.96 ms alone and
-    30 ms all running)."""
+    quarter of the elements launched; returns whether the launch sizes changed. Segments rather
+    than the running prefix alone: far fewer finished worlds' bond-steps are launched, for the same
+    steps and moduli bit for bit, and a finished world inside a launch still costs a little
+    (figures in docs/internals/kernels.md#narrowed-launches)."""
     live = LaunchSize(int(np.flatnonzero(active)[-1]) + 1,
                       running_segments(m.elem_offset, m.bond_offset, active))
     if live.elems < 0.75 * d.live.elems:

@@ -1,4 +1,4 @@
-"""The cohesive Euler–Bernoulli beam bond (method.md §2) as Warp kernels.
+"""The cohesive Euler–Bernoulli beam bond (docs/method.md §2) as Warp kernels.
 
 Co-rotational small-strain beam clamped in both elements. For a bond ``i -> j``
 with chord ``d = x_j - x_i``, ``L = |d|``, ``n = d / L``:
@@ -20,12 +20,12 @@ terms become ``T_i = -(2 E I / L0) ((2 + Phi/2) theta_i + (1 - Phi/2) theta_j) /
 classical Timoshenko beam matrix in the chord frame. ``Phi = 0`` is
 Euler–Bernoulli; a cantilever deflects ``P L^3 / (3 E I) + P L / (k G S)``.
 
-Choice (method.md is silent): the shear lever arm uses the current chord ``L``
+Choice (docs/method.md is silent): the shear lever arm uses the current chord ``L``
 (``6 E I / (L0 L)`` instead of ``6 E I / L0^2``, equal to first order) so that
 ``(x_j - x_i) x F_j = -(T_i + T_j)`` holds exactly and a bonded body conserves
 angular momentum to round-off.
 
-Damping (method.md §2 default): bond-level viscous damping acting on the rates
+Damping (docs/method.md §2 default): bond-level viscous damping acting on the rates
 of the same deformation measures, so that rigid motions are never damped:
 ``eps_dot = (v_j - v_i).n``, ``theta_dot_e = perp_n(w_e - n x (v_j - v_i) / L)``,
 ``phi_dot = (w_j - w_i).n``. Axial and torsion get ``eta`` of their critical
@@ -34,7 +34,7 @@ pair; bending/shear get stiffness-proportional damping ``C = beta K`` with
 ``beta = 2 eta / omega_b``, ``omega_b^2 = 6 E I / (L0 I_red)`` the pair's
 bending-rotation frequency, i.e. ``eta`` of critical damping of that mode.
 
-Displacement form (issue on performance, float32): the state holds each
+Displacement form (for float32): the state holds each
 element's displacement ``u`` from its rest position, so the chord is
 ``d = L0 n0 + (u_j - u_i)`` and every deformation is computed from small
 differences, never as the difference of two nearly equal numbers:
@@ -48,7 +48,7 @@ Every bond is stored with ``i < j``; the formulas are also symmetric under the
 swap ``i <-> j`` (checked by the tests), so results do not depend on the order.
 
 The loads reach the elements' sums (``elem_bond_force``, ``elem_bond_torque``) in
-one of two ways (``build.bond_exchange``): by atomic adds (``bond_forces``: ``f_j``
+one of two ways (``tuning.bond_exchange``): by atomic adds (``bond_forces``: ``f_j``
 added to the ``j`` end's sum and subtracted from the ``i`` end's, each end's torque
 added; ``stages.bond_forces`` zeroes the sums first), or written in bond order
 (``bond_forces`` with ``ordered``) and gathered by each element through its row of a CSR

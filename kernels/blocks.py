@@ -6,7 +6,7 @@
 items, a launch per segment). Items (elements or bonds) are stored world by
 world, so a block whose first and last items belong to the same world holds
 that world's items alone: it sums them with a tile reduction and adds each sum
-once; a block that straddles two worlds adds per item (``build.block_sums``
+once; a block that straddles two worlds adds per item (``tuning.block_sums``
 says which a device uses).
 """
 

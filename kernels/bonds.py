@@ -1,7 +1,7 @@
-"""Bond constants of the beam model (method.md §2), computed once on the host.
+"""Bond constants of the beam model (docs/method.md §2), computed once on the host.
 
 Section: ``r_b = radius_ratio (r_i + r_j) / 2``, one ratio for all bonds or one
-per bond (direction-dependent sections, issue 16), ``S = pi r_b^2``,
+per bond (direction-dependent sections), ``S = pi r_b^2``,
 ``I_b = pi r_b^4 / 4``, ``J = 2 I_b``, ``G = E / (2 (1 + nu))``.
 Elements are created with identity orientation, so both body-frame chord
 directions equal the initial chord ``n0`` and both torsion references equal one
@@ -38,11 +38,9 @@ class BondModel:
     for them: its expansion kernel computes them on the device from ``young``
     and the geometry (``expand.py``), bit for bit the same. A packed study's
     runs each have their own moduli (a law in a frame), so holding their
-    constants on the host cost 56 B a bond a run of fresh memory, whose first
-    touch threads take in turn. Measured on a 2-core CPU, the paper sweep's
-    1,253 runs planned in threads (``driver.plan_studies``, ten packings
-    given): 0.76–0.80 s against 1.98–2.87 s with the constants on the host,
-    and its 3 mm sweep read the same 137 moduli and steps bit for bit.
+    constants on the host would cost 56 B a bond a run of fresh memory, whose
+    first touch threads take in turn: planning measured several times slower
+    that way (docs/internals/kernels.md#beam-constants-on-the-device).
     """
 
     pairs: np.ndarray
@@ -76,7 +74,7 @@ class BondModel:
 
 
 def beam_constants(b: BondModel) -> tuple[np.ndarray, np.ndarray]:
-    """``stiff`` (B, 4) and ``damp`` (B, 3) of ``b`` (method.md §2): ``k_ax = E S / L0``, ``k_b = E I_b /
+    """``stiff`` (B, 4) and ``damp`` (B, 3) of ``b`` (docs/method.md §2): ``k_ax = E S / L0``, ``k_b = E I_b /
     L0``, ``k_tor = G J / L0`` (``G = E / (2 (1 + nu))``, ``J = 2 I_b``), ``Phi = 12 E I_b / (kappa G S
     L0^2)``; ``c_ax = 2 eta sqrt(k_ax m_red)``, ``beta_b = 2 eta / sqrt(6 k_b / i_red)``, ``c_tor = 2 eta
     sqrt(k_tor i_red)``. ``expand.beam_row`` is the same arithmetic in the same order."""
@@ -210,7 +208,7 @@ def stable_time_step(
     k_contact: float,
     safety: float,
 ) -> float:
-    """Stable explicit time step [s] of one specimen (method.md §3).
+    """Stable explicit time step [s] of one specimen (docs/method.md §3).
 
     Bounds the highest angular frequency by Gershgorin's theorem on the
     mass-normalised stiffness matrix ``M^-1/2 K M^-1/2``: each element's

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import warp as wp
 
+from . import tuning
 from .bonds import element_mass, stable_time_step
 from .expand import expand_kernels, shared_bonds, shared_elements, upload_parts
 from .precision import precision
@@ -129,8 +130,7 @@ def axis_moduli(world: World, volume: float) -> np.ndarray:
     """Affine (Voigt) moduli [Pa] (3,) along the three material axes ``m_a``:
     ``E_a = sum_b k_ax L0^2 (n_b . m_a)^4 / V`` (memoised per bond set and frame; the fourth powers
     of the direction cosines per bond geometry and frame, which the studies of a set share: the
-    paper sweep's packed studies differ in their moduli alone. Measured on a 2-core CPU: the
-    sweep's duration keys, which form these first, 0.28 s against 1.20 s under cProfile)."""
+    paper sweep's packed studies differ in their moduli alone; docs/internals/kernels.md#memoised-set-up)."""
     b = world.bonds
     frame = np.asarray(world.frame, float).tobytes()
 
@@ -342,71 +342,6 @@ def host_arrays(worlds: list[World], opt: SolverOptions, s: WorldSetup) -> dict:
     )
 
 
-CUDA_MOMENTUM_SLOTS = 32
-"""Rows per world of the rotation constraint's sums on a GPU whose elements each add their own
-(``step.py``): one per lane of a warp."""
-CUDA_BLOCK_MOMENTUM_SLOTS = 4
-"""Rows per world of the same sums on a GPU whose blocks of one world add once per block (``BLOCK_SUMS``):
-a paper-size world's 45 blocks add about 11 times to a row, and only its two blocks that straddle a
-neighbour add per element. ``world_begin`` reads and clears every row of a world in one thread, so
-fewer rows shorten that serial loop (60 float64 reads against 480)."""
-
-
-CUDA_ELEMENT_BLOCK = 256
-"""Threads per block of ``elem_correct`` on a GPU: a block of one world's elements adds its plate
-reactions and constraint sums once per block (``step.py``)."""
-CUDA_SUMS_BLOCK = 128
-"""Threads per block of a check's ``elem_sums`` on a GPU (``measure.py``): its 27 float64 columns per
-thread are reduced in shared memory, 27.6 kB for 128 threads (256 would pass the 48 kB a block has)."""
-BLOCK_SUMS = True
-"""Whether ``elem_correct``, ``elem_sums`` and ``bond_energy`` sum within a block of one world's elements
-(bonds) on a GPU (False: every element adds its own; kept for the benchmark's A/B). Never on a CPU,
-whose one-lane blocks gain nothing from it (measured: the block path made ``elem_correct`` 40 % slower
-there)."""
-
-
-BOND_EXCHANGE = {"cpu": "atomics", "cuda": "gather"}
-"""How the bond loads reach the elements' sums on each kind of device (``beam.py``): ``"atomics"`` (added
-at both ends by the bond kernel) or ``"gather"`` (written in bond order, gathered through the CSR list).
-Measured on a 2-core CPU, alternated in one run: a step of a paper-size packed world 7.66 / 6.33 ms with
-the atomics against 7.99 / 7.38 ms with the gather (``elem_correct``'s fused gather then), the 3 mm sweep's
-stepping 20.0 / 19.9 s against 23.5 / 20.6 s, the same sums bit for bit where the bonds are listed by their
-i end (a packing's; a lattice's differ in the last bit). On an H100 the gather wins: the paper sweep's
-stepping (``bench --sweep``, one call, alternated) 8.47 / 8.43 s with it against 10.57 / 10.29 s with the
-atomics in float32, 14.25 against 17.67 s in float64, the moduli within 0.0013 % of each other; the
-gather as a kernel of its own steps as fast as it did fused into ``elem_correct`` (8.48 s)."""
-
-
-def bond_exchange(device) -> str:
-    """``BOND_EXCHANGE`` of ``device``'s kind."""
-    return BOND_EXCHANGE["cuda" if wp.get_device(device).is_cuda else "cpu"]
-
-
-def element_block(device) -> int:
-    """Threads per block of ``elem_correct``: ``CUDA_ELEMENT_BLOCK`` on a GPU, 1 on a CPU (a CPU
-    thread runs one lane per block: every element adds its own sums, in element order)."""
-    return CUDA_ELEMENT_BLOCK if wp.get_device(device).is_cuda else 1
-
-
-def sums_block(device) -> int:
-    """Threads per block of ``elem_sums``: ``CUDA_SUMS_BLOCK`` on a GPU, 1 on a CPU."""
-    return CUDA_SUMS_BLOCK if wp.get_device(device).is_cuda else 1
-
-
-def block_sums(device) -> bool:
-    """Whether the per-world sums are reduced within blocks on ``device`` (``BLOCK_SUMS``, on a GPU only)."""
-    return BLOCK_SUMS and wp.get_device(device).is_cuda
-
-
-def momentum_slots(device) -> int:
-    """Rows per world of ``world_momentum``: on a GPU, whose atomics to one address serialise,
-    ``CUDA_BLOCK_MOMENTUM_SLOTS`` with block sums, else ``CUDA_MOMENTUM_SLOTS``; 1 on a CPU, whose
-    thread adds in element order anyway."""
-    if not wp.get_device(device).is_cuda:
-        return 1
-    return CUDA_BLOCK_MOMENTUM_SLOTS if block_sums(device) else CUDA_MOMENTUM_SLOTS
-
-
 def _expanded(p, device, s: WorldSetup, h: dict) -> dict:
     """The batch's per-element and per-bond model arrays on ``device``, expanded there from each
     distinct specimen's arrays (``expand.py``)."""
@@ -452,8 +387,9 @@ def _model(worlds: list[World], opt: SolverOptions, device, s: WorldSetup, h: di
     W = len(worlds)
     return BatchModel(
         p=p, device=device, options=opt, n_world=W, n_elem=h["n_elem"], n_bond=h["n_bond"],
-        momentum_slots=momentum_slots(device), elem_block=element_block(device), bond_exchange=bond_exchange(device),
-        sums_block=sums_block(device), block_sums=block_sums(device),
+        momentum_slots=tuning.momentum_slots(device), elem_block=tuning.element_block(device),
+        bond_exchange=tuning.bond_exchange(device), sums_block=tuning.sums_block(device),
+        block_sums=tuning.block_sums(device),
         elem_offset=h["elem_offset"], bond_offset=h["bond_offset"],
         **_expanded(p, device, s, h),
         world_dt=up.real(s.dt), world_load_steps=up.i32(np.ones(W)), world_max_steps=up.i32(np.ones(W)),
@@ -496,21 +432,18 @@ def _data(m: BatchModel, records: int) -> BatchData:
 
 
 MAX_DRAG_STEP = 0.25
-"""Cap of the mass-damping rate times the step: measured with the rotation projection, an explicit
-drag with c dt above about 0.3 grows without bound (a 4^3 lattice at mass damping 0.5, c dt 0.36);
-it bites only tiny specimens (paper size: c dt = 0.04 per unit of damping ratio)."""
+"""Cap of the mass-damping rate times the step: with the rotation projection, an explicit drag with
+c dt above about 0.3 grows without bound. The cap bites only tiny specimens
+(docs/internals/kernels.md#mass-drag-cap)."""
 
 E_CHANGE_PERIODS = {"damped": 1.0, "bond damping alone": 2.0}
 """The window of ``e_change`` in first-mode periods: one where a local or mass damping damps the
 first mode within about a period, two with bond damping alone, whose damping ratio at the
 first mode is that of the stiffest bond times omega_1 / omega_max, so the slow modes creep for
-many periods. Measured on the CI suite of ``tests/test_relaxation.py`` (a 2 mm packing x 4 laws
-x X, Y, Z, 45 deg): read over one period, bond damping alone (the paper's relaxation) was up to
-0.24 % from the tight reference, over two 0.066 %. The local damping (the default then) read
-0.020 % over one period and 0.018 % over two, but a longer window is not free: held two periods, the
-paper-size lattice compressed 5 % along its stiff chains leaves the unstable fundamental path
-before it is read (18.09 MPa, the buckled branch, instead of 78.54; README, "Buckling past the
-shear modulus"), so the default keeps one."""
+many periods: over one period bond damping alone reads early. A longer window is not free: held two
+periods, the paper-size lattice compressed 5 % along its stiff chains leaves the unstable fundamental
+path before it is read (docs/guides/studies.md, "Converged by default"), so a damped
+relaxation keeps one (figures in docs/internals/kernels.md#certificate-window)."""
 MIN_WINDOW = 2
 """Fewest checks in the window of ``e_change``."""
 MAX_WINDOW = 128
@@ -565,7 +498,7 @@ def build_batch(worlds: list[World], options: SolverOptions, device, dt: float |
     """Model and data of ``worlds`` on ``device``; ``dt`` [s] overrides every world's time step;
     ``prepared``: the host work of ``prepare_batch``, done already.
 
-    Time step (method.md §3): the Gershgorin bound of ``bonds.stable_time_step``
+    Time step (docs/method.md §3): the Gershgorin bound of ``bonds.stable_time_step``
     (``time_step="bound"``) or the power-iteration estimate of ``spectrum.py``
     (``"power"``), divided by ``sqrt(1 + local_damping)``.
     """

@@ -1,4 +1,4 @@
-"""Frictionless plates normal to the load (method.md §6, "Readings of rigid, frictionless plates").
+"""Frictionless plates normal to the load (docs/method.md §6, "rigid, frictionless plates").
 
 Two plates normal to the world's load axis ``a``: the fixed one at the
 specimen's low end, the moving one at its high end, travelling ``plate(t)``
@@ -19,8 +19,8 @@ element is free.
 
 Penalty contact (``CONTACT_PENALTY``, the paper's code): a normal spring
 ``k_c`` on the overlap with viscous damping ``2 eta sqrt(k_c m)``, clamped at
-zero (no tension); its answer depends on ``k_c`` (a 4 mm packing read 4.7 %
-soft at ``k_c`` = the stiffest bond's ``E S / L0``).
+zero (no tension); its answer depends on ``k_c``, which is why it is not the
+default (docs/internals/kernels.md#plates-and-the-rigid-rotation).
 """
 
 import functools

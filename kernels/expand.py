@@ -4,10 +4,10 @@ The worlds of one specimen share its arrays (by identity): its spheres
 (positions, radii, masses), its bond geometry (pairs, rest lengths,
 directions, torsion references, sections, reduced masses) and its CSR list;
 the worlds that differ only by their load axis (in-axis X, Y, Z, their
-small-strain reads) share the bond moduli too. Measured on the paper's sweep
-(10 replicates, 1,253 worlds, 14.4 M elements, 32.7 M bonds): 0.55 M distinct
-geometry rows and 18 M distinct moduli. The host keeps each distinct array once, and for
-every world the first row of its array in their concatenation
+small-strain reads) share the bond moduli too, so a sweep's distinct rows are
+far fewer than its batch's (counts in docs/internals/kernels.md#expansion-on-the-device).
+The host keeps each distinct array once, and for every world the first row of
+its array in their concatenation
 (``shared_elements`` concatenates the spheres and CSR templates;
 ``shared_bonds`` keeps the bond arrays as they are, copied into slices of
 one device array by ``upload_parts``); the kernels here write the batch's
@@ -15,15 +15,10 @@ arrays from them, each world's rows shifted to the batch's element and bond
 numbers, its world index found by a binary search of the offsets. The batch
 arrays are those of a concatenation over the worlds on the host, bit for
 bit (the element arrays are kept in float64 and rounded on the device as
-numpy rounds them), which would copy and upload every world's rows.
-
-Measured, the paper sweep's batch (1,253 worlds): the host's part of the build
-(``build.prepare_batch``) 0.4 s against 10-11 s with per-world host
-concatenations (this 2-core CPU, A/B in one call). On a CPU the
-expansion kernels run on one thread: 19 s for that batch (in a CPU study
-stepping takes hours at that size); the 5 mm sweep's whole upload phase,
-expansion included, 0.25 s (``bench --sweep --sweep-size 0.005``, two
-processes).
+numpy rounds them), which would copy and upload every world's rows: the
+host's part of the build (``build.prepare_batch``) measured many times shorter
+this way. On a CPU the expansion kernels run on one thread (timings in
+docs/internals/kernels.md#expansion-on-the-device).
 
 Per element (``expand_elements``): world, position, radius, mass, inverse
 mass and inertia, CSR row start, the gaps to the plates (``gap0``: ``x - r -

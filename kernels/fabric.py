@@ -1,4 +1,4 @@
-"""Fabric of a bond network: how its bond directions are spread (issue 16).
+"""Fabric of a bond network: how its bond directions are spread.
 
 Two descriptors, both in the material frame ``(i, j, k)``:
 

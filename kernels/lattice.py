@@ -1,4 +1,4 @@
-"""Regular cubic specimens (method.md §4.1).
+"""Regular cubic specimens (docs/method.md §4.1).
 
 ``n x n x n`` equal spheres of radius ``r`` on a cubic lattice of spacing
 ``2 r``, bonded to their lattice neighbours along the three lattice axes, which

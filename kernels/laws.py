@@ -1,4 +1,4 @@
-"""Orientation laws: bond Young's modulus from bond direction (method.md §5).
+"""Orientation laws: bond Young's modulus from bond direction (docs/method.md §5).
 
 A bond's direction, expressed in the material frame ``(i, j, k)``, is folded
 into the first octant: direction cosines ``u = (u_i, u_j, u_k) >= 0``,
@@ -32,7 +32,7 @@ def direction_cosines(branch: np.ndarray, frame: np.ndarray) -> np.ndarray:
     frame: (3, 3) rotation whose columns are the material axes i, j, k in world axes.
     """
     u = np.abs(branch @ frame)
-    u /= np.sqrt(np.einsum("ij,ij->i", u, u))[:, None]  # a third faster than linalg.norm's reduction
+    u /= np.sqrt(np.einsum("ij,ij->i", u, u))[:, None]  # faster than linalg.norm (docs/internals/kernels.md)
     return np.clip(u, 0.0, 1.0, out=u)
 
 
@@ -61,9 +61,9 @@ class FoldedCosines:
         """sin^2 phi, cos^2 phi, sin^2 theta, cos^2 theta (B,) [1], from the cosines without an angle:
         ``cos^2 theta = u_i^2``, ``sin^2 theta = u_j^2 + u_k^2 = t``, ``cos^2 phi = u_j^2 / t`` and
         ``sin^2 phi = u_k^2 / t`` (along ``i``, ``t = 0``: ``phi = 0`` as ``folded_angles`` reads it).
-        The same numbers to round-off as the sines and cosines of ``angles`` (1e-15 here), and
-        without ``arccos``'s loss of digits near the ``i`` axis. Measured on a 2-core CPU, one paper-size
-        packing's 26,134 bonds: 0.22 ms against 3.3 ms, 100 of them in the paper sweep's plan."""
+        The same numbers to round-off as the sines and cosines of ``angles`` (``tests/test_laws.py``),
+        without ``arccos``'s loss of digits near the ``i`` axis, and measured faster than forming them
+        from the angles (docs/internals/kernels.md#orientation-law-terms)."""
         u2 = self.u * self.u
         t = u2[:, 1] + u2[:, 2]
         across = t > 0.0

@@ -1,4 +1,4 @@
-"""Measurement kernels of a check (method.md §6, eqs. 8-10), every ``check_every`` steps.
+"""Measurement kernels of a check (docs/method.md §6, eqs. 8-10), every ``check_every`` steps.
 
 ``elem_sums`` adds, per world (``SUM_*`` columns): the kinetic energy, the
 penalty contacts' energy, the sums of the strain regression over the
@@ -6,14 +6,14 @@ elements not in contact with a plate, the out-of-balance force, the
 specimen's rigid rotation, the moment of the plates' forces and the
 rotation constraint's reaction couple. The bond energy
 comes from ``beam.py``. Like ``step.elem_correct`` it runs in blocks on a GPU
-(``build.CUDA_SUMS_BLOCK``): a block of one world's elements sums its row in
+(``tuning.CUDA_SUMS_BLOCK``): a block of one world's elements sums its row in
 the block and adds it once, instead of 24 same-address adds per element.
 
 ``world_check`` turns the sums into strain, Poisson ratios and modulus
 ``E = F / (S eps)``, records a history row, and stops a world once its
 reading is certified, or when it ran out of steps or diverged, storing what
-was read in ``world_result``. The certificate (contract.md, "Converged
-answers") holds three figures, all checked after the loading ramp:
+was read in ``world_result``. The certificate (``runs[].certificate``,
+docs/reference/result.md) holds three figures, all checked after the loading ramp:
 
 - ``kinetic_to_elastic``: kinetic over elastic energy, below ``tolerance``;
 - ``residual``: the out-of-balance force of the elements, ``sum_i |f_i| +
@@ -317,19 +317,19 @@ def e_change(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window: in
       to come of a geometric creep with ratio ``r = d2 / d1`` per window, ``|d2| r / (1 - r)``
       (capped at ``MAX_CREEP_WINDOWS`` windows of ``|d2|``): a specimen creeping along a slow
       overdamped mode by little per period but for many periods moves E by far more than one
-      window shows (measured on 5 mm packings along X at 5 %: read 0.2-0.4 % early on the window
-      change alone, within 1e-4 with this);
+      window shows;
     - where E turned within the last two windows after going one way for more than a window
       (the last ``TURN_SPAN`` windows read): ``INFINITE``, a creep reversing (two modes of opposite
-      signs; at the turn E stands still for a window: measured 0.18 % from where it settles on a
-      5 mm packing), not readable until the extrapolation sees it go one way for two windows;
+      signs; at the turn E stands still for a window), not readable until the extrapolation sees it
+      go one way for two windows;
     - where E turned within the last two windows and has gone one way since for more than half a
       window: ``INFINITE`` too, a creep that has just turned (a fast transient and a slow creep of
-      opposite signs, the transient over within a window: measured on a 5 mm packing along X at
-      5 % from the affine start, E rose for three checks, fell for two and crept back for good,
-      read 0.16 % off on the largest change of a two-check window), read once it has gone that way
-      for two windows (the extrapolation then sees it);
+      opposite signs, the transient over within a window), read once it has gone that way for two
+      windows (the extrapolation then sees it);
     - where it turned after shorter runs both ways, an oscillation: its largest change alone.
+
+    On the largest change alone, each of the first three cases was read early (figures in
+    docs/internals/kernels.md#creep-extrapolation).
 
     ``INFINITE`` until the history holds a window, or without a modulus; with less than two windows
     the largest change alone (a specimen so small that its ramp is shorter than two windows, the
@@ -378,8 +378,8 @@ makes the rate fall."""
 DRAG_RISE = 0.01
 """Most relative rise of that rate (last interval against the window) ``adapted_drag`` reads as
 steady: after a cut the mode's rate rises towards ``c / 2``, and read there it would be cut again,
-below critical (a steady creep's rate drifts by 1e-3 per window: measured 654 to 662 1/s over
-8,000 steps)."""
+below critical; a steady creep's rate drifts by far less per window
+(docs/internals/kernels.md#adaptive-drag)."""
 DRAG_OVERDAMPED = 0.25
 """A decay rate below this share of the drag reads as an overdamped mode (``adapted_drag``): a
 mode near critical decays at about half the drag, an overdamped one at ``omega^2 / c``."""
@@ -415,15 +415,11 @@ def adapted_drag(history: wp.array3d(dtype=wp.float64), w: int, rec: int, window
 
     After a cut the mode's rate rises towards ``c / 2``; read there, it would cut the drag again,
     below critical for the mode, and the certificate's extrapolation (``e_change``), which assumes
-    a creep that slows one way, reads its overshoot (measured, a 5 mm on-off packing at 60 deg with
-    a rise allowed as much as a fall, 15 %: read 3.2e-4 above the tight read, against 9.4e-5 below
-    it as here and 1.0e-4 below with the drag fixed). A slower mode found later is cut for in turn
-    (5 mm on-off packings along X: cut once at most, 8,300 steps against 2,800).
+    a creep that slows one way, reads its overshoot: hence ``DRAG_RISE``. A slower mode found later
+    is cut for in turn.
 
-    The equilibrium does not depend on the drag: this only changes how fast it is reached.
-    Measured on this CPU, a 5 mm on-off packing at 5 % along X: with the drag fixed at 0.7 of the
-    axial mode the kinetic energy decays at a steady 660 1/s for 10,000 steps, read at 12,150
-    steps; adapted, read at 2,800, within 5e-5 of the tight read (the fixed drag 1.0e-4)."""
+    The equilibrium does not depend on the drag: this only changes how fast it is reached
+    (figures in docs/internals/kernels.md#adaptive-drag)."""
     span = wp.max(window, 2)
     if rec < span or ke <= wp.float64(0.0):
         return drag

@@ -1,4 +1,4 @@
-"""Random packed specimens (method.md §4.2).
+"""Random packed specimens (docs/method.md §4.2).
 
 Packing: ``N`` spheres with radii uniform in ``r_mean (1 +- spread)`` are
 drawn from ``seed``, then all radii are scaled by one factor (a fraction of a
@@ -17,7 +17,7 @@ leaves the residual overlaps of a jammed packing (reported as mean and max
 overlap over the mean radius). The walls make the six faces flat, as the
 paper's compaction against box walls does.
 
-Batched (issue 17): the replicates of a set (one geometry, several seeds) are
+Batched: the replicates of a set (one geometry, several seeds) are
 compacted together, one launch set for all: each keeps its centres in its own
 cube's coordinates, and the hash grid is built on copies shifted to disjoint
 cubes (``world_shift``); a neighbour counts only within its own replicate. The
@@ -31,18 +31,16 @@ a function of its geometry and seed.
 Bonds: every pair with surface gap ``d - r_i - r_j`` below ``0.25 r_mean``
 is a candidate (hash-grid query); candidates are taken smallest gap first
 (ties by element index, so the choice is deterministic) until
-``2 B / N = coordination``. Closest-gap-first bonding leaves a few small
-islands cut off from the main body (about 1 element in 1,000); each is bonded
-to the main body by its smallest-gap pair with it (``reattach_islands``)
-rather than dropped, so that the volume fraction stays the requested one even
-in small specimens; the closest-gap selection is then redone with fewer bonds
-so that the total still meets the coordination. The bonds added are reported
-(``reattached``). In a well-relaxed packing at 0.654 about 3 % of the spheres
-are rattlers that the closest-gap rule leaves unbonded, far more than the
-issue's estimate of 5-20 per 10,000; dropping them would lose 0.02 in volume
-fraction, hence reattachment.
+``2 B / N = coordination``. Closest-gap-first bonding leaves small islands
+cut off from the main body, single spheres it leaves unbonded (rattlers)
+among them; each is bonded to the main body by its smallest-gap pair
+with it (``reattach_islands``) rather than dropped, so that the volume
+fraction stays the requested one even in small specimens (how many, and what
+dropping them would cost: docs/internals/kernels.md#island-reattachment); the
+closest-gap selection is then redone with fewer bonds so that the total still
+meets the coordination. The bonds added are reported (``reattached``).
 
-Fabric-biased bonding (issue 16): direction weights ``w = (w_i, w_j, w_k) > 0``
+Fabric-biased bonding: direction weights ``w = (w_i, w_j, w_k) > 0``
 rank the same candidates by an effective gap
 ``gap_eff = gap - 0.25 r_mean (u_i^2 ln w_i + u_j^2 ln w_j + u_k^2 ln w_k)``,
 ``u`` the direction cosines of the pair in the material frame (the world frame
@@ -63,11 +61,9 @@ smallest true gap as without bias.
 
 Numbering: the bonded packing renumbers its spheres along a Z-order curve and
 sorts its bonds by (i, j) (``in_spatial_order``), so that a bond's two elements
-and consecutive bonds' elements sit close in memory. As compacted, the spheres
-keep the random order they were drawn in (median index span of a bond 0.29 N;
-renumbered 0.022 N at 3 mm). One 10 mm packed world steps 3-12 % faster on a
-CPU (6.2-6.9 against 6.4-7.1 ms per step, one run); the figure that matters is
-the GPU's, where 1,253 worlds far exceed the caches (not yet measured).
+and consecutive bonds' elements sit close in memory: as compacted, the spheres
+keep the random order they were drawn in, and a bond's two elements lie far
+apart (index spans and step times: docs/internals/kernels.md#spatial-order-of-packings).
 """
 
 import functools

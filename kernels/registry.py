@@ -14,6 +14,7 @@ from .packing import packing_kernels
 from .precision import FLOAT32, FLOAT64, Precision
 from .spectrum import spectrum_kernels
 from .step import step_kernels
+from .tuning import bond_exchange, element_block, sums_block
 
 FACTORIES = (beam_kernels, expand_kernels, measure_kernels, spectrum_kernels, step_kernels)
 """The kernel factories that take a precision; each returns a named tuple of kernels."""
@@ -34,16 +35,16 @@ def all_kernels() -> dict[str, object]:
 
 BLOCKED = {"elem_correct": "element", "bond_energy": "element", "elem_sums": "sums", "power_apply": "sums"}
 """The kernels launched in blocks (``blocks.launch_blocked``) and whose block size they use:
-``build.element_block`` or ``build.sums_block``; every other kernel launches with Warp's default."""
+``tuning.element_block`` or ``tuning.sums_block``; every other kernel launches with Warp's default."""
 
 
 UNUSED = {"atomics": ("gather_bond_loads",), "gather": ()}
-"""The bond kernels a batch does not launch, by its ``build.bond_exchange``."""
+"""The bond kernels a batch does not launch, by its ``tuning.bond_exchange``."""
 
 
 def batch_kernels(p: Precision, exchange: str | None = None) -> dict[str, object]:
     """Every kernel of a batch of precision ``p`` by name: what ``Batch`` and ``build_batch`` launch (with
-    ``exchange``, a ``build.bond_exchange``, those of its bond kernels alone)."""
+    ``exchange``, a ``tuning.bond_exchange``, those of its bond kernels alone)."""
     unused = UNUSED[exchange] if exchange else ()
     return {name: k for kernels in (factory(p) for factory in FACTORIES) for name, k in zip(kernels._fields, kernels)
             if name not in unused}
@@ -53,8 +54,6 @@ def module_loads(device, p: Precision | None, packing: bool = False) -> list[tup
     """``(module, block size)`` of every module a batch of precision ``p`` launches on ``device``
     (none for ``p`` None), and of the packing kernels' if ``packing``, first; a block size of
     ``None`` is Warp's default (every kernel not in ``BLOCKED``)."""
-    from .build import bond_exchange, element_block, sums_block  # noqa: PLC0415 (build imports the kernel factories)
-
     device = wp.get_device(device)
     blocks = {"element": element_block(device), "sums": sums_block(device)}
     loads = [(k.module, None) for k in packing_kernels()] if packing else []

@@ -1,6 +1,6 @@
-"""The direct shear test (issue 15): G_ab of a specimen without a fit to an off-axis curve.
+"""The direct shear test: G_ab of a specimen without a fit to an off-axis curve.
 
-Choice (method.md is silent on shear): kinematic uniform boundary conditions
+Choice (docs/method.md is silent on shear): kinematic uniform boundary conditions
 in the plane (a, b). The outer layer of elements on the four faces normal to
 ``a`` and ``b`` is driven along the pure-shear field
 ``u = (gamma / 2) (x_b e_a + x_a e_b)`` (``x`` from the specimen's centre,

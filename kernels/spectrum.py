@@ -1,10 +1,11 @@
 """Power-iteration estimate of each world's highest natural frequency (``time_step="power"``).
 
-The Gershgorin bound of ``stable_time_step`` (method.md §3) is safe but loose:
+The Gershgorin bound of ``stable_time_step`` (docs/method.md §3) is safe but loose:
 it over-estimates ``omega_max`` and, worse, assigns the highest mode the
 damping ratio of the *softest* bond (``zeta = max(beta) omega_max / 2``), so
-on the paper's specimens the step it gives is 20-40 times below the stable
-one. This module measures instead, for every world of a batch at once:
+the step it gives is far below the stable one
+(docs/internals/kernels.md#power-iteration-time-step). This module measures
+instead, for every world of a batch at once:
 
 - ``lambda_max`` of ``A = M^-1/2 K M^-1/2`` (translations and rotations of all
   elements, plates off) by power iteration, ``u <- A u / |A u|``, with
@@ -20,9 +21,9 @@ inequality: their stiffness is diagonal), which the host adds before the
 step ``safety * 2 / omega * (sqrt(1 + zeta^2) - zeta)`` is formed.
 
 The Rayleigh quotient approaches ``lambda_max`` from below; after the 100
-iterations used it is within 0.2 % of the dense eigenvalue on the lattices
-and packings measured (tests/test_spectrum.py), which the ``safety`` factor
-covers.
+iterations used it is close to the dense eigenvalue (tests/test_spectrum.py
+checks it; docs/internals/kernels.md#power-iteration-time-step), and the
+``safety`` factor covers the gap.
 """
 
 import functools

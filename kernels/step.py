@@ -1,4 +1,4 @@
-"""Time integration of every world at once (method.md §3): one velocity-Verlet step.
+"""Time integration of every world at once (docs/method.md §3): one velocity-Verlet step.
 
 1. ``world_begin``   (W threads): advance the world's step counter and the
    moving plate along the loading profile; clear the plate reactions; turn
@@ -11,116 +11,96 @@
    it (``contacts.py``).
 3. ``bond_forces``   (B threads, ``beam.py``): forces of every bond, added to
    the sums of its two elements (``elem_bond_force``, ``elem_bond_torque``) by
-   atomics, or through a gather per element (``build.BOND_EXCHANGE``).
+   atomics, or through a gather per element (``tuning.BOND_EXCHANGE``).
 4. ``elem_correct``  (N threads): the element's bond sums, plate contact,
    damping, second half kick.
 
 A shear test's driven elements (``shear.py``) follow their prescribed
-displacement along the same ramp as the moving plate (``world_plate`` is then
-the ramp's fraction); their rotations are free.
+displacement along the moving plate's ramp (``world_plate`` is then the
+ramp's fraction); their rotations are free. After step 4 displacements and
+velocities are synchronous, so what ``measure.py`` reads then belongs to one
+instant.
 
-After step 4 displacements and velocities are synchronous, so energies and
-the strain regression measured then belong to one instant (``measure.py``).
-
-Loading (method.md §6 says "slowly enough to be quasi-static"; ``SolverOptions.start``):
+Loading (``SolverOptions.start``; docs/method.md §6 asks for a quasi-static travel):
 
 - ``"ramp"`` (the paper preset): from rest, the moving plate travels ``U (tau -
-  sin(2 pi tau) / (2 pi))``, ``tau = step / load_steps`` in [0, 1], whose velocity
-  and acceleration both start and end at zero, then holds. It leaves a residual
-  vibration of order ``(P / T)^3`` of a mode of period ``P`` after a ramp of
-  duration ``T``.
+  sin(2 pi tau) / (2 pi))``, ``tau = step / load_steps`` in [0, 1] (velocity and
+  acceleration zero at both ends), then holds; it leaves a residual vibration
+  of order ``(P / T)^3`` of a mode of period ``P`` after a ramp of duration ``T``.
 - ``"affine"`` (the default): the plate is at its travel ``U`` from the first
-  step and the specimen starts, at rest, from the affine compression between
-  the plates (``affine_start``), held at least ``load_steps`` (the ramp's
-  length) before it may be read: ``u_a = -U s``, ``s = gap_lo / (gap_lo +
-  gap_hi)`` the element's place between its gaps to the two plates (0 on the
-  fixed plate, 1 on the moving one, so the extreme elements touch them and no
-  element passes one). The relaxation then only has to find the non-affine
-  part (lateral expansion, the packing's local fluctuations, an off-axis
-  cut's shear), not carry the load through the specimen. The hold is not
-  for the load but for the certificate (``measure.e_change``): every slow mode
-  starts from rest, and a mode starting from rest leaves E standing still
-  for a while; read as early as the certificate allowed (a window of
-  history), 5 mm packings along X at 5 % read up to 0.16 % off, the creep
-  that followed not yet begun. Measured on the CPU
-  (default relaxation): the 10 mm regular lattice along X, Y, Z reads the
-  exact ``E_b pi / 4`` at 300, 1,150 and 2,600 steps instead of 650, 1,950
-  and 4,350 (the affine state is its equilibrium; it waits out the hold);
-  the 5 mm paper sweep (137 runs) takes 305,950 steps instead of 466,800,
-  within 4.6e-4 of the tight reads (the ramp 3.1e-4), a paper-size sample
-  of 9 runs 14,300 instead of 18,950, within 9.1e-5. The equilibrium of a
-  linear elastic specimen with unilateral plates is unique (a convex energy),
-  so the start does not choose it; past the microbuckling stress it can
-  (``service/study/stability.py``): there the two starts may read different
-  certified equilibria, and the study warns.
+  step and the specimen starts at rest from the affine compression between
+  the plates (``affine_start``): ``u_a = -U s``, ``s = gap_lo / (gap_lo +
+  gap_hi)`` (0 on the fixed plate, 1 on the moving one: no element passes a
+  plate). The relaxation then only finds the non-affine part (lateral
+  expansion, local fluctuations, an off-axis cut's shear). The world is held
+  ``load_steps`` (the ramp's length) before it may be read: a slow mode
+  starting from rest leaves E standing still for a while, which the
+  certificate would otherwise take for rest (docs/internals/kernels.md#affine-start).
+  The equilibrium of a linear elastic specimen with unilateral plates is
+  unique (a convex energy), so the start does not choose it; past the
+  microbuckling stress it can (``service/study/stability.py``), and the study warns.
 
-Rigid rotation suppressed (``rotation="suppressed"``, the default; method.md
+Rigid rotation suppressed (``rotation="suppressed"``, the default; docs/method.md
 §6): a specimen with jagged faces touches frictionless plates at a few
-asperities whose forces make a couple that the plates cannot resist, so it
-turns bodily — a mechanism of the set-up, not a property of the material
-(a 13-sphere cut turned 5° and read E(40°) 83 % low). The constraint is
-``C = sum_i m_i r_i x u_i + I_i theta_i = 0`` about the specimen's centre of
-mass, ``r_i`` the rest position relative to it: the mass-weighted mean
-rotation of the specimen (its elements' own rotations included) stays zero.
-It is linear in the displacements and only removes the rigid rotation: a
-deformation whose mean rotation is zero is untouched, and the constraint
-adds no stiffness to any deformation mode. Enforced exactly, as an
-M-orthogonal projection each step: the constraint force is ``-m alpha x r``
-on every element and ``-I alpha`` on its spin, part of the element's force
-(so that damping sees the net out-of-balance force, which vanishes at
-equilibrium). The correct kernel sums the angular momentum ``L = sum m r x v
-+ I w`` and the moment ``M = sum r x f + t`` of the new velocities and
-elastic forces (constraint force included, damping not: local damping is not
-momentum-conserving, and feeding its moment to the constraint, whose force
-the damping then sees, is a loop that diverges with mass damping; its moment
-is a rigid acceleration that the next step's ``omega`` removes; on a held
-element the plate takes the normal part, so that a held element is released
-when bonds and constraint together pull it away: the plate's multiplier of
-the constrained problem);
-These per-world sums, and the plate reactions, would take every element's
-atomic adds in turn on one address: 11,500 same-address float64 adds per
-quantity and step for a paper-size packing, which the GPU serialises. On a
-GPU ``elem_correct`` runs in blocks of ``build.CUDA_ELEMENT_BLOCK`` threads; a
-block whose elements all belong to one world sums them in the block (a tile
-reduction) and adds each sum once, a block that straddles two worlds adds per
-element. The sums are also spread over ``momentum_slots`` rows per world
-(a block adds to row ``w slots + blk mod slots``, an element to ``w slots + i
-mod slots``; ``world_begin`` adds the rows up and zeroes them). A CPU thread
-adds in turn anyway: blocks of one lane and one row there
-(``build.element_block``, ``build.momentum_slots``), which keeps its sums in
-element order. Then
-``world_begin`` forms ``omega = J^-1 L``
-and the correction ``d alpha = J^-1 M`` (``J = sum m (|r|^2 1 - r r^T) + I
-1``), added to ``alpha``; the next predict subtracts ``omega x r`` (and
-``omega`` from the spins) from the velocities and ``d alpha x r`` from the
-accelerations of its half kick, so the drift never sees a rigid rotation;
-and, so that the constraint holds on the displacements too (plates catching
-elements move them, and rotations do not add), the correct kernel also sums
-``C = sum m r x u + I theta`` and the next predict removes the rigid rotation
-``J^-1 C`` from the displacements and orientations. The normal coordinate of an element held by a rigid
-plate is the plate's, not the projection's: those degrees of freedom are left
-out of the projection, whose metric is then ``J' = J - sum_held m g g^T``,
-``g_k = (e_k x r) . e_a`` (summed each step with L and M), so that the plate
-and the rotation constraint hold together. The constraint's reaction couple is ``-M`` (measured
-at the read, ``WorldResult.moment``). Rotations about all three axes are
-removed: the plates exert no moment about the load axis at all and cannot
-hold the other two against the couple of the asperities. ``"free"`` is the
-paper's literal set-up.
+asperities whose couple the plates cannot resist, so it turns bodily, a
+mechanism of the set-up and not of the material
+(docs/internals/kernels.md#plates-and-the-rigid-rotation). The constraint
+``C = sum_i m_i r_i x u_i + I_i theta_i = 0`` (``r_i`` the rest position from
+the centre of mass) holds the mass-weighted mean rotation, the elements' own
+included, at zero; linear in the displacements, it removes only the rigid
+rotation and adds no stiffness to any deformation mode. It is enforced
+exactly, as an M-orthogonal projection each step:
+
+- the constraint force ``-m alpha x r`` (and ``-I alpha`` on the spin) is part
+  of the element's force, so damping sees the net out-of-balance force, which
+  vanishes at equilibrium;
+- ``elem_correct`` sums ``L = sum m r x v + I w``, the moment ``M = sum r x f +
+  t`` of the elastic forces (constraint force included, damping not: local
+  damping does not conserve momentum, and feeding its moment back through the
+  constraint diverges with mass damping; the next step's ``omega`` removes the
+  rigid acceleration it gives) and ``C``; on a held element the
+  plate takes the normal part (its multiplier of the constrained problem), so
+  the element is released when bonds and constraint together pull it away;
+- ``world_begin`` forms ``omega = J^-1 L``, ``d alpha = J^-1 M`` (added to
+  ``alpha``) and ``J^-1 C``, ``J = sum m (|r|^2 1 - r r^T) + I 1``; the next
+  predict removes ``omega x r`` (and ``omega`` from the spins) from the
+  velocities, ``d alpha x r`` from its half kick's accelerations, and the rigid
+  rotation ``J^-1 C`` from the displacements and orientations (plates catching
+  elements move them, and rotations do not add), so the drift never sees a
+  rigid rotation;
+- the normal coordinate of an element held by a rigid plate is the plate's:
+  it is left out of the projection, whose metric is then ``J' = J - sum_held m
+  g g^T``, ``g_k = (e_k x r) . e_a`` (summed with L and M), so that plate and
+  constraint hold together.
+
+The reaction couple is ``-M`` (read at the check, ``WorldResult.couple``).
+All three axes are constrained: the plates exert no moment about the load
+axis and cannot hold the other two against the asperities' couple.
+``"free"`` is the paper's literal set-up.
+
+The per-world sums and plate reactions would otherwise be every element's
+atomic add on one address (11,500 same-address float64 adds per quantity and
+step for a paper-size packing), which a GPU serialises. On a GPU
+``elem_correct`` runs in blocks of ``tuning.CUDA_ELEMENT_BLOCK`` threads: a block
+of one world's elements sums them in the block (a tile reduction) and adds
+each sum once, a block that straddles two worlds adds per element; the sums
+are spread over ``momentum_slots`` rows per world (a block adds to row ``w
+slots + blk mod slots``, an element to ``w slots + i mod slots``;
+``world_begin`` adds the rows up and zeroes them). A CPU thread adds in turn
+anyway: one-lane blocks and one row there (``tuning.element_block``,
+``tuning.momentum_slots``), its sums in element order.
 
 Mass-proportional damping (``SolverOptions.mass_damping``, the default): a drag
 ``-c m v`` and ``-c I w`` on every element, ``c`` [1/s] per world (``build.world_setup``:
-at the specimen's slowest axial mode); it vanishes at rest. With
-``SolverOptions.mass_damping_adaptive`` (the default) each check may lower a world's ``c`` to
-critical for a slower mode that it overdamps (``measure.adapted_drag``;
-``BatchData.world_drag_now``). It replaces the local damping, not adds to it: measured with the
-rotation constraint, the two together grow a rigid mode without bound. Optional local
-non-viscous damping (``SolverOptions.local_damping`` = alpha, Cundall's "local damping" of
-PFC): every force and torque component
-gets ``-alpha |f_k| sign(v_k)``; it removes the same fraction of energy per
-cycle from every mode, vanishes with the out-of-balance force (so the static
-answer is unchanged) and, being bounded by the force itself, never makes a
-mode creep overdamped. The components of a held element along the load are
-left to the plate.
+at the specimen's slowest axial mode), vanishing at rest; with
+``SolverOptions.mass_damping_adaptive`` (the default) a check may lower a world's ``c`` to
+critical for a slower mode it overdamps (``measure.adapted_drag``, ``BatchData.world_drag_now``).
+It replaces the local damping: with the rotation constraint the two together grow a rigid mode
+without bound. Optional local non-viscous damping (``SolverOptions.local_damping`` = alpha,
+Cundall's "local damping" of PFC): every force and torque component gets ``-alpha |f_k|
+sign(v_k)``; it removes the same fraction of energy per cycle from every mode, vanishes with the
+out-of-balance force (the static answer is unchanged) and, bounded by the force itself, never
+makes a mode creep overdamped. A held element's components along the load are left to the plate.
 """
 
 

@@ -45,7 +45,7 @@ class Status(enum.IntEnum):
 
     @property
     def reason(self) -> str | None:
-        """The certificate's ``reason`` (contract.md): None when converged."""
+        """The certificate's ``reason`` (docs/reference/result.md): None when converged."""
         return (None, None, "step_budget", "diverged", "no_strain")[int(self)]
 
 
@@ -140,7 +140,7 @@ class SolverOptions:
     mass-proportional damping at the specimen's slowest estimated first axial mode (0: off;
     ``build.slowest_period``); mass_damping_adaptive: lower that damping, world by world while it
     runs, to critical for the slowest mode still creeping (``measure.adapted_drag``);
-    time_step: ``"bound"`` (method.md §3, Gershgorin bound of ``omega_max``) or
+    time_step: ``"bound"`` (docs/method.md §3, Gershgorin bound of ``omega_max``) or
     ``"power"`` (``omega_max`` and the damping ratio of its mode measured by
     power iteration, ``spectrum.py``); local_damping: alpha of the local
     non-viscous damping of ``step.py`` (0: off); graphs: step in graphs where they replay
@@ -175,7 +175,7 @@ class SolverOptions:
 
 PAPER_OPTIONS = SolverOptions.preset("paper")
 """The paper's literal method: bond damping alone, Gershgorin step, penalty plates, a free
-specimen, read at kinetic/elastic energy below 1e-4 (method.md §2, §3, §6)."""
+specimen, read at kinetic/elastic energy below 1e-4 (docs/method.md §2, §3, §6)."""
 
 
 @dataclass
@@ -409,14 +409,14 @@ class BatchModel:
     momentum_slots: int = 1
     """Rows of ``world_momentum`` per world (``step.py``: the constraint's sums spread over rows)."""
     elem_block: int = 1
-    """Threads per block of ``elem_correct`` (``build.element_block``)."""
+    """Threads per block of ``elem_correct`` (``tuning.element_block``)."""
     bond_exchange: str = "atomics"
-    """How the bond loads reach the elements' sums: ``"atomics"`` or ``"gather"`` (``build.BOND_EXCHANGE``)."""
+    """How the bond loads reach the elements' sums: ``"atomics"`` or ``"gather"`` (``tuning.BOND_EXCHANGE``)."""
     sums_block: int = 1
-    """Threads per block of a check's ``elem_sums`` (``build.sums_block``)."""
+    """Threads per block of a check's ``elem_sums`` (``tuning.sums_block``)."""
     block_sums: bool = True
     """Whether ``elem_correct``, ``elem_sums`` and ``bond_energy`` sum within a block of one world's
-    elements or bonds (``build.BLOCK_SUMS``)."""
+    elements or bonds (``tuning.BLOCK_SUMS``)."""
 
 
 @dataclass

@@ -216,15 +216,15 @@ def deformed(batch, worlds, rng):
 @pytest.mark.parametrize("exchange", ["atomics", "gather"])
 def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rng, monkeypatch, exchange):
     """Every element's loads, its bonds' added at both their ends (by atomics, or written in bond order
-    and gathered through the CSR list: ``build.BOND_EXCHANGE``), against ``-K d`` of the independently
+    and gathered through the CSR list: ``tuning.BOND_EXCHANGE``), against ``-K d`` of the independently
     assembled stiffness (tests/reference_static.py) for a small random displacement and rotation of
     every element of two packed specimens in one batch (each element the i end of some bonds and the j
     end of others; the second specimen's numbers shifted by the first's). Fails with one end's share
     left out or added with the wrong sign (checked, atomics)."""
-    from orthodem.kernels import build
+    from orthodem.kernels import tuning
     from tests.reference_static import stiffness_matrix
 
-    monkeypatch.setitem(build.BOND_EXCHANGE, "cuda" if device.startswith("cuda") else "cpu", exchange)
+    monkeypatch.setitem(tuning.BOND_EXCHANGE, "cuda" if device.startswith("cuda") else "cpu", exchange)
     worlds = two_packings()
     counts = np.bincount(worlds[0].bonds.pairs.ravel())
     assert counts.min() >= 1 and counts.max() >= 6
@@ -245,12 +245,12 @@ def test_element_loads_are_the_stiffness_matrix_times_the_deformation(device, rn
 def test_the_two_exchanges_add_alike_on_a_cpu(monkeypatch):
     """On a CPU the atomics add in bond order, which for bonds sorted by their i end is each element's
     CSR row order: the two exchanges give the same loads bit for bit (``beam.py``)."""
-    from orthodem.kernels import build
+    from orthodem.kernels import tuning
 
     worlds = two_packings()
     loads = {}
     for exchange in ("atomics", "gather"):
-        monkeypatch.setitem(build.BOND_EXCHANGE, "cpu", exchange)
+        monkeypatch.setitem(tuning.BOND_EXCHANGE, "cpu", exchange)
         batch = Batch(worlds, **f64("cpu"))
         deformed(batch, worlds, np.random.default_rng(7))
         loads[exchange] = batch.evaluate_forces()

@@ -37,7 +37,7 @@ def test_the_launch_bounds_admit_the_blocks_launched():
     ``threads`` threads a block: each bounded step kernel carries its bound (``tuning.py``), the
     bound admits the block it is launched with (``elem_correct``: ``CUDA_ELEMENT_BLOCK``; the
     others: Warp's default, 256) and asks for at least two blocks an SM (one needs no bound)."""
-    from orthodem.kernels.build import CUDA_ELEMENT_BLOCK
+    from orthodem.kernels.tuning import CUDA_ELEMENT_BLOCK
     from orthodem.kernels.tuning import LAUNCH_BOUNDS
 
     launched = {"elem_correct": CUDA_ELEMENT_BLOCK, "elem_predict": 256, "bond_forces": 256}

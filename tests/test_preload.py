@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from orthodem.kernels.batch import Batch
-from orthodem.kernels.build import bond_exchange
+from orthodem.kernels.tuning import bond_exchange
 from orthodem.kernels.precision import precision
 from orthodem.kernels.registry import batch_kernels, preload
 from orthodem.kernels.types import SolverOptions

@@ -87,13 +87,13 @@ def test_a_study_warns_when_a_free_specimen_turns():
 def test_the_constraint_sums_spread_over_rows_read_the_same(device, monkeypatch):
     """The rotation constraint's per-world sums spread over 32 rows per world (the GPU's layout,
     ``kernels/step.py``) read what one row reads: the same moduli to round-off, the turn removed."""
-    import orthodem.kernels.build as build
+    import orthodem.kernels.tuning as tuning
 
     worlds = [cut_world(9, a, E_PAPER, 0.01) for a in (30.0, 60.0)]
     counts = {}
     results = {}
     for slots in (1, 32):
-        monkeypatch.setattr(build, "momentum_slots", lambda device, s=slots: s)
+        monkeypatch.setattr(tuning, "momentum_slots", lambda device, s=slots: s)
         batch = Batch(worlds, SolverOptions(), device=device)
         counts[slots] = batch.data.world_momentum.shape[0]
         results[slots] = batch.run()
@@ -112,7 +112,7 @@ def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeyp
     that straddle two."""
     import warp as wp
 
-    import orthodem.kernels.build as build
+    import orthodem.kernels.tuning as tuning
 
     slab = rotated_cut_lattice(9 * 2 * R, R, 0.0, layers=1)  # a shear test: the virial is summed in blocks
     shear = World(slab.position, slab.radius, build_bonds(slab.position, slab.radius, slab.bond_pairs,
@@ -122,9 +122,9 @@ def test_block_sums_read_what_every_element_adding_its_own_reads(device, monkeyp
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
     results = {}
     for on in (False, True):
-        monkeypatch.setattr(build, "element_block", lambda device: 8)
-        monkeypatch.setattr(build, "sums_block", lambda device: 4)
-        monkeypatch.setattr(build, "block_sums", lambda device, on=on: on)
+        monkeypatch.setattr(tuning, "element_block", lambda device: 8)
+        monkeypatch.setattr(tuning, "sums_block", lambda device: 4)
+        monkeypatch.setattr(tuning, "block_sums", lambda device, on=on: on)
         batch = Batch(worlds, SolverOptions(), device=device)
         assert batch.model.elem_block == 8 and batch.model.sums_block == 4 and batch.model.block_sums == on
         results[on] = batch.run()
