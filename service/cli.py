@@ -11,8 +11,8 @@ import sys
 from pydantic import ValidationError
 
 from orthodem.schemas.spec import Solver, SpecError, error_messages
+from orthodem.service import python_api, study
 from orthodem.service.server import add_commands
-from orthodem.service.study.files import write_json
 
 EXIT_BAD_SPEC = 2
 EXIT_UNCONVERGED = 3
@@ -34,18 +34,14 @@ def _print_warnings(warnings: list[str]) -> None:
 
 
 def cmd_run(args) -> int:
-    from orthodem.service.python_api import run
-
-    study = run(args.spec, device=args.device, progress=_progress(args), processes=args.processes)
+    outcome = python_api.run(args.spec, device=args.device, progress=_progress(args), processes=args.processes)
     if args.out or args.h5:
-        study.save(json_path=args.out, h5=args.h5)
+        outcome.save(json_path=args.out, h5=args.h5)
     if args.vtk:
-        from orthodem.service.study.files import write_study_vtk
-
-        write_study_vtk(args.vtk, study.outcome)
-    print(format_summary(study.result))
-    _print_warnings(study.warnings)
-    return _exit_code([study.result])
+        study.write_study_vtk(args.vtk, outcome.outcome)
+    print(format_summary(outcome.result))
+    _print_warnings(outcome.warnings)
+    return _exit_code([outcome.result])
 
 
 def _mpa(x) -> str:
@@ -79,19 +75,16 @@ def format_summary(result: dict) -> str:
 
 
 def cmd_sweep(args) -> int:
-    from orthodem.service.python_api import sweep
-    from orthodem.service.study.sweep import paper_sweep
-
     overrides = {"preset": args.preset} if args.preset else {}
     overrides.update({k: v for k, v in (("device", args.device), ("time_step", args.time_step),
                                         ("precision", args.precision)) if v})
     if args.paper == (args.set is not None):
         raise SpecError(["give either a study set file or --paper"])
-    studies = {"name": "paper sweep", "studies": paper_sweep(args.replicates, args.size)} if args.paper else args.set
-    answer = sweep(studies, solver=overrides, progress=_progress(args), processes=args.processes)
+    studies = {"name": "paper sweep", "studies": study.paper_sweep(args.replicates, args.size)} if args.paper else args.set
+    answer = python_api.sweep(studies, solver=overrides, progress=_progress(args), processes=args.processes)
     results = [s.result for s in answer.studies]
     if args.out:
-        write_json(args.out, answer.result)
+        study.write_json(args.out, answer.result)
     timing = answer.result["timing"]
     print(format_set_summary(results))
     print(f"{len(results)} studies, {timing['runs']} runs in {answer.wall_s:.1f} s on {timing['device']}")
@@ -120,9 +113,7 @@ def _fmt(value, spec: str, unit: float = 1.0) -> str:
 
 
 def cmd_specimen(args) -> int:
-    from orthodem.service.python_api import specimen
-
-    built = specimen(args.spec, args.replicate)
+    built = python_api.specimen(args.spec, args.replicate)
     built.save(args.out, vtk=args.vtk)
     s = built.result
     share = ", ".join(f"{a} {100 * v:.1f} %" for a, v in zip("ijk", s["fabric"]["axis_share"]))
@@ -132,11 +123,9 @@ def cmd_specimen(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from orthodem.service.python_api import calibrate
-
-    answer = calibrate(args.target, device=args.device, progress=False).result
+    answer = python_api.calibrate(args.target, device=args.device, progress=False).result
     if args.out:
-        write_json(args.out, answer)
+        study.write_json(args.out, answer)
     e = answer["bond_young_modulus"]
     after = f"{answer['evaluations']} candidates in {answer['generations']} generation(s)" if "history" in answer \
         else f"{len(answer['iterations'])} iteration(s)"
@@ -163,9 +152,7 @@ def format_search(answer: dict) -> str:
 
 
 def cmd_bench(args) -> int:
-    from orthodem.service.study.bench import main as bench_main
-
-    return bench_main(args)
+    return study.bench(args)
 
 
 def _solver_fields(text: str) -> dict:

@@ -26,12 +26,17 @@ by the CLI.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Union
 
-from orthodem.schemas.result import StudyResult
+from tqdm.auto import tqdm
+
+from orthodem.schemas.result import CalibrationResult, SetResult, StudyResult
 from orthodem.schemas.spec import CalibrationSpec, SpecError, StudySpec, parse_spec
+from orthodem.service import study as study_code
+from orthodem.service.settings import Settings
 
 Progress = Union[bool, Callable[[float, str], None]]
 SpecLike = Union[dict, StudySpec, str, Path]
@@ -56,8 +61,6 @@ def _data(spec, what: str) -> dict:
 def _max_elements(max_elements: int | None) -> int:
     if max_elements is not None:
         return max_elements
-    from orthodem.service.settings import Settings
-
     return Settings().max_elements
 
 
@@ -77,8 +80,6 @@ class _Reporter:
         if callable(progress):
             self.callback = progress
         elif progress:
-            from tqdm.auto import tqdm
-
             self.bar = tqdm(total=1000, desc=name[:40], mininterval=0.5,
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
             self.callback = self._update
@@ -121,6 +122,8 @@ class Study:
     @property
     def model(self) -> StudyResult:
         """The result as its pydantic model."""
+        if self.outcome is not None:
+            return self.outcome.result
         return StudyResult.model_validate(self.result)
 
     @property
@@ -140,13 +143,11 @@ class Study:
         return _frame([{"angle_deg": a, **{k: off[k][n] for k in keys}} for n, a in enumerate(angles)])
 
     def save(self, json_path: str | Path | None = None, h5: str | Path | None = None) -> None:
-        """Write the result JSON and/or the study's HDF5 file (contract.md, Files)."""
-        from orthodem.service.study.files import write_json, write_study_h5
-
+        """Write the result JSON and/or the study's HDF5 file (docs/reference/files.md)."""
         if json_path is not None:
-            write_json(json_path, self.result)
+            study_code.write_json(json_path, self.result)
         if h5 is not None:
-            write_study_h5(h5, self.outcome)
+            study_code.write_study_h5(h5, self.outcome)
 
 
 @dataclass
@@ -161,8 +162,8 @@ class StudySet:
     def result(self) -> dict:
         runs = sum(len(s.result["runs"]) for s in self.studies)
         device = self.studies[0].result["timing"]["device"] if self.studies else ""
-        return {"name": self.name, "studies": [s.result for s in self.studies],
-                "timing": {"wall_s": self.wall_s, "runs": runs, "device": device}}
+        return SetResult.model_validate({"name": self.name, "studies": [s.result for s in self.studies],
+                                         "timing": {"wall_s": self.wall_s, "runs": runs, "device": device}}).json_dict()
 
     @property
     def warnings(self) -> list[str]:
@@ -176,9 +177,10 @@ class StudySet:
 
 @dataclass
 class Calibration:
-    """The answer of a calibration: ``result`` (contract.md, Calibration)."""
+    """The answer of a calibration: ``result`` (its JSON as a dict) and ``model`` (its pydantic model)."""
 
     result: dict
+    model: CalibrationResult | None = field(repr=False, default=None)
 
     @property
     def reachable(self) -> bool:
@@ -213,12 +215,10 @@ class Specimen:
                 "volume_fraction": d.volume_fraction, "coordination": d.coordination, "fabric": d.fabric}
 
     def save(self, h5: str | Path, vtk: str | Path | None = None) -> None:
-        """Write the specimen file of contract.md (and a ParaView .vtu)."""
-        from orthodem.service.study.files import write_specimen_h5, write_specimen_vtk
-
-        write_specimen_h5(h5, self.data, self.spec)
+        """Write the specimen file (docs/reference/files.md) and a ParaView .vtu."""
+        study_code.write_specimen_h5(h5, self.data, self.spec)
         if vtk is not None:
-            write_specimen_vtk(vtk, self.data)
+            study_code.write_specimen_vtk(vtk, self.data)
 
 
 def run(spec: SpecLike, *, device: str | None = None, progress: Progress = True,
@@ -226,12 +226,10 @@ def run(spec: SpecLike, *, device: str | None = None, progress: Progress = True,
         processes: int | None = None) -> Study:
     """Run one study (all its runs batched as worlds): in this process, or for a large study over every
     GPU of the host or the cores of a CPU (``processes``: how many processes, 1 for this one alone)."""
-    from orthodem.service.study.driver import run_study
-
     study = load_spec(spec, device, max_elements)
     with _Reporter(progress, study.name) as report:
-        outcome = run_study(study, progress=report, cancelled=cancelled, processes=processes)
-    return Study(outcome.result, outcome)
+        outcome = study_code.run_study(study, progress=report, cancelled=cancelled, processes=processes)
+    return Study(outcome.result.json_dict(), outcome)
 
 
 def sweep(studies, *, device: str | None = None, progress: Progress = True, solver: dict | None = None,
@@ -239,11 +237,6 @@ def sweep(studies, *, device: str | None = None, progress: Progress = True, solv
     """Run a set of studies as one: ``studies`` a list of specs, a set ``{"name", "studies"}``
     or the path of a set file; ``solver`` overrides solver fields of every study; ``processes`` as
     for ``run``."""
-    import time
-
-    from orthodem.service.study.driver import run_studies
-    from orthodem.service.study.sweep import parse_set
-
     data = studies if isinstance(studies, (list, dict)) else _data(studies, "set")
     if isinstance(data, list):
         data = {"studies": data}
@@ -251,39 +244,27 @@ def sweep(studies, *, device: str | None = None, progress: Progress = True, solv
     listed = [_data(s, "spec") if isinstance(s, (StudySpec, str, Path)) else s for s in data.get("studies") or []]
     if overrides:
         listed = [{**s, "solver": {**s.get("solver", {}), **overrides}} if isinstance(s, dict) else s for s in listed]
-    name, specs = parse_set({**data, "studies": listed}, _max_elements(max_elements))
+    name, specs = study_code.parse_set({**data, "studies": listed}, _max_elements(max_elements))
     t0 = time.perf_counter()
     with _Reporter(progress, name) as report:
-        outcomes = run_studies(specs, progress=report, processes=processes)
-    return StudySet(name, [Study(o.result, o) for o in outcomes], time.perf_counter() - t0)
+        outcomes = study_code.run_studies(specs, progress=report, processes=processes)
+    return StudySet(name, [Study(o.result.json_dict(), o) for o in outcomes], time.perf_counter() - t0)
 
 
 def calibrate(target: SpecLike, *, device: str | None = None, progress: Progress = True,
               max_iterations: int = 8, max_elements: int | None = None) -> Calibration:
     """Bond moduli that give target in-axis moduli (contract.md, Calibration); with a ``search``
     block, the batched search over the specimen space for any targets (README, "The search")."""
-    from orthodem.service.study.calibrate import calibrate as calibrate_target
-
     data = _data(target, "target")
     with _Reporter(progress, str(data.get("name", "calibration"))) as report:
-        answer = calibrate_target(data, device=device, progress=report, max_iterations=max_iterations,
-                                  max_elements=_max_elements(max_elements))
-    return Calibration(answer)
+        answer = study_code.calibrate(data, device=device, progress=report, max_iterations=max_iterations,
+                                   max_elements=_max_elements(max_elements))
+    return Calibration(answer.json_dict(), answer)
 
 
 def specimen(spec: SpecLike, replicate: int = 0, *, device: str | None = None,
              max_elements: int | None = None) -> Specimen:
     """Build one specimen of a spec (replicate ``replicate`` of a packed one), no test run."""
-    from orthodem.service.study.driver import resolve_device
-    from orthodem.service.study.specimens import packed_specimen, plan_regular
-
     study = load_spec(spec, device, max_elements)
-    if study.specimen.arrangement == "packed":
-        if not 0 <= replicate < study.specimen.replicates:
-            raise SpecError([f"replicate must be in 0..{study.specimen.replicates - 1}"])
-        data = packed_specimen(study, replicate, resolve_device(study.solver.device))
-    else:
-        if replicate != 0:
-            raise SpecError(["replicate: a regular specimen has only replicate 0"])
-        data = plan_regular(study)[0][0]
-    return Specimen(data, study)
+    device = study_code.resolve_device(study.solver.device) if study.specimen.arrangement == "packed" else "cpu"
+    return Specimen(study_code.build_specimen(study, replicate, device), study)

@@ -26,10 +26,12 @@ import subprocess
 import sys
 import threading
 import time
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # imported where used: every ``orthodem`` command imports this module for its parsers
-    from orthodem.service.settings import Settings
+import uvicorn
+
+from orthodem.service.api.app import create_app
+from orthodem.service.jobs.worker import Worker
+from orthodem.service.settings import Settings
 
 STOP_WAIT_S = 15.0
 """How long ``serve`` waits for its workers to put their jobs back before it kills them."""
@@ -40,8 +42,6 @@ log = logging.getLogger("orthodem.server")
 
 
 def _settings(args) -> Settings:
-    from orthodem.service.settings import Settings  # noqa: PLC0415 (pydantic-settings: 0.08 s of every start)
-
     overrides = {}
     if getattr(args, "data_dir", None):
         overrides["data_dir"] = args.data_dir
@@ -61,8 +61,6 @@ def _watch_parent(pid: int, stop: threading.Event) -> None:
 
 
 def cmd_worker(args) -> int:
-    from orthodem.service.jobs.worker import Worker
-
     _logging()
     settings = _settings(args)
     worker = Worker(settings)
@@ -130,10 +128,6 @@ def _terminated(signum, frame):
 
 
 def cmd_serve(args) -> int:
-    import uvicorn
-
-    from orthodem.service.api.app import create_app
-
     _logging()
     settings = _settings(args)
     host = args.host or settings.host

@@ -19,7 +19,7 @@ class Settings(BaseSettings):
     auth, and the server binds to 127.0.0.1); lease_s: a running job's lease,
     renewed by its worker's heartbeat every heartbeat_s; a job whose lease
     expires goes back to the queue, up to max_attempts runs; executor: "local"
-    (runs in the worker process) or "ray" (runs as Ray tasks, service/ray_executor.py)
+    (runs in the worker process) or "ray" (runs as Ray tasks, service/study/runners/ray.py)
     on the cluster at ray_address (empty: a local Ray instance), in batches of at
     most ray_batch_elements elements; device: the runs' device instead of the spec's;
     reap_every_s: how often the API puts jobs of lost workers back to the queue;

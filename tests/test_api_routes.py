@@ -141,7 +141,8 @@ def test_a_result_written_with_nan_before_the_fix_is_served_as_strict_json(clien
     job_id = _succeeded(client, settings)
     json_path = result_paths(settings, job_id)[0]
     data = json.loads(json_path.read_text())
-    data["off_axis"] = {"angles_deg": [0, 90], "E": [1.0, 2.0], "E_std": [0.0, 0.0], "nrmse": float("nan")}
+    data["off_axis"] = {"plane": "ij", "angles_deg": [0, 90], "E": [1.0, 2.0], "E_std": [0.0, 0.0],
+                        "E_hankinson": [1.0, 2.0], "relative_error": [0.0, 0.0], "nrmse": float("nan")}
     json_path.write_text(json.dumps(data))                            # NaN, as the old summary wrote it
     r = client.get(f"/v1/jobs/{job_id}/result")
     assert r.status_code == 200 and "NaN" not in r.text

@@ -30,7 +30,7 @@ def test_regular_calibration_is_eq2_checked_by_a_run(tmp_path):
 def test_packed_anisotropy_out_of_reach_is_said_clearly():
     data = {"specimen": {"size": 0.002, "replicates": 1}, "bonds": {"law": "hankinson",
             "target": {"E_i": 5e7, "E_j": 1e6, "E_k": 1e6}}, "solver": {"device": "cpu"}}
-    answer = calibrate(data, max_iterations=2)
+    answer = calibrate(data, max_iterations=2).json_dict()
     assert answer["reachable"] is False
     assert "out of reach" in answer["message"] and "E_i/E" in answer["message"]
     assert len(answer["iterations"]) == 2
@@ -48,7 +48,7 @@ def test_packed_calibration_meets_reachable_targets():
     target = {"E_i": 6e6, "E_j": 4e6, "E_k": 3e6}
     data = {"specimen": {"size": 0.002, "replicates": 1}, "bonds": {"law": "hankinson", "target": target},
             "tolerance": 0.01, "solver": {"device": "cpu"}}
-    answer = calibrate(data, max_iterations=6)
+    answer = calibrate(data, max_iterations=6).json_dict()
     assert answer["reachable"] is True and len(answer["iterations"]) <= 5
     for k, v in target.items():
         assert answer["achieved"][k] == pytest.approx(v, rel=0.01)

@@ -18,7 +18,7 @@ LAWS = list(PAPER)
 def anisotropy(law, size, replicates, device):
     spec = parse_spec({"name": law, "specimen": {"size": size, "replicates": replicates},
                        "bonds": {"law": law}, "tests": {"off_axis_deg": [], "small_strain": None}})
-    result = run_study(spec, device=device).result
+    result = run_study(spec, device=device).result.json_dict()
     assert all(r["converged"] for r in result["runs"])
     assert len(result["specimens"]) == replicates
     return result["anisotropy"]

@@ -13,8 +13,8 @@ import pytest
 from orthodem.kernels.types import SolverOptions
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
-from orthodem.service.study.parallel import ProcessRunner, balanced_groups, default_runner, predicted_cost
-from orthodem.service.study.runner import LocalRunner
+from orthodem.service.study.runners.processes import ProcessRunner, balanced_groups, default_runner, predicted_cost
+from orthodem.service.study.runners import LocalRunner
 
 SPECS = [
     {"name": "regular", "specimen": {"arrangement": "regular", "size": 0.003},
@@ -26,7 +26,7 @@ SPECS = [
 
 def _records(outcomes):
     return [(r["test"], r["axis"], r["angle_deg"], r["replicate"], r["strain_level"], r["E"], r["steps"])
-            for o in outcomes for r in o.result["runs"]]
+            for o in outcomes for r in o.result.json_dict()["runs"]]
 
 
 def test_two_cpu_processes_give_the_one_process_answer():
@@ -34,11 +34,11 @@ def test_two_cpu_processes_give_the_one_process_answer():
     one = run_studies(specs, device="cpu", processes=1)
     runner = ProcessRunner(["cpu", "cpu"])
     two = run_studies(specs, device="cpu", runner=runner)
-    assert runner.processes == 2 and two[0].result["timing"]["processes"] == 2 and "processes" not in runner.phases
-    running = sum(r["steps"] * r["bonds"] for o in two for r in o.result["runs"])  # summed over the processes
-    assert runner.launches["running_bond_steps"] == running == one[0].result["timing"]["launches"]["running_bond_steps"]
+    assert runner.processes == 2 and two[0].result.json_dict()["timing"]["processes"] == 2 and "processes" not in runner.phases
+    running = sum(r["steps"] * r["bonds"] for o in two for r in o.result.json_dict()["runs"])  # summed over the processes
+    assert runner.launches["running_bond_steps"] == running == one[0].result.json_dict()["timing"]["launches"]["running_bond_steps"]
     assert _records(two) == _records(one)  # bitwise: a world's answer does not depend on its batch
-    assert [o.result["in_axis"] for o in two] == [o.result["in_axis"] for o in one]
+    assert [o.result.json_dict()["in_axis"] for o in two] == [o.result.json_dict()["in_axis"] for o in one]
 
 
 @pytest.mark.parametrize("n", [2, 3, 5])
@@ -89,7 +89,7 @@ def test_several_batches_in_one_process_give_the_one_batch_answer():
     split = LocalRunner("cpu", max_batch_elements=300)
     many = run_studies(specs, device="cpu", runner=split)
     assert _records(many) == _records(one)
-    n_worlds = sum(len(o.result["runs"]) for o in one)
+    n_worlds = sum(len(o.result.json_dict()["runs"]) for o in one)
     assert split.phases["host_build"] > 0 and n_worlds > 4
 
 
@@ -123,7 +123,7 @@ PARENT = f"""
 from orthodem.kernels.types import SolverOptions
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.study.driver import run_studies
-from orthodem.service.study.parallel import ProcessRunner
+from orthodem.service.study.runners.processes import ProcessRunner
 spec = parse_spec({LONG!r})
 run_studies([spec], device="cpu", runner=ProcessRunner(["cpu", "cpu", "cpu"]))  # 1st run here, 2 in processes
 """
@@ -237,7 +237,7 @@ def test_every_process_starts_before_any_is_sent_its_worlds(monkeypatch):
     """A send waits until its process has started (Python, Warp, the kernels: about 1 s) and reads;
     sending as each started made the starts one after another: 16 lattices over 16 processes of a
     16-core host took 15.7 s, against 4.1 s with every process started first (19.1 s in one)."""
-    from orthodem.service.study import parallel
+    from orthodem.service.study.runners import processes as parallel
     from orthodem.service.study.specimens import plan_regular
 
     events = _Events()
@@ -268,7 +268,7 @@ def test_a_set_over_processes_starts_them_before_its_specimens(monkeypatch):
     monkeypatch.setattr(ProcessRunner, "start", logged_start)
     specs = [parse_spec(s) for s in SPECS]
     two = run_studies(specs, device="cpu", processes=2)
-    assert order == ["start", "plan"] and two[0].result["timing"]["processes"] == 2
+    assert order == ["start", "plan"] and two[0].result.json_dict()["timing"]["processes"] == 2
     assert not [p for p in _workers(os.getpid()) if _alive(p)]
     assert _records(two) == _records(run_studies(specs, device="cpu", processes=1))
 
@@ -293,7 +293,7 @@ def test_processes_started_and_not_needed_end():
 
 
 def test_only_a_set_that_will_use_processes_starts_them_early():
-    from orthodem.service.study.parallel import early_runner, estimated_bonds
+    from orthodem.service.study.runners.processes import early_runner, estimated_bonds
     from orthodem.service.study.specimens import plan_regular
 
     small = parse_spec(SPECS[0])  # 10 runs of a 6^3 lattice and its cuts: below PARALLEL_MIN_BONDS

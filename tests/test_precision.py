@@ -13,7 +13,7 @@ from orthodem.kernels.types import Status
 from orthodem.schemas.spec import FLOAT32_AUTO_MAX_CONTRAST, SpecError, parse_spec
 from orthodem.service.study.driver import run_precision, run_studies, with_precision
 from orthodem.service.study.calibrate import calibrate
-from orthodem.service.study.runner import LocalRunner
+from orthodem.service.study.runners import LocalRunner
 
 PRECISION_RTOL = 1e-3
 """float32 moduli within 0.1 % of float64's (brief: float32 where measured to agree to 0.1 %)."""
@@ -32,8 +32,8 @@ SPECS = [
 def _moduli(device, precision):
     specs = [parse_spec({**s, "solver": {**s.get("solver", {}), "precision": precision}}) for s in SPECS]
     out = run_studies(specs, device=device, processes=1)
-    return {(o.result["spec"]["name"], r["test"], r["axis"], r["angle_deg"], r["plane"], r["strain_level"]):
-            (r["E"], r["converged"]) for o in out for r in o.result["runs"]}
+    return {(o.result.json_dict()["spec"]["name"], r["test"], r["axis"], r["angle_deg"], r["plane"], r["strain_level"]):
+            (r["E"], r["converged"]) for o in out for r in o.result.json_dict()["runs"]}
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_float32_reads_float64_at_the_largest_contrast_auto_steps_in_float32(dev
     moduli = {}
     for name in ("float64", "float32"):
         out = run_studies([parse_spec({**CONTRAST_SPEC, "solver": {"precision": name}})], device=device, processes=1)
-        runs = out[0].result["runs"]
+        runs = out[0].result.json_dict()["runs"]
         assert all(r["converged"] for r in runs)
         moduli[name] = [r["E"] for r in runs]
     off = max(abs(a / b - 1.0) for a, b in zip(moduli["float32"], moduli["float64"]))
@@ -128,7 +128,7 @@ def test_auto_reruns_in_float64_what_float32_did_not_certify(device):
     spec = {"specimen": {"arrangement": "regular", "size": 0.004},
             "tests": {"in_axis": ["x", "z"], "off_axis_deg": [], "small_strain": None}}
     runner = _AsGpu(device)
-    out = run_studies([parse_spec(spec)], device=device, runner=runner)[0].result
+    out = run_studies([parse_spec(spec)], device=device, runner=runner)[0].result.json_dict()
     assert runner.calls == [("float32", 2), ("float64", 2)]
     assert out["spec"]["solver"]["precision"] == "auto"  # the spec as given: it runs the same way again
     assert [r["precision"] for r in out["runs"]] == ["float64", "float64"]
@@ -139,7 +139,7 @@ def test_auto_reruns_in_float64_what_float32_did_not_certify(device):
     explicit = _AsGpu(device)  # float32 asked for: its runs are reported as float32 gave them
     out = run_studies([parse_spec({**spec, "solver": {"precision": "float32"}})], device=device, runner=explicit)
     assert explicit.calls == [("float32", 2)]
-    assert not any(r["converged"] for r in out[0].result["runs"])
+    assert not any(r["converged"] for r in out[0].result.json_dict()["runs"])
 
 
 def test_a_table_laws_moduli_set_its_float32_limits():
@@ -166,9 +166,9 @@ def test_only_the_auto_studies_of_a_set_rerun_in_float64(device):
     auto, explicit = run_studies([parse_spec(spec), parse_spec({**spec, "solver": {"precision": "float32"}})],
                                  device=device, runner=runner)
     assert runner.calls == [("float32", 4), ("float64", 2)]
-    assert [r["precision"] for r in auto.result["runs"]] == ["float64"] * 2
-    assert all(r["converged"] for r in auto.result["runs"])
-    assert [(r["precision"], r["converged"]) for r in explicit.result["runs"]] == [("float32", False)] * 2
+    assert [r["precision"] for r in auto.result.json_dict()["runs"]] == ["float64"] * 2
+    assert all(r["converged"] for r in auto.result.json_dict()["runs"])
+    assert [(r["precision"], r["converged"]) for r in explicit.result.json_dict()["runs"]] == [("float32", False)] * 2
 
 
 def test_an_auto_calibration_reruns_in_float64_and_says_so(device):
@@ -177,11 +177,11 @@ def test_an_auto_calibration_reruns_in_float64_and_says_so(device):
     target = {"E_i": 5.0e7, "E_j": 5.0e6, "E_k": 1.0e6}
     data = {"specimen": {"arrangement": "regular", "size": 0.0025}, "bonds": {"target": target}, "tolerance": 0.01}
     runner = _AsGpu(device)
-    answer = calibrate(data, device=device, runner=runner)
+    answer = calibrate(data, device=device, runner=runner).json_dict()
     assert runner.calls == [("float32", 3), ("float64", 3)]
     assert answer["reachable"] and answer["runs_by_precision"] == {"float64": 3}
     assert any("re-run in float64" in w for w in answer["warnings"])
     for name, value in target.items():  # the lattice's closed form (eq. 2), read by the float64 re-run
         assert answer["achieved"][name] == pytest.approx(value, rel=0.01)
-    plain = calibrate({**data, "solver": {"precision": "float64"}}, device=device, runner=_AsGpu(device))
+    plain = calibrate({**data, "solver": {"precision": "float64"}}, device=device, runner=_AsGpu(device)).json_dict()
     assert plain["runs_by_precision"] == {"float64": 3} and not plain["warnings"]

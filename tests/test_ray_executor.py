@@ -13,7 +13,7 @@ from orthodem.paper import PAPER_RADIUS
 from orthodem.schemas.spec import parse_spec
 from orthodem.service.jobs.executors import make_executor
 from orthodem.service.jobs.queue import Queue
-from orthodem.service.jobs.ray_executor import RayExecutor
+from orthodem.service.jobs.executors import RayExecutor
 from orthodem.service.jobs.results import result_paths
 from orthodem.service.jobs.worker import Worker
 from orthodem.service.settings import Settings
@@ -38,8 +38,8 @@ def local_ray():
 def test_ray_result_equals_local(local_ray):
     spec = parse_spec(SPEC)
     fractions = []
-    remote = RayExecutor().study(spec, lambda f, m: fractions.append(f), lambda: False).result
-    local = run_study(spec, device="cpu").result
+    remote = RayExecutor().study(spec, lambda f, m: fractions.append(f), lambda: False).result.json_dict()
+    local = run_study(spec, device="cpu").result.json_dict()
     assert len(remote["runs"]) == 6
     for a, b in zip(remote["runs"], local["runs"]):
         assert (a["test"], a["axis"], a["angle_deg"]) == (b["test"], b["axis"], b["angle_deg"])

@@ -16,7 +16,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from orthodem.paper import PAPER_RADIUS as R
-from orthodem.schemas.result import CalibrationResult
+from orthodem.schemas.result import CalibrationResult, RunRecord, StudyResult
 from orthodem.schemas.spec import SEARCH_PARAMETERS, SpecError, parse_calibration
 from orthodem.service.api.app import create_app
 from orthodem.service.cli import main
@@ -54,7 +54,7 @@ def packed_search(**search) -> dict:
 
 
 def test_the_search_finds_eq2_on_a_regular_lattice():
-    answer = calibrate(lattice_search())
+    answer = calibrate(lattice_search()).json_dict()
     tol = 0.01
     assert answer["reachable"] is True and answer["stopped"] == "tolerance" and answer["message"] == ""
     p = answer["parameters"]
@@ -80,9 +80,9 @@ def test_a_packed_search_beats_its_start_point_and_its_history_is_well_formed():
     data = packed_search()
     cal = parse_calibration(data)
     targets = {"Ei_Ej": 2.0, "Ei_Ek": 2.0}
-    start = run_study(candidate_spec(cal, {}, cal.tests)).result["anisotropy"]            # the start, as a study
+    start = run_study(candidate_spec(cal, {}, cal.tests)).result.json_dict()["anisotropy"]            # the start, as a study
     f_start = sum(math.log(start[n] / t) ** 2 for n, t in targets.items())
-    answer = calibrate(data)
+    answer = calibrate(data).json_dict()
     assert answer["objective"] < 0.5 * f_start
     got = answer["achieved"]                                                               # the final run's reading
     assert answer["objective"] == pytest.approx(sum(math.log(got[n] / t) ** 2 for n, t in targets.items()), rel=1e-9)
@@ -123,7 +123,8 @@ def test_readings_are_means_over_replicates_and_ratios_of_means():
             for rep, (ex, ey) in enumerate([(4.0, 2.0), (6.0, 2.0)]) for a, e in (("x", ex), ("y", ey))]
     runs.append({"test": "shear", "axis": "x", "replicate": 0, "strain_level": "test", "E": 1.5, "converged": True,
                  "poisson": {"y": None, "z": None}, "plane": "ij"})
-    mean, std = readings({"runs": runs}, ["E_i", "Ei_Ej", "nu_ij", "G_ij", "E_k"])
+    result = StudyResult.model_construct(runs=[RunRecord.model_construct(**r) for r in runs])  # the fields read
+    mean, std = readings(result, ["E_i", "Ei_Ej", "nu_ij", "G_ij", "E_k"])
     assert mean == {"E_i": 5.0, "Ei_Ej": 2.5, "nu_ij": 0.25, "G_ij": 1.5, "E_k": None}
     assert std["E_i"] == pytest.approx(np.std([4.0, 6.0], ddof=1))
     assert std["Ei_Ej"] == pytest.approx(np.std([2.0, 3.0], ddof=1))                      # of the ratios 2 and 3

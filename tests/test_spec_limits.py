@@ -104,7 +104,7 @@ def test_corners_of_the_accepted_ranges_read_the_lattice_modulus(precision, radi
     spec = parse_spec(merged({"specimen": {"size": 5 * 2 * radius, "element_radius": radius, "density": density},
                               "bonds": {"young_modulus": {"i": modulus, "j": modulus, "k": modulus}},
                               "solver": {"precision": precision}}))
-    run = run_study(spec).result["runs"][0]
+    run = run_study(spec).result.json_dict()["runs"][0]
     assert run["converged"] and run["E"] == pytest.approx(modulus * np.pi / 4, rel=2e-3)
 
 
@@ -116,7 +116,7 @@ def test_corners_of_the_accepted_ranges_read_the_lattice_modulus(precision, radi
 ])
 def test_edges_of_the_solver_and_test_ranges_converge(patch):
     spec = parse_spec(merged(patch))
-    run = run_study(spec).result["runs"][0]
+    run = run_study(spec).result.json_dict()["runs"][0]
     assert run["converged"] and math.isfinite(run["E"]) and run["E"] > 0
 
 
@@ -125,7 +125,7 @@ def test_a_lattice_too_small_to_read_is_not_reported_as_a_converged_modulus():
     strain of 1.72 at 90 deg. The study reports no modulus, not converged, with the reason."""
     spec = parse_spec(merged({"tests": {"in_axis": ["x"], "off_axis_deg": [0, 45, 90]}}))
     spec.specimen.size = 3 * 2 * R        # behind the validator's back
-    result = run_study(spec).result
+    result = run_study(spec).result.json_dict()
     json.dumps(result, allow_nan=False)
     for run in result["runs"]:
         if run["angle_deg"] in (None, 0.0, 90.0):

@@ -13,7 +13,7 @@ from orthodem.paper import PAPER_RADIUS
 from orthodem.schemas.spec import parse_calibration, parse_spec
 from orthodem.service.cli import main
 from orthodem.service.study.driver import plan_studies, run_studies, run_study
-from orthodem.service.study.runner import LocalRunner
+from orthodem.service.study.runners import LocalRunner
 from orthodem.service.study.sweep import paper_sweep, parse_set
 
 R = PAPER_RADIUS
@@ -48,10 +48,10 @@ def test_set_equals_studies_alone_and_shares_packings(monkeypatch):
     assert len(bonded) == 2  # the two replicates, bonded once: the second packed study reuses both packings
     assert len(fabrics) == 3  # the lattice's and one per packing, whichever study reports it
     for spec, outcome in zip(specs, together):
-        alone = run_study(spec).result
-        assert [s["fabric"] for s in outcome.result["specimens"]] == [s["fabric"] for s in alone["specimens"]]
-        assert [r["E"] for r in outcome.result["runs"]] == pytest.approx([r["E"] for r in alone["runs"]], rel=1e-12)
-        assert [r["steps"] for r in outcome.result["runs"]] == [r["steps"] for r in alone["runs"]]
+        alone = run_study(spec).result.json_dict()
+        assert [s["fabric"] for s in outcome.result.json_dict()["specimens"]] == [s["fabric"] for s in alone["specimens"]]
+        assert [r["E"] for r in outcome.result.json_dict()["runs"]] == pytest.approx([r["E"] for r in alone["runs"]], rel=1e-12)
+        assert [r["steps"] for r in outcome.result.json_dict()["runs"]] == [r["steps"] for r in alone["runs"]]
 
 
 def test_planned_in_threads_as_one_after_another():
@@ -91,9 +91,9 @@ def test_a_test_asked_twice_is_stepped_once():
     study reads without the 0 deg run."""
     tests = dict(PACKED["tests"], in_axis=["x", "y"], off_axis_deg=[0, 45])
     counting = CountingRunner("cpu")
-    runs = run_studies([parse_spec(dict(PACKED, name="a", tests=tests))], runner=counting)[0].result["runs"]
+    runs = run_studies([parse_spec(dict(PACKED, name="a", tests=tests))], runner=counting)[0].result.json_dict()["runs"]
     assert len(runs) == 2 * 4 and counting.worlds == 2 * 3  # per replicate: x (= 0 deg), y, 45 deg
-    without = run_study(parse_spec(dict(PACKED, name="a", tests=dict(tests, off_axis_deg=[45])))).result["runs"]
+    without = run_study(parse_spec(dict(PACKED, name="a", tests=dict(tests, off_axis_deg=[45])))).result.json_dict()["runs"]
     for rep in range(2):
         x = next(r for r in runs if r["test"] == "in_axis" and r["axis"] == "x" and r["replicate"] == rep)
         zero = next(r for r in runs if r["test"] == "off_axis" and r["angle_deg"] == 0 and r["replicate"] == rep)
@@ -104,7 +104,7 @@ def test_a_test_asked_twice_is_stepped_once():
 def test_a_regular_cut_at_0_deg_is_the_lattice_stepped_once():
     spec = parse_spec(dict(REGULAR, tests=dict(REGULAR["tests"], in_axis=["x"], off_axis_deg=[0, 30])))
     counting = CountingRunner("cpu")
-    runs = run_studies([spec], runner=counting)[0].result["runs"]
+    runs = run_studies([spec], runner=counting)[0].result.json_dict()["runs"]
     assert len(runs) == 3 and counting.worlds == 2
     assert runs[1]["E"] == runs[0]["E"] == pytest.approx(math.pi / 4 * spec.bonds.young_modulus.i, rel=1e-3)  # eq. (2)
     assert runs[2]["E"] < 0.5 * runs[0]["E"]  # the 30 deg cut is another world

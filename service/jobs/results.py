@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from orthodem.schemas.result import CalibrationResult
+from orthodem.service import study
 from orthodem.service.settings import Settings
 
 
@@ -13,18 +15,14 @@ def result_paths(settings: Settings, job_id: str) -> tuple[Path, Path]:
     return settings.results_dir / f"{job_id}.json", settings.results_dir / f"{job_id}.h5"
 
 
-def write_result(settings: Settings, job_id: str, outcome) -> None:
+def write_result(settings: Settings, job_id: str, outcome: study.StudyOutcome) -> None:
     """A study's HDF5 file, then its JSON (the JSON's presence marks a complete result)."""
-    from orthodem.service.study.files import write_json, write_study_h5
-
     settings.results_dir.mkdir(parents=True, exist_ok=True)
     json_path, h5_path = result_paths(settings, job_id)
-    write_study_h5(h5_path, outcome)
-    write_json(json_path, outcome.result)
+    study.write_study_h5(h5_path, outcome)
+    study.write_json(json_path, outcome.result)
 
 
-def write_calibration(settings: Settings, job_id: str, answer: dict) -> None:
+def write_calibration(settings: Settings, job_id: str, answer: CalibrationResult) -> None:
     """A calibration's answer as JSON."""
-    from orthodem.service.study.files import write_json
-
-    write_json(result_paths(settings, job_id)[0], answer)
+    study.write_json(result_paths(settings, job_id)[0], answer)

@@ -156,11 +156,11 @@ class Worker:
             if job.kind == "calibration":
                 answer = self.executor.calibration(spec_data, lease.report, lease.cancelled)
                 write_calibration(self.settings, job.id, answer)
-                return Outcome("succeeded", message="reachable" if answer["reachable"] else answer["message"][:200])
+                return Outcome("succeeded", message="reachable" if answer.reachable else answer.message[:200])
             spec = parse_spec(spec_data, self.settings.max_elements, self.settings.max_job_elements)
             outcome = self.executor.study(spec, lease.report, lease.cancelled)
             write_result(self.settings, job.id, outcome)
-            failed = [r for r in outcome.result["runs"] if not r["converged"]]
+            failed = [r for r in outcome.result.runs if not r.converged]
             return Outcome("succeeded", message=f"{len(failed)} run(s) did not converge" if failed else "done")
         except InterruptedError:
             if self.shutdown.is_set() and not lease.stop.is_set():

@@ -57,6 +57,10 @@ kernel (compilation, module load) is outside the timed region.
 from __future__ import annotations
 
 import json
+import ctypes
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -67,8 +71,18 @@ from orthodem.kernels.batch import Batch
 from orthodem.kernels.bonds import build_bonds
 from orthodem.kernels.graphs import capture
 from orthodem.kernels.lattice import cubic_lattice
+from orthodem.kernels.tuning import bond_exchange
 from orthodem.kernels.types import SolverOptions, World
-from orthodem.paper import PAPER_BOND_MODULI, PAPER_RADIUS
+from orthodem.paper import LAWS, PAPER_BOND_MODULI, PAPER_RADIUS
+from orthodem.schemas.spec import parse_spec
+
+from .calibrate import calibrate
+from .driver import run_studies
+from .runners import LocalRunner, ProcessRunner
+from .solver import float32_gains
+from .specimens import plan_packed
+from .summary import stepped_once
+from .sweep import paper_sweep
 
 PAPER_E = np.array(PAPER_BOND_MODULI)
 
@@ -82,8 +96,6 @@ def paper_worlds(k: int, n: int) -> list[World]:
 def packed_worlds(k: int, size: float = 0.01, device: str = "cpu") -> list[World]:
     """``k`` copies of the X test of one packed on-off specimen of side ``size`` [m] (the paper's packing,
     numbered in Z-order, rigid plates and the rotation constraint as in the sweep)."""
-    from orthodem.schemas.spec import parse_spec
-    from orthodem.service.study.specimens import plan_packed
 
     spec = parse_spec({"name": "bench packed", "specimen": {"arrangement": "packed", "size": size},
                        "bonds": {"law": "on_off"}, "tests": {"in_axis": ["x"], "small_strain": None}})
@@ -117,7 +129,7 @@ def stage_times(batch: Batch, steps: int, device: str) -> dict:
 def traffic_bytes(scalar_bytes: int, n_bond: int, n_elem: int, exchange: str = "atomics") -> tuple[int, int]:
     """Bytes the bond stage and a whole step must move at least once (each array
     element read or written once; re-reads served by caches are not counted), for the
-    bond loads' ``exchange`` (``build.BOND_EXCHANGE``).
+    bond loads' ``exchange`` (``tuning.BOND_EXCHANGE``).
 
     Bond stage: per bond the pair and world index (12 B) and ``len0, dir, ref,
     stiff, damp`` (14 scalars) read; per element the position, quaternion,
@@ -144,7 +156,6 @@ def peak_bandwidth(device: str) -> float | None:
     """Nominal peak memory bandwidth [B/s] of a CUDA device (DDR: 2 x clock x bus width)."""
     if not device.startswith("cuda"):
         return None
-    import ctypes
 
     try:
         lib = ctypes.CDLL("libcuda.so.1")
@@ -180,7 +191,6 @@ def _timed(fn, device) -> float:
 def kernel_precision(name: str, device: str) -> str:
     """The precision of the kernel figures: ``auto`` as the default solver picks it on ``device``
     for a spec within float32's limits (``driver.float32_gains``)."""
-    from orthodem.service.study.driver import float32_gains
 
     if name != "auto":
         return name
@@ -236,10 +246,7 @@ def measure_processes(n: int, k: int, processes: int) -> dict:
     worlds and answers both ways. Timed in the order one, all, all, one, so that a drift of the
     machine's speed (up to 2x within minutes on a shared host) weighs on both alike; each figure is
     the sum of its two runs."""
-    import os
 
-    from orthodem.service.study.parallel import ProcessRunner
-    from orthodem.service.study.runner import LocalRunner
 
     worlds = paper_worlds(k, n)
     bonds = len(worlds[0].bonds.len0)
@@ -263,8 +270,6 @@ def measure_processes(n: int, k: int, processes: int) -> dict:
 
 def start_time() -> float:
     """Wall time [s] of a fresh Python process importing orthodem and initialising Warp."""
-    import subprocess
-    import sys
 
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", "import warp; import orthodem.service.cli; warp.init()"], check=True,
@@ -277,18 +282,15 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
     """Wall time of the paper's full sweep as one set with the default solver (``solver``: fields
     overriding it), and its phases (``small_strain``: each run also read at that strain, twice the
     runs)."""
-    from orthodem.kernels.build import bond_exchange
-    from orthodem.service.study.driver import run_studies
-    from orthodem.service.study.summary import stepped_once
-    from orthodem.service.study.sweep import paper_sweep
 
     specs = paper_sweep(replicates, size, {**(solver or {}), "device": device, "precision": precision}, small_strain)
     t0 = time.perf_counter()
     outcomes = run_studies(specs, device=device)
     wall = time.perf_counter() - t0
-    runs = [r for o in outcomes for r in o.result["runs"]]
+    results = [o.result.json_dict() for o in outcomes]
+    runs = [r for res in results for r in res["runs"]]
     stepped = stepped_once(runs, [res for o in outcomes for res in o.run_results])
-    phases = dict(outcomes[0].result["timing"]["phases"])
+    phases = dict(results[0]["timing"]["phases"])
     phases["summary"] = wall - sum(phases.values())
     phases = {"start": start_time(), **phases}
     exchange = bond_exchange(device)
@@ -301,8 +303,8 @@ def measure_sweep(device: str, replicates: int, size: float, precision: str = "f
             "sweep_max_steps": max(r["steps"] for r in runs),
             "sweep_bond_steps": float(sum(r["steps"] * r["bonds"] for r in stepped)),
             "sweep_phases": phases, "sweep_step_bandwidth": moved / phases["stepping"],
-            "sweep_launches": dict(outcomes[0].result["timing"].get("launches", {})),
-            "sweep_processes": outcomes[0].result["timing"].get("processes", 1),
+            "sweep_launches": dict(results[0]["timing"].get("launches", {})),
+            "sweep_processes": results[0]["timing"].get("processes", 1),
             "sweep_moduli": [r["E"] for r in runs], "sweep_steps": [r["steps"] for r in runs],
             "sweep_bonds": [r["bonds"] for r in runs]}
 
@@ -331,15 +333,13 @@ def format_launches(launches: dict | None) -> str:
 
 def measure_search(device: str, size: float, replicates: int, popsize: int, generations: int) -> dict:
     """Wall times of a batched search at ``size`` [m] (module docstring): per generation and per candidate."""
-    from orthodem.service.study.calibrate import calibrate
-
     target = {"name": "bench search", "specimen": {"size": size, "replicates": replicates},
               "bonds": {"law": "on_off", "target": {"Ei_Ej": 11.1, "Ei_Ek": 22.5}},
               "tests": {"in_axis": ["x", "y", "z"], "off_axis_deg": [], "small_strain": None},
               "solver": {"device": device}, "tolerance": 1e-4,
               "search": {"popsize": popsize, "budget": popsize * generations}}
     t0 = time.perf_counter()
-    answer = calibrate(target, device=device)
+    answer = calibrate(target, device=device).json_dict()
     wall = time.perf_counter() - t0
     walls = [h["wall_s"] for h in answer["history"]]
     later = float(np.mean(walls[1:])) if len(walls) > 1 else walls[0]
@@ -378,8 +378,7 @@ def main(args) -> int:
             rows.append(row)
             print(format_row(row), flush=True)
         if device == "cpu" and not args.skip_answer:
-            import os
-
+        
             # 8 paper-size worlds per core: a set above PARALLEL_MIN_BONDS, where the default runner uses processes
             row = measure_processes(args.n, 8 * (os.cpu_count() or 1), os.cpu_count() or 1)
             rows.append(row)
@@ -431,8 +430,6 @@ TIGHT = {"tolerance": 1e-9, "residual_tol": 1e-6, "e_change_tol": 1e-7}
 
 def certificate_specs(replicates: int, size: float) -> list:
     """The ``--certificate`` set: the regular lattice and each law's packings, X/Y/Z and 30/45/60 deg."""
-    from orthodem.paper import LAWS
-    from orthodem.schemas.spec import parse_spec
 
     tests = {"in_axis": ["x", "y", "z"], "off_axis_deg": [30, 45, 60], "small_strain": 0.001}
     specs = [{"name": "regular", "specimen": {"arrangement": "regular", "size": size}, "tests": tests}]
@@ -444,7 +441,6 @@ def certificate_specs(replicates: int, size: float) -> list:
 def measure_certificate(device: str, replicates: int, size: float, solvers=("default", "paper")) -> dict:
     """``solvers`` (default and/or the paper preset) against the tight read on the ``--certificate`` set
     (the paper preset at paper size takes hours on a CPU: ``--certificate-solvers default`` there)."""
-    from orthodem.service.study.driver import run_studies
 
     specs = certificate_specs(replicates, size)
     out: dict = {"device": device, "certificate_size": size, "certificate_replicates": replicates}
@@ -455,7 +451,7 @@ def measure_certificate(device: str, replicates: int, size: float, solvers=("def
                      for s in specs]
         t0 = time.perf_counter()
         outcomes = run_studies(run_specs, device=device)
-        runs = [(s.name, r) for s, o in zip(run_specs, outcomes) for r in o.result["runs"]]
+        runs = [(s.name, r) for s, o in zip(run_specs, outcomes) for r in o.result.json_dict()["runs"]]
         out[f"{label}_s"] = time.perf_counter() - t0
         out[f"{label}_steps"] = int(sum(r["steps"] for _, r in runs))
         out[f"{label}_max_steps"] = int(max(r["steps"] for _, r in runs))

@@ -25,11 +25,14 @@ from typing import Callable
 import numpy as np
 
 from orthodem.kernels.laws import in_axis_bond_moduli
-from orthodem.schemas.result import with_finite_numbers
+from orthodem.schemas.result import CalibrationResult, with_finite_numbers
 from orthodem.schemas.spec import CalibrationSpec, StudySpec, parse_calibration
-from orthodem.service.study.driver import rerun_in_float64, resolve_device, run_precision, solver_options
-from orthodem.service.study.runner import LocalRunner
-from orthodem.service.study.specimens import (
+
+from .driver import rerun_in_float64
+from .runners import LocalRunner
+from .search import certified, search
+from .solver import resolve_device, run_precision, solver_options
+from .specimens import (
     bond_model,
     geometry_of,
     packed_bond_moduli,
@@ -97,30 +100,17 @@ def _entry(e_b, achieved) -> dict:
     return {"bond_young_modulus": dict(zip("ijk", map(float, e_b))), "achieved": dict(zip(KEYS, achieved))}
 
 
-def certified(answer: dict, unconverged: int, tally: Counter | None = None) -> dict:
-    """The answer with its ``warnings``, the count of runs without a certified reading and, from
-    ``tally`` (``_measure``), the runs by the precision they stepped in (``runs_by_precision``)."""
-    answer["unconverged_runs"] = unconverged
-    answer["warnings"] = [f"{unconverged} run(s) did not give a certified reading and were left out"] \
-        if unconverged else []
-    if tally is not None:
-        answer["runs_by_precision"] = {name: tally[name] for name in ("float32", "float64") if tally[name]}
-        if tally["re-run"]:
-            answer["warnings"].append(f"{tally['re-run']} run(s) did not certify in float32 and were re-run in "
-                                      f"float64 (solver.precision 'auto')")
-    return answer
-
-
 def calibrate(data: dict, device: str | None = None, progress: Callable[[float, str], None] | None = None,
               cancelled: Callable[[], bool] | None = None, max_iterations: int = 8,
-              max_elements: int | None = None, runner=None) -> dict:
-    """The contract's calibration answer for the target file ``data``, strict JSON: a number that is
+              max_elements: int | None = None, runner=None) -> CalibrationResult:
+    """The calibration answer for the target file ``data``, strict: a number that is
     not finite (a run that diverged) is null, and ``warnings`` says where. A target with a
     ``search`` block is answered by the batched search (``search.py``).
 
     device: where specimens are packed and, without ``runner``, where the runs run;
     runner: what steps the batches (default ``LocalRunner(device)``; executors pass theirs)."""
-    return with_finite_numbers(_calibrate(data, device, progress, cancelled, max_iterations, max_elements, runner))
+    answer = _calibrate(data, device, progress, cancelled, max_iterations, max_elements, runner)
+    return CalibrationResult.model_validate(with_finite_numbers(answer))
 
 
 def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max_elements, runner) -> dict:
@@ -129,8 +119,6 @@ def _calibrate(data: dict, device, progress, cancelled, max_iterations: int, max
     runner = runner or LocalRunner(device)
     report = progress or (lambda f, m: None)
     if cal.search is not None:
-        from .search import search
-
         return search(cal, device, runner, report, cancelled)
     spec, target, tol = newton_target(cal)
     tally: Counter = Counter()

@@ -9,7 +9,6 @@ Knows nothing of HTTP or the queue.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -22,70 +21,24 @@ from orthodem.kernels.bonds import BondModel
 from orthodem.kernels.precision import precision
 from orthodem.kernels.registry import module_loads, submit_loads
 from orthodem.kernels.types import SolverOptions, World, WorldResult
-from orthodem.presets import SOLVER_PRESETS
-from orthodem.schemas.spec import SpecError, StudySpec
+from orthodem.schemas.result import Launches, Phases, StudyResult
+from orthodem.schemas.spec import StudySpec
 
-from .parallel import default_runner, early_runner
+from .runners import default_runner, early_runner
 from .preflight import check_budgets
+from .solver import resolve_device, run_precision, solver_options, with_precision
 from .specimens import Run, SpecimenData, plan_packed, plan_regular, prepare_packings
 from .summary import summarize
 
 
 @dataclass
 class StudyOutcome:
-    """The result JSON (dict) and the arrays behind it (for HDF5 and VTK)."""
+    """The study's result and the arrays behind it (for HDF5 and VTK)."""
 
-    result: dict
+    result: StudyResult
     specimens: list[SpecimenData]
     runs: list[Run]
     run_results: list[WorldResult]
-
-
-def resolve_device(name: str) -> str:
-    """``auto`` → ``cuda`` when Warp sees a GPU, else ``cpu``."""
-    import warp as wp
-
-    wp.init()
-    if name == "auto":
-        return "cuda" if wp.is_cuda_available() else "cpu"
-    if name.startswith("cuda") and not wp.is_cuda_available():
-        raise SpecError([f"solver.device {name!r} asked for, but no CUDA device is available"])
-    if name.startswith("cuda:") and int(name[5:]) >= wp.get_cuda_device_count():
-        raise SpecError([f"solver.device {name!r} asked for, but this machine has {wp.get_cuda_device_count()} "
-                         f"CUDA device(s), cuda:0 to cuda:{wp.get_cuda_device_count() - 1}"])
-    return name
-
-
-def solver_options(spec: StudySpec) -> SolverOptions:
-    """The kernels' solver options of a spec (an unchecked certificate figure is infinite there)."""
-    s = spec.solver
-    fields = {name: (math.inf if getattr(s, name) is None else getattr(s, name)) for name in SOLVER_PRESETS[s.preset]}
-    return SolverOptions(**fields, max_steps=s.max_steps, precision=s.precision)
-
-
-def float32_gains(device: str) -> bool:
-    """Whether float32 steps faster than float64 on ``device``: on a GPU (an H100 steps the paper's
-    sweep 1.7x faster, 8.4 against 14.3 s, every modulus within 0.021 % of float64's), not on a CPU
-    (this project's 2 cores, the 3 mm paper sweep of 137 runs alternated in one run: 11.6 / 12.0 s
-    against 11.9 / 12.7 s in float64)."""
-    return device.startswith("cuda")
-
-
-def run_precision(spec: StudySpec, device: str) -> str:
-    """The precision ``spec``'s runs step in on ``device`` (where they step): ``solver.precision``
-    where it names one; ``auto``: float32 where it gains (``float32_gains``) and
-    ``spec.float32_limits()`` is empty, else float64."""
-    if spec.solver.precision != "auto":
-        return spec.solver.precision
-    return "float32" if float32_gains(device) and not spec.float32_limits() else "float64"
-
-
-def with_precision(spec: StudySpec, device: str) -> StudySpec:
-    """``spec`` with ``solver.precision`` the one it steps in on ``device`` (``run_precision``)."""
-    name = run_precision(spec, device)
-    if name == spec.solver.precision:
-        return spec
-    return spec.model_copy(update={"solver": spec.solver.model_copy(update={"precision": name})})
 
 
 def run_study(
@@ -249,11 +202,11 @@ def run_studies(
                                  specimens, runs, res) for spec, (specimens, runs), res in zip(given, plans, results)]
         batch_phases = dict(getattr(runner, "phases", {}))
         phases = {"kernel_load": t_load + batch_phases.pop("kernel_load", 0.0), "specimens": t_plan, **batch_phases}
-        for o, spec in zip(outcomes, specs):
-            mark_precision(o, spec.solver.precision, rerun)
-            o.result["timing"]["phases"] = phases
-            o.result["timing"]["launches"] = dict(getattr(runner, "launches", {}))
-            o.result["timing"]["processes"] = getattr(runner, "processes", 1)
+        for o, spec, again in zip(outcomes, specs, rerun):
+            mark_precision(o, spec.solver.precision, again)
+            o.result.timing.phases = Phases(**phases)
+            o.result.timing.launches = Launches(**getattr(runner, "launches", {}))
+            o.result.timing.processes = getattr(runner, "processes", 1)
         report(1.0, "done")
         return outcomes
     finally:
@@ -262,14 +215,15 @@ def run_studies(
 
 
 def step_studies(specs: list[StudySpec], auto: list[bool], plans: list[list[Run]], runner, report,
-                 cancelled) -> tuple[list[list[WorldResult]], set[int]]:
+                 cancelled) -> tuple[list[list[WorldResult]], list[list[bool]]]:
     """Every run of every study stepped by ``runner`` (plans: each study's runs): the studies of equal
     solver options as one set, whose equal worlds step once (``distinct_worlds``), their step budgets
     checked first; a float32 run of a study whose precision was ``auto`` (``auto``: per study) that
-    did not certify re-runs in float64 (``rerun_in_float64``). Returns each study's results and the
-    ids of the results re-run."""
+    did not certify re-runs in float64 (``rerun_in_float64``). Returns each study's results and,
+    run by run, whether it was re-run."""
     n_runs = sum(len(runs) for runs in plans)
     results: list[list[WorldResult]] = [[] for _ in specs]
+    rerun: list[list[bool]] = [[] for _ in specs]
     groups: dict[SolverOptions, list[int]] = {}
     for k, spec in enumerate(specs):
         groups.setdefault(solver_options(spec), []).append(k)
@@ -277,7 +231,6 @@ def step_studies(specs: list[StudySpec], auto: list[bool], plans: list[list[Run]
         check_budgets([run.world for k in members for run in plans[k]], options,
                       [f"{run.test} {run.axis} of {specs[k].name!r}" for k in members for run in plans[k]])
     finished = 0.0
-    rerun: set[int] = set()
     for options, members in groups.items():
         worlds, index = distinct_worlds([run.world for k in members for run in plans[k]])
         share = len(index) / n_runs
@@ -286,11 +239,12 @@ def step_studies(specs: list[StudySpec], auto: list[bool], plans: list[list[Run]
         retry = [False] * len(worlds)
         for i, k in zip(index, (k for k in members for _ in plans[k])):
             retry[i] |= auto[k]
-        rerun |= rerun_in_float64(runner, worlds, out, retry, options, cancelled,
-                                  lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
-        out = [out[i] for i in index]
+        again = rerun_in_float64(runner, worlds, out, retry, options, cancelled,
+                                 lambda f, b=finished + share: report(0.05 + 0.95 * b, "re-running in float64"))
+        out, redone = [out[i] for i in index], [i in again for i in index]
         for k in members:
             results[k], out = out[: len(plans[k])], out[len(plans[k]):]
+            rerun[k], redone = redone[: len(plans[k])], redone[len(plans[k]):]
         finished += share
     return results, rerun
 
@@ -299,7 +253,7 @@ def rerun_in_float64(runner, worlds: list[World], out: list[WorldResult], retry:
                      options: SolverOptions, cancelled, progress) -> set[int]:
     """Run again in float64 the worlds of ``out`` that float32 did not certify, where ``retry``
     (the worlds of ``precision: auto`` studies), replacing their results in ``out``; returns the
-    ids of the new results. float32 settles to a round-off floor of its own, so a run that ends
+    indices (in ``worlds``) of the worlds re-run. float32 settles to a round-off floor of its own, so a run that ends
     on its step budget (or diverges) in float32 may certify in float64."""
     if options.precision != "float32":
         return set()
@@ -309,17 +263,15 @@ def rerun_in_float64(runner, worlds: list[World], out: list[WorldResult], retry:
     again = runner.run([worlds[i] for i in redo], replace(options, precision="float64"), progress, cancelled)
     for i, res in zip(redo, again):
         out[i] = res
-    return {id(res) for res in again}
+    return set(redo)
 
 
-def mark_precision(outcome: StudyOutcome, name: str, rerun: set[int]) -> None:
+def mark_precision(outcome: StudyOutcome, name: str, rerun: list[bool]) -> None:
     """Each run record's ``precision``: the study's, or float64 where it was re-run
-    (``rerun_in_float64``), with a warning that says how many."""
-    again = 0
-    for record, res in zip(outcome.result["runs"], outcome.run_results):
-        record["precision"] = "float64" if id(res) in rerun else name
-        again += id(res) in rerun
-    if again:
-        outcome.result["warnings"].append(
+    (``rerun``, run by run: ``rerun_in_float64``), with a warning that says how many."""
+    for record, again in zip(outcome.result.runs, rerun):
+        record.precision = "float64" if again else name
+    if again := sum(rerun):
+        outcome.result.warnings.append(
             f"{again} run(s) did not certify in float32 and were re-run in float64 (solver.precision 'auto'); "
             f"see runs[].precision")

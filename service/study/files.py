@@ -1,7 +1,5 @@
-"""HDF5 and VTK files of specimens and studies (contract.md, Files).
-
-h5py and meshio are imported by the functions that write or read a file, not with this module,
-which every CLI command imports (for ``write_json``)."""
+"""Writers of the HDF5, VTK and JSON files of specimens and studies (docs/reference/files.md);
+``store.py`` reads them back."""
 
 from __future__ import annotations
 
@@ -9,9 +7,15 @@ import json
 import os
 from pathlib import Path
 
+import h5py
+import meshio
 import numpy as np
+from pydantic import BaseModel
 
 from orthodem.kernels.types import HISTORY_FIELDS
+from orthodem.schemas.spec import StudySpec
+
+from .specimens import SpecimenData
 
 
 def _atomic(path: str | os.PathLike):
@@ -21,7 +25,10 @@ def _atomic(path: str | os.PathLike):
 
 
 def write_json(path, obj) -> None:
-    """Write strict JSON atomically (temporary file + rename); NaN or infinity raise ValueError."""
+    """Write strict JSON atomically (temporary file + rename); NaN or infinity raise ValueError.
+    obj: a result model (its ``json_dict``) or JSON-like data."""
+    if isinstance(obj, BaseModel):
+        obj = obj.json_dict()
     final, tmp = _atomic(path)
     final.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(obj, indent=1, allow_nan=False)
@@ -50,8 +57,6 @@ def write_specimen_h5(path, specimen, spec) -> None:
     bond_young_modulus; attributes arrangement, seed, volume_fraction,
     coordination, fabric_tensor (3, 3) ``<n (x) n>`` and fabric_axis_share (3,)
     (kernels/fabric.py), spec (normalised spec JSON)."""
-    import h5py
-
     final, tmp = _atomic(path)
     with h5py.File(tmp, "w") as f:
         _write_specimen_group(f, specimen, spec)
@@ -64,14 +69,11 @@ def write_study_h5(path, outcome) -> None:
     as in the specimen file, ``runs/<index>/`` the per-run history (one dataset
     per field of kernels.types.HISTORY_FIELDS, sampled at every check) and the
     final element positions."""
-    import h5py
-
-    from orthodem.schemas.spec import StudySpec
-
-    spec = StudySpec.model_validate(outcome.result["spec"])
+    result = outcome.result.json_dict()
+    spec = outcome.result.spec
     final, tmp = _atomic(path)
     with h5py.File(tmp, "w") as f:
-        f.attrs["result"] = json.dumps(outcome.result, allow_nan=False)
+        f.attrs["result"] = json.dumps(result, allow_nan=False)
         f.attrs["spec"] = spec.model_dump_json()
         for s in outcome.specimens:
             _write_specimen_group(f.create_group(f"specimens/{s.replicate}"), s, spec)
@@ -82,14 +84,12 @@ def write_study_h5(path, outcome) -> None:
             g.create_dataset("time", data=res.history[:, 0] * res.dt)
             g.create_dataset("initial_position", data=run.world.position)
             g.create_dataset("final_position", data=res.position)
-            for key, value in outcome.result["runs"][k].items():
+            for key, value in result["runs"][k].items():
                 g.attrs[key] = "none" if value is None else json.dumps(value) if isinstance(value, dict) else value
     tmp.replace(final)
 
 
 def _vtk_mesh(position, radius, pairs, young, displacement=None, axial_force=None):
-    import meshio
-
     n = len(radius)
     point_data = {"radius": radius}
     if displacement is not None:
@@ -125,28 +125,9 @@ def write_study_vtk(prefix, outcome) -> list[str]:
         w = run.world
         specimen = by_rep[run.replicate]
         if len(w.radius) != len(specimen.radius) or not np.array_equal(w.position, specimen.position):
-            from orthodem.service.study.specimens import SpecimenData
             specimen = SpecimenData(run.replicate, w.position, w.radius, w.bonds.pairs, w.bonds.radius,
                                     w.bonds.young, 0.0)
         path = f"{prefix}_{k}.vtu"
         write_specimen_vtk(path, specimen, res.position, w.bonds.young)
         paths.append(path)
     return paths
-
-
-def specimen_vtk_bytes(study_h5, replicate: int) -> bytes:
-    """The .vtu of specimen ``replicate`` of a study HDF5 file."""
-    import tempfile
-
-    import h5py
-
-    from orthodem.service.study.specimens import SpecimenData
-
-    with h5py.File(study_h5) as f:
-        g = f[f"specimens/{replicate}"]
-        specimen = SpecimenData(replicate, g["position"][:], g["radius"][:], g["bond_pairs"][:],
-                                g["bond_radius"][:], g["bond_young_modulus"][:], float(g.attrs["volume_fraction"]))
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "specimen.vtu"
-        write_specimen_vtk(path, specimen)
-        return path.read_bytes()

@@ -31,9 +31,16 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")  # "could not import matplotlib": cma's plots are not used
+    import cma
+
+from orthodem.schemas.result import StudyResult
 
 from orthodem.schemas.spec import (
     MODULUS_BOUNDS,
@@ -48,10 +55,9 @@ from orthodem.schemas.spec import (
 )
 
 from .analysis import mean_std
-from .calibrate import certified
 from .driver import run_studies
 from .specimens import AXES, keep_compactions, poll
-from .summary import selected_runs
+from .summary import counts
 
 PENALTY = 1e6
 """Objective of a candidate without a certified reading of every target (CMA-ES ranks it last)."""
@@ -128,24 +134,26 @@ def candidate_spec(cal: CalibrationSpec, values: dict[str, float], tests: Tests,
                      bonds=Bonds.model_validate(bonds), tests=tests, solver=cal.solver)
 
 
-def _per_replicate(result: dict, keep: bool) -> dict[int, dict[str, float]]:
+def _per_replicate(result: StudyResult, keep: bool) -> dict[int, dict[str, float]]:
     """Every quantity of every replicate from a study result's certified runs at the test strain:
     E_a (in-axis), nu_ab (in-axis, lateral b) and G_ab (direct shear) [Pa or 1]."""
     out: dict[int, dict[str, float]] = {}
-    for r in selected_runs(result["runs"], keep):
-        rep = out.setdefault(r["replicate"], {})
-        if r["test"] == "in_axis":
-            a = MATERIAL[AXES.index(r["axis"])]
-            rep[f"E_{a}"] = r["E"]
-            for lateral, nu in r["poisson"].items():
+    for r in result.runs:
+        if r.strain_level != "test" or not counts(r.E, r.converged, keep):
+            continue
+        rep = out.setdefault(r.replicate, {})
+        if r.test == "in_axis":
+            a = MATERIAL[AXES.index(r.axis)]
+            rep[f"E_{a}"] = r.E
+            for lateral, nu in r.poisson.items():
                 if nu is not None:
                     rep[f"nu_{a}{MATERIAL[AXES.index(lateral)]}"] = nu
-        elif r["test"] == "shear":
-            rep[f"G_{r['plane']}"] = r["E"]
+        elif r.test == "shear":
+            rep[f"G_{r.plane}"] = r.E
     return out
 
 
-def readings(result: dict, names, keep: bool = False) -> tuple[dict, dict]:
+def readings(result: StudyResult, names, keep: bool = False) -> tuple[dict, dict]:
     """Mean and std over replicates of every quantity in ``names`` (None where unread): a ratio
     Ea_Eb is the ratio of the mean moduli, its std that of the replicates' ratios."""
     per = _per_replicate(result, keep)
@@ -194,7 +202,7 @@ def bond_moduli(cal: CalibrationSpec, values: dict[str, float], scale: float = 1
     return {"i": v["young_modulus.i"] * e_k, "j": v["young_modulus.j"] * e_k, "k": e_k}
 
 
-def evaluate(cal: CalibrationSpec, u, values: dict[str, float], result: dict) -> Candidate:
+def evaluate(cal: CalibrationSpec, u, values: dict[str, float], result: StudyResult) -> Candidate:
     """A candidate from its study result: readings, objective and the best scale of its bond moduli."""
     targets = cal.bonds.target.given()
     mean, std = readings(result, targets, cal.tests.keep_unconverged)
@@ -202,14 +210,11 @@ def evaluate(cal: CalibrationSpec, u, values: dict[str, float], result: dict) ->
     scale_range = (MODULUS_BOUNDS[0] / min(e_b.values()), MODULUS_BOUNDS[1] / max(e_b.values()))
     f, c = score(targets, cal.search.weights, mean, scale_range)
     return Candidate(np.asarray(u), values, f, c, bond_moduli(cal, values, c), with_scale(mean, c),
-                     with_scale(std, c), sum(not r["converged"] for r in result["runs"]))
+                     with_scale(std, c), sum(not r.converged for r in result.runs))
 
 
 def _cma(cal: CalibrationSpec, space: Space):
     """CMA-ES in the unit cube from the spec's start values, with the search block's settings."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "could not import matplotlib": cma's plots are not used
-        import cma
     s = cal.search
     options = {"bounds": [0.0, 1.0], "popsize": s.popsize, "seed": s.seed, "verbose": -9}
     if len(space.names) == 1:
@@ -279,7 +284,7 @@ def search(cal: CalibrationSpec, device: str, runner, progress, cancelled=None) 
     return answer
 
 
-def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: dict, history: list[dict],
+def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: StudyResult, history: list[dict],
             stopped: str) -> dict:
     """The contract's answer: the best candidate as its final run read it (see the module docstring)."""
     best, targets = bests[-1], cal.bonds.target.given()
@@ -301,12 +306,26 @@ def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: d
         "stopped": stopped, "history": history,
         "iterations": [{"bond_young_modulus": b.e_b, "achieved": b.achieved} for b in bests],
         "message": "" if reachable else limits(cal, space, best, achieved, residuals, stopped),
-        "constants": final.get("constants"), "constants_std": final.get("constants_std"),
+        "constants": final.constants, "constants_std": final.constants_std,
         "search": cal.search.model_dump(mode="json"), "study": final,
     }
-    unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r["converged"] for r in final["runs"])
+    unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r.converged for r in final.runs)
     answer = certified(answer, unconverged)
     answer["warnings"] += notes
+    return answer
+
+
+def certified(answer: dict, unconverged: int, tally: Counter | None = None) -> dict:
+    """The answer with its ``warnings``, the count of runs without a certified reading and, from
+    ``tally`` (``_measure``), the runs by the precision they stepped in (``runs_by_precision``)."""
+    answer["unconverged_runs"] = unconverged
+    answer["warnings"] = [f"{unconverged} run(s) did not give a certified reading and were left out"] \
+        if unconverged else []
+    if tally is not None:
+        answer["runs_by_precision"] = {name: tally[name] for name in ("float32", "float64") if tally[name]}
+        if tally["re-run"]:
+            answer["warnings"].append(f"{tally['re-run']} run(s) did not certify in float32 and were re-run in "
+                                      f"float64 (solver.precision 'auto')")
     return answer
 
 

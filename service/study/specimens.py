@@ -30,7 +30,7 @@ from orthodem.kernels.laws import FoldedCosines, direction_cosines, law_modulus,
 from orthodem.kernels.packing import bond_packing, compact_specimens
 from orthodem.kernels.types import World
 from orthodem.paper import TABLE_LAW
-from orthodem.schemas.spec import StudySpec
+from orthodem.schemas.spec import SpecError, StudySpec
 
 AXES = "xyz"
 
@@ -359,3 +359,15 @@ def plan_packed(spec: StudySpec, device: str = "cpu", progress=None, cancelled=N
                 runs.append(Run("off_axis", AXES[a], float(angle), rep,
                                 world_of(spec, s.position, s.radius, bonds_at, a, frame), plane=plane))
     return specimens, with_small_strain(spec, runs)
+
+
+def build_specimen(spec: StudySpec, replicate: int = 0, device: str = "cpu") -> SpecimenData:
+    """One specimen of ``spec``, no test run: replicate ``replicate`` of a packed one (packed on
+    ``device``), the lattice of a regular one (its only replicate, 0)."""
+    if spec.specimen.arrangement == "packed":
+        if not 0 <= replicate < spec.specimen.replicates:
+            raise SpecError([f"replicate must be in 0..{spec.specimen.replicates - 1}"])
+        return packed_specimen(spec, replicate, device)
+    if replicate != 0:
+        raise SpecError(["replicate: a regular specimen has only replicate 0"])
+    return plan_regular(spec)[0][0]

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from orthodem.kernels.types import Status, WorldResult
-from orthodem.schemas.result import with_finite_numbers
+from orthodem.schemas.result import StudyResult, with_finite_numbers
 from orthodem.schemas.spec import StudySpec
 
 from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
@@ -62,8 +62,13 @@ def run_record(run: Run, res: WorldResult) -> dict:
     }
 
 
+def counts(e: float | None, converged: bool, keep: bool) -> bool:
+    """Whether a run that read ``e`` [Pa] counts in the means: a positive reading, certified (or ``keep``)."""
+    return e is not None and e > 0 and (converged or keep)
+
+
 def _usable(record: dict, keep: bool) -> bool:
-    return record["E"] is not None and record["E"] > 0 and (record["converged"] or keep)
+    return counts(record["E"], record["converged"], keep)
 
 
 def _mean(records: list[dict], key=lambda r: r["E"]) -> tuple[float | None, float | None, list[float]]:
@@ -199,15 +204,15 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
     return out
 
 
-def stepped_once(records: list[dict], results: list[WorldResult]) -> list[dict]:
+def stepped_once(records: list, results: list[WorldResult]) -> list:
     """The run records of the worlds stepped, one per ``WorldResult``: runs that share a world
-    (``driver.distinct_worlds``) were stepped once, so their steps count once."""
+    (``driver.distinct_worlds``) share one result object, stepped once, so their steps count once."""
     return list({id(res): r for r, res in zip(records, results)}.values())
 
 
 def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldResult],
-              device: str, wall_s: float, wall_run: float) -> dict:
-    """The contract's result dict from per-run results."""
+              device: str, wall_s: float, wall_run: float) -> StudyResult:
+    """The study's result from its per-run results."""
     records = [run_record(run, res) for run, res in zip(runs, results)]
     keep = spec.tests.keep_unconverged
     out: dict = {
@@ -240,4 +245,4 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     bond_steps = sum(r["steps"] * r["bonds"] for r in stepped_once(records, results))
     out["timing"] = {"wall_s": wall_s, "device": device, "steps": steps,
                      "bond_steps_per_s": bond_steps / wall_run if wall_run > 0 else 0.0}
-    return with_finite_numbers(out)
+    return StudyResult.model_validate(with_finite_numbers(out))

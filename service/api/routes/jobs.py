@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-from contextlib import contextmanager
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, Header, Query, Request, Response, status
@@ -17,6 +16,7 @@ from orthodem.schemas.job import TERMINAL, Job, JobList
 from orthodem.schemas.result import CalibrationResult, StudyResult, with_finite_numbers
 from orthodem.schemas.spec import CalibrationSpec, JobSpec, SpecError, StudySpec, check_element_limit
 from orthodem.service.api.deps import OwnerDep, QueueDep, SettingsDep
+from orthodem.service.study import StudyFile, StudyFileError
 from orthodem.service.api.errors import ApiError, ResultCorrupt
 from orthodem.service.jobs.queue import IdempotencyConflict
 from orthodem.service.jobs.results import result_paths
@@ -100,19 +100,12 @@ def _finished(job_id: str, queue, owner, settings, which: int):
     return path
 
 
-@contextmanager
-def _h5(path):
+def _study_file(path) -> StudyFile:
     """The study HDF5 file opened for reading; ResultCorrupt if it does not open as one."""
-    import h5py
-
     try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise ResultCorrupt(f"the HDF5 result {path.name} does not open: {exc}") from None
-    with f:
-        if "result" not in f.attrs:
-            raise ResultCorrupt(f"the HDF5 result {path.name} has no result attribute")
-        yield f
+        return StudyFile(path)
+    except StudyFileError as exc:
+        raise ResultCorrupt(str(exc)) from None
 
 
 def read_result(path, model) -> dict:
@@ -141,7 +134,7 @@ def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: Settings
 def get_result_h5(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
     """The whole study as HDF5 (checked to open as one before it is sent: 500 result_corrupt if not)."""
     path = _finished(job_id, queue, owner, settings, 1)
-    with _h5(path):
+    with _study_file(path):
         pass
     return FileResponse(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
 
@@ -160,16 +153,14 @@ def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep):
 def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
                      replicate: Annotated[int, Query(ge=0)] = 0):
     """One specimen of the study as a VTK unstructured grid (ParaView)."""
-    from orthodem.service.study.files import specimen_vtk_bytes
-
     path = _finished(job_id, queue, owner, settings, 1)
-    with _h5(path) as f:
-        if f"specimens/{replicate}" not in f:
+    with _study_file(path) as f:
+        if not f.has_specimen(replicate):
             raise ApiError(status.HTTP_404_NOT_FOUND, f"no replicate {replicate}", "not_found")
-    try:
-        data = specimen_vtk_bytes(path, replicate)
-    except (OSError, KeyError) as exc:
-        raise ResultCorrupt(f"specimen {replicate} of {path.name} does not read back: {exc}") from None
+        try:
+            data = f.specimen_vtk(replicate)
+        except StudyFileError as exc:
+            raise ResultCorrupt(str(exc)) from None
     return Response(data, media_type="application/xml",
                     headers={"Content-Disposition": f'attachment; filename="{job_id}_{replicate}.vtu"'})
 
@@ -182,14 +173,13 @@ MAX_VIEW_ELEMENTS = 20_000
 def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> RunElements:
     """Initial positions [m] and final displacements [m] of a run's elements (for the 3D view)."""
     path = _finished(job_id, queue, owner, settings, 1)
-    with _h5(path) as f:
-        if f"runs/{index}" not in f:
+    with _study_file(path) as f:
+        if not f.has_run(index):
             raise ApiError(status.HTTP_404_NOT_FOUND, f"no run {index}", "not_found")
         try:
-            final = f[f"runs/{index}/final_position"][:]
-            initial = f[f"runs/{index}/initial_position"][:]
-        except (OSError, KeyError) as exc:
-            raise ResultCorrupt(f"run {index} of {path.name} does not read back: {exc}") from None
+            initial, final = f.run_positions(index)
+        except StudyFileError as exc:
+            raise ResultCorrupt(str(exc)) from None
     if len(final) > MAX_VIEW_ELEMENTS:
         raise ApiError(status.HTTP_409_CONFLICT,
                        f"{len(final)} elements: the 3D view is for at most {MAX_VIEW_ELEMENTS}", "too_many_elements")

@@ -7,6 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
+import warp as wp
 
 from orthodem.kernels.batch import Batch
 from orthodem.kernels.build import duration_key, prepare_batch
@@ -39,8 +40,6 @@ def batch_elements_for(device: str) -> int:
     """Elements per batch: 2,000,000 on a CPU, what fits in 60 % of the free memory of a GPU."""
     if not device.startswith("cuda"):
         return 2_000_000
-    import warp as wp
-
     return max(100_000, int(0.6 * wp.get_device(device).free_memory / BATCH_BYTES_PER_ELEMENT))
 
 

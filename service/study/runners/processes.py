@@ -40,8 +40,12 @@ from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import wait as futures_wait
 from typing import Callable
 
+import warp as wp
+
 from orthodem.kernels.build import duration_key
 from orthodem.kernels.types import SolverOptions, World, WorldResult
+
+from .local import LocalRunner
 
 PARALLEL_MIN_BONDS = 200_000
 """Bonds of a set's worlds below which it runs in this process (a process costs about 2 s to start)."""
@@ -70,8 +74,6 @@ def devices_for(device: str, processes: int | None = None) -> list[str]:
     """The devices a set on ``device`` runs over: every GPU of the host for ``cuda`` (one for
     ``cuda:N``), ``processes`` (default: the cores) CPU processes for ``cpu``."""
     if device == "cuda":
-        import warp as wp
-
         n = wp.get_cuda_device_count() if processes is None else min(processes, wp.get_cuda_device_count())
         return [f"cuda:{k}" for k in range(max(1, n))]
     if device == "cpu":
@@ -93,10 +95,6 @@ def _serve(device: str, conn) -> None:
     processes loading them beside the parent's compiles took its kernel load from 0.1 to 28 s."""
     _exit_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import warp as wp
-
-    from orthodem.service.study.runner import LocalRunner
-
     wp.init()  # while the parent builds the worlds (``ProcessRunner.start``)
     message = conn.recv()
     if message is None:
@@ -165,8 +163,6 @@ class ProcessRunner:
 
     def run(self, worlds: list[World], options: SolverOptions, progress: Callable[[float], None],
             cancelled: Callable[[], bool] | None) -> list[WorldResult]:
-        from .runner import LocalRunner
-
         groups = balanced_groups(worlds, len(self.devices))
         total = sum(predicted_cost(w) for w in worlds)
         share = [sum(predicted_cost(worlds[k]) for k in g) / total for g in groups]
@@ -238,8 +234,6 @@ def default_runner(device: str, worlds: list[World], processes: int | None = Non
     """The runner of a set on ``device``: a ``ProcessRunner`` over several devices when there are
     several (all GPUs; a CPU's cores) and the set is large enough to repay the processes (or
     ``processes`` asks for them), else the local runner."""
-    from .runner import LocalRunner
-
     devices = devices_for(device, processes)
     if uses_processes(len(devices), len(worlds), sum(len(w.bonds.len0) for w in worlds), processes):
         return ProcessRunner(devices[: len(worlds)])

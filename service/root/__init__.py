@@ -11,7 +11,7 @@ take dicts or the pydantic models of ``orthodem.schemas``. The subpackages are
 ``orthodem.kernels`` (Warp kernels), ``orthodem.schemas`` (the contract's
 models) and ``orthodem.service`` (study driver, jobs, HTTP API, CLI).
 
-This package's folder is ``service/toplevel/`` in the repository (its top
+This package's folder is ``service/root/`` in the repository (its top
 level is fixed); the API is imported on first use, so that ``orthodem.paper``
 and the subpackages load without it.
 """
