@@ -73,6 +73,8 @@ from typing import NamedTuple
 
 import numpy as np
 import warp as wp
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from .bonds import canonical_pairs
 
@@ -300,9 +302,6 @@ def candidate_pairs(position, radius, gap_max: float, device="cpu") -> tuple[np.
 
 def clusters(n: int, pairs: np.ndarray) -> np.ndarray:
     """Cluster label (n,) of every element in the bond graph; label 0 is the largest."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, label = connected_components(graph, directed=False)
     order = np.argsort(-np.bincount(label), kind="stable")

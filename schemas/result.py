@@ -144,7 +144,7 @@ class OrthotropicFit(Strict):
     reason: str | None = _f("Why the fit is null", None)
 
 
-class OffAxis(Strict):
+class OffAxisCurve(Strict):
     """The off-axis curve of one material plane, with its Hankinson reference (docs/method.md §7)."""
 
     plane: Plane = _f("Material plane (ij = rotation about k)")
@@ -232,8 +232,8 @@ class StudyResult(Strict):
     specimens: list[SpecimenRecord] = _f("One record per specimen (replicate)")
     in_axis: dict[Axis, AxisModulus] = _f("In-axis moduli per tested axis", {})
     anisotropy: Anisotropy | None = _f("Degrees of anisotropy (x, y, z tested)", None)
-    off_axis_planes: dict[Plane, OffAxis] | None = _f("Off-axis curve per tested plane", None)
-    off_axis: OffAxis | None = _f("The curve of plane ij (shorthand)", None)
+    off_axis_planes: dict[Plane, OffAxisCurve] | None = _f("Off-axis curve per tested plane", None)
+    off_axis: OffAxisCurve | None = _f("The curve of plane ij (shorthand)", None)
     shear: dict[Plane, ShearModulus] | None = _f("Direct shear moduli per tested plane", None)
     constants: Constants | None = _f(f"The engineering constants ({_CONSTANT}); null where unmeasured", None)
     constants_std: Constants | None = _f(f"Their standard deviation over replicates ({_CONSTANT})", None)

@@ -1,4 +1,4 @@
-"""``orthodem`` command line (contract.md, CLI)."""
+"""``orthodem`` command line (docs/reference/cli.md)."""
 
 from __future__ import annotations
 
@@ -11,12 +11,13 @@ import sys
 from pydantic import ValidationError
 
 from orthodem.schemas.spec import Solver, SpecError, error_messages
-from orthodem.service import python_api, study
+import orthodem
+from orthodem.service import python_api, reference, study
 from orthodem.service.server import add_commands
 
 EXIT_BAD_SPEC = 2
 EXIT_UNCONVERGED = 3
-"""Exit code when a run did not give a certified reading (contract.md, CLI)."""
+"""Exit code when a run did not give a certified reading (docs/reference/cli.md)."""
 
 
 def _progress(args) -> bool:
@@ -155,6 +156,15 @@ def cmd_bench(args) -> int:
     return study.bench(args)
 
 
+def cmd_schema(args) -> int:
+    for path in reference.write_schemas(args.out):
+        print(path)
+    if args.docs:
+        for path in reference.write_reference_pages(args.docs):
+            print(path)
+    return 0
+
+
 def _solver_fields(text: str) -> dict:
     """A JSON object of solver fields, checked against the spec's ``solver`` here (before any run)."""
     try:
@@ -182,6 +192,7 @@ def _at_least_one(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orthodem", description="Orthotropic DEM studies (beam-bonded spheres).")
+    parser.add_argument("--version", action="version", version=f"orthodem {orthodem.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a study in this process")
@@ -197,13 +208,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run a set of studies as one (or the paper's full sweep)")
     p.add_argument("set", nargs="?", help="study set JSON: {\"studies\": [spec, ...]}")
-    p.add_argument("--paper", action="store_true", help="the paper's full sweep (service/sweep.py)")
+    p.add_argument("--paper", action="store_true", help="the paper's full sweep (docs/guides/studies.md)")
     p.add_argument("--replicates", type=int, default=10, help="packings per packed study (--paper)")
     p.add_argument("--size", type=float, default=0.01, help="specimen side [m] (--paper)")
     p.add_argument("--time-step", choices=["bound", "power"], help="solver.time_step of every study")
     p.add_argument("--precision", choices=["auto", "float64", "float32"], help="solver.precision of every study "
                    "(default: each study's own, auto: float32 on a GPU where it reads as float64; float32: the "
-                   "state in float32, the sums in float64; README, 'Precision')")
+                   "state in float32, the sums in float64; docs/guides/studies.md)")
     p.add_argument("--preset", choices=["converged", "paper"], help="solver.preset of every study (default: "
                    "each study's own; the studies' other solver fields still apply)")
     p.add_argument("--device", help="solver.device of every study")
@@ -256,6 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--search-generations", type=int, default=2, help="generations of the search")
     p.add_argument("--json", help="write the figures as JSON")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("schema", help="write the JSON Schema of every spec and result")
+    p.add_argument("--out", default="schema", help="folder of the <name>.schema.json files (default: schema)")
+    p.add_argument("--docs", help="also write the reference pages spec.md and result.md into this folder")
+    p.set_defaults(func=cmd_schema)
 
     add_commands(sub)
     return parser

@@ -27,6 +27,7 @@ imported only when a Ray runner is made.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import subprocess
@@ -34,8 +35,6 @@ import sys
 import tempfile
 from typing import Callable
 
-import orthodem
-import orthodem.kernels
 from orthodem.kernels.types import SolverOptions, World, WorldResult
 
 from .local import LocalRunner, batches
@@ -56,10 +55,11 @@ def package_module() -> str:
     """What ``runtime_env py_modules`` ships so that the cluster imports ``orthodem``: the installed
     package folder, or, from a source checkout (editable install, where the subpackages live in
     separate folders), a wheel built from it."""
-    root = os.path.dirname(orthodem.__file__)
-    if os.path.dirname(os.path.dirname(orthodem.kernels.__file__)) == root:
+    root = os.path.dirname(importlib.util.find_spec("orthodem").origin)
+    kernels = os.path.dirname(importlib.util.find_spec("orthodem.kernels").origin)
+    if os.path.dirname(kernels) == root:
         return root
-    source = os.path.dirname(os.path.dirname(orthodem.kernels.__file__))
+    source = os.path.dirname(kernels)
     out = tempfile.mkdtemp(prefix="orthodem-wheel-")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", out, source], check=True)
     return os.path.join(out, next(f for f in os.listdir(out) if f.endswith(".whl")))
