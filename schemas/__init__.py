@@ -1,4 +1,5 @@
-"""Pydantic models of the contract (spec, result, job). Imports neither kernels nor service."""
+"""Pydantic models of the study spec, the result and the job (docs/reference/). Imports neither kernels nor
+service."""
 
 from .result import StudyResult
 from .spec import SpecError, StudySpec, parse_spec

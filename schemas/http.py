@@ -1,4 +1,4 @@
-"""Models of the HTTP API's own answers (contract.md, HTTP API): errors, health, a run's elements."""
+"""Models of the HTTP API's own answers (docs/reference/http.md): errors, health, a run's elements."""
 
 from __future__ import annotations
 
@@ -23,9 +23,11 @@ class ValidationErrorBody(BaseModel):
 
 
 class Health(BaseModel):
-    """``GET /healthz``: the API and its queue answer."""
+    """``GET /healthz``: the API and its queue answer; ``GET /readyz``: and a worker is alive."""
 
     status: str
+    workers: int = 0
+    """Workers whose beat is fresh (younger than ``ORTHODEM_WORKER_TIMEOUT_S``)."""
 
 
 class RunElements(BaseModel):
@@ -42,6 +44,8 @@ ERRORS = {
     422: {"model": ValidationErrorBody, "description": "invalid spec or parameter: one message per field"},
     500: {"model": ErrorBody, "description": "a stored result that does not read back (result_corrupt) or an "
                                              "unexpected error (internal_error)"},
+    429: {"model": ErrorBody, "description": "too many queued jobs or open streams for this client: code "
+                                             "too_many_jobs or too_many_streams (Retry-After)"},
     503: {"model": ErrorBody, "description": "the storage refuses writes: database_read_only, disk_full, "
                                              "storage_read_only, database_unavailable"},
 }

@@ -1,4 +1,4 @@
-"""The job of contract.md (``GET /v1/jobs/{id}``)."""
+"""The job (``GET /v1/jobs/{id}``; docs/reference/http.md#the-job)."""
 
 from __future__ import annotations
 

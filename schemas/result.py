@@ -1,4 +1,4 @@
-"""The results of the contract: a study, a study set, a calibration and a search.
+"""The result models: a study, a study set, a calibration and a search.
 
 Every model forbids keys it does not declare, so the JSON a user reads is the
 JSON documented here (``orthodem schema`` writes these models as JSON Schema;

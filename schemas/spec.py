@@ -1,9 +1,9 @@
-"""The study spec of contract.md (body of ``POST /v1/jobs``, file of ``orthodem run``).
+"""The study spec (docs/reference/spec.md; body of ``POST /v1/jobs``, file of ``orthodem run``).
 
-Defaults are the paper's (method.md §8): ``{}`` is the paper's packed on–off
+Defaults are the paper's (docs/method.md §8): ``{}`` is the paper's packed on–off
 study. SI units. Unknown fields, NaN and infinities are refused, and every
-number is bounded to what the physics and the kernels can take (README,
-"Limits of a spec": each bound was found by running the extremes), so that a
+number is bounded to what the physics and the kernels can take
+(docs/reference/limits.md: each bound was found by running the extremes), so that a
 spec that validates runs to a finite answer or fails with a reason.
 """
 
@@ -380,7 +380,7 @@ class Solver(_Strict):
         "lower the mass damping, run by run while it relaxes, to critical for the slowest mode still "
         "creeping (read from the decay of its kinetic energy; the default's relaxation: true)"))] = None
     time_step: Annotated[Literal["bound", "power"] | None, Field(description=(
-        "'bound': the stable step from a Gershgorin bound (method.md section 3); 'power': the same "
+        "'bound': the stable step from a Gershgorin bound (docs/method.md section 3); 'power': the same "
         "formula with omega_max and its damping measured by power iteration, 20-40x fewer steps"))] = None
     local_damping: Annotated[float | None, Field(ge=0, lt=1, description=(
         "alpha of the local non-viscous damping -alpha |f| sign(v) (Cundall); 0 = off"))] = None
@@ -416,16 +416,15 @@ class Solver(_Strict):
 
 FLOAT32_AUTO_MAX_CONTRAST = 1e4
 """Largest bond-modulus contrast (largest / smallest) at which ``precision: auto`` steps in float32:
-float32 read float64's moduli within 2.0e-6 at 1e3 and 1e4 (CPU: a 4 mm lattice in-axis X/Y/Z,
-30 deg, ij shear; a 3 mm Hankinson packing X/Y/Z, 60 deg; ``tests/test_precision.py``), 1.7e-4 at
-1e6, the schema's largest."""
+up to it float32 was measured to read float64's moduli within a few parts per million, beyond it
+less closely (``tests/test_precision.py``; figures: docs/internals/study.md#float32-at-a-high-contrast)."""
 
 
 def float32_limits(specimen: Specimen, moduli: list[float], tests: Tests, solver: Solver,
                    auto: bool = False) -> list[str]:
     """Why a study cannot step in float32 (empty: it can); moduli: its bond moduli [Pa].
 
-    The first reasons are the limits of float32 itself (measured: README, "Limits of a spec"); with
+    The first reasons are the limits of float32 itself (measured: docs/reference/limits.md); with
     ``auto`` also where float32 was not measured to read as float64 does: a contrast above
     ``FLOAT32_AUTO_MAX_CONTRAST`` or a certificate tighter than the converged preset's (float32
     settles to a floor of its own: at a kinetic/elastic tolerance of 1e-12 it never converges)."""
@@ -588,7 +587,7 @@ SEARCH_PARAMETERS = {p.name: p for p in (
                     "bonding weight w_i / w_k (w_k stays specimen.bonding_bias.k)"),
     SearchParameter("bonding_bias.j", (0.1, 10.0), (0.01, 100.0), True, "bonding weight w_j / w_k"),
 )}
-"""The search's parameters by name (README, "The search")."""
+"""The search's parameters by name (docs/guides/calibration.md#parameters)."""
 
 _NOT_SEARCHED = {
     "young_modulus.k": "young_modulus.k is the scale of the bond moduli, not searched: every modulus of a "
@@ -598,10 +597,10 @@ _NOT_SEARCHED = {
 
 
 class Search(_Strict):
-    """The batched search (contract.md, "Wider specimens and search"): CMA-ES over ``parameters``
+    """The batched search (docs/guides/calibration.md#the-search): CMA-ES over ``parameters``
     (log scale, within ``ranges``), each generation of ``popsize`` candidates x the replicates
     one batch of worlds, until every target is within the calibration's tolerance or ``budget``
-    candidates are spent. Objective: ``sum w r^2`` over the targets (README, "The search")."""
+    candidates are spent. Objective: ``sum w r^2`` over the targets (docs/guides/calibration.md#objective)."""
 
     parameters: Annotated[list[str] | None, Field(min_length=1, max_length=len(SEARCH_PARAMETERS), description=(
         "names of the parameters searched (default: all that apply to the arrangement)"))] = None
@@ -693,7 +692,7 @@ class CalibrationBonds(_BondModel):
 
 class CalibrationSpec(_Strict):
     """A study spec whose bond moduli (and, with ``search``, sections and bonding) are the
-    unknowns (contract.md, Calibration)."""
+    unknowns (docs/guides/calibration.md)."""
 
     kind: Literal["calibration"] = "calibration"
     name: Annotated[str, Field(max_length=200)] = "calibration"

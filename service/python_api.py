@@ -4,7 +4,7 @@ Every function takes a spec as a dict, as the pydantic model of
 ``orthodem.schemas`` or as the path of a JSON file, validates it (a bad spec
 raises ``orthodem.schemas.SpecError`` naming the field and the rule, as the
 CLI's exit code 2 and the API's 422 do) and returns a typed answer whose
-``.result`` is the contract's result JSON as a dict:
+``.result`` is the result JSON (docs/reference/result.md) as a dict:
 
 - ``run(spec)`` -> ``Study``: one study (``.result``, ``.warnings``,
   ``.table()`` of the runs and ``.curve()`` of the off-axis curve as pandas
@@ -108,7 +108,7 @@ def _frame(rows: list[dict]):
 
 @dataclass
 class Study:
-    """The answer of one study: ``result`` (the contract's result JSON) and the arrays behind it
+    """The answer of one study: ``result`` (the result JSON, docs/reference/result.md) and the arrays behind it
     (``outcome``: specimens, runs and per-run results, for files)."""
 
     result: dict
@@ -253,8 +253,9 @@ def sweep(studies, *, device: str | None = None, progress: Progress = True, solv
 
 def calibrate(target: SpecLike, *, device: str | None = None, progress: Progress = True,
               max_iterations: int = 8, max_elements: int | None = None) -> Calibration:
-    """Bond moduli that give target in-axis moduli (contract.md, Calibration); with a ``search``
-    block, the batched search over the specimen space for any targets (README, "The search")."""
+    """Bond moduli that give target in-axis moduli (docs/guides/calibration.md); with a ``search``
+    block, the batched search over the specimen space for any targets
+    (docs/guides/calibration.md#the-search)."""
     data = _data(target, "target")
     with _Reporter(progress, str(data.get("name", "calibration"))) as report:
         answer = study_code.calibrate(data, device=device, progress=report, max_iterations=max_iterations,

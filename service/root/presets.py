@@ -1,4 +1,5 @@
-"""Solver presets: the one source of the numerical settings of a study (contract.md, "Converged answers").
+"""Solver presets: the one source of the numerical settings of a study
+(docs/guides/studies.md#converged-by-default).
 
 ``converged`` (the default) reads a certified converged modulus: the step
 from a power iteration of the bond stiffness, a mass-proportional damping at

@@ -1,4 +1,4 @@
-"""What a study reports from its measured moduli (method.md §7, eqs. 11–13).
+"""What a study reports from its measured moduli (docs/method.md §7, eqs. 11–13).
 
 A figure that is undefined for the data (no inner angles, a zero spread, a
 missing modulus) is ``None``, never NaN or infinity: the result is JSON.

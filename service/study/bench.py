@@ -29,7 +29,7 @@ those of running worlds, the wall time of the tail);
 ``--sweep-replicates`` and ``--sweep-size`` shrink it for a CPU,
 ``--sweep-small-strain`` adds each run's small-strain read (2,506 runs).
 
-``--certificate`` measures the numerical devices at paper size (issue 13):
+``--certificate`` measures the numerical devices at paper size (docs/reference/cli.md#orthodem-bench):
 the regular lattice (X, Y, Z and cuts at 30/45/60 deg) and ``--sweep-replicates``
 packings of each law (X, Y, Z, 30/45/60 deg), each run with the default
 solver, with a tight read (kinetic/elastic energy 1e-9, residual 1e-6, change
@@ -39,8 +39,8 @@ the paper preset at each strain level, their steps and wall times. A run
 whose tight read is below half its default read is counted as bifurcated, not
 as a deviation: held far past its certificate, a perfect lattice compressed
 5 % along its stiff chains leaves the unstable fundamental path by shear
-microbuckling (its axial stress E_x eps exceeds its shear modulus; README,
-"Known limits"), a branch the default and the paper read do not reach.
+microbuckling (its axial stress E_x eps exceeds its shear modulus;
+docs/design/known-limits.md), a branch the default and the paper read do not reach.
 
 ``--search`` adds the wall time of a batched search (``service/study/search.py``)
 at paper size: a packed on-off specimen searched for E_i/E_j = 11.1, E_i/E_k =
@@ -190,7 +190,7 @@ def _timed(fn, device) -> float:
 
 def kernel_precision(name: str, device: str) -> str:
     """The precision of the kernel figures: ``auto`` as the default solver picks it on ``device``
-    for a spec within float32's limits (``driver.float32_gains``)."""
+    for a spec within float32's limits (``solver.float32_gains``)."""
 
     if name != "auto":
         return name
@@ -242,9 +242,9 @@ def measure(device: str, k: int, n: int, steps: int, answer: bool, precision: st
 
 def measure_processes(n: int, k: int, processes: int) -> dict:
     """CPU: bond-steps/s of ``k`` worlds (paper lattice, ``n`` per side, X) stepped to their certified
-    answer in this process alone and in ``processes`` processes (``parallel.ProcessRunner``), the same
+    answer in this process alone and in ``processes`` processes (``runners.ProcessRunner``), the same
     worlds and answers both ways. Timed in the order one, all, all, one, so that a drift of the
-    machine's speed (up to 2x within minutes on a shared host) weighs on both alike; each figure is
+    machine's speed (docs/internals/study.md#timing-drift) weighs on both alike; each figure is
     the sum of its two runs."""
 
 

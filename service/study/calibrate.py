@@ -1,4 +1,4 @@
-"""Calibration: which bond moduli give the in-axis moduli I want? (contract.md, Calibration)
+"""Calibration: which bond moduli give the in-axis moduli I want? (docs/guides/calibration.md)
 
 Regular arrangement: eq. (2) in closed form, checked by one run of X, Y, Z.
 Packed arrangement: Newton iterations on the log-moduli, ``x = log E_b``,

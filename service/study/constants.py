@@ -1,4 +1,4 @@
-"""The nine orthotropic constants of a specimen, its compliance and two consistency figures (method.md §7).
+"""The nine orthotropic constants of a specimen, its compliance and two consistency figures (docs/method.md §7).
 
 From the in-axis tests (E_a and the Poisson ratios ``nu_ab = -eps_b / eps_a``
 under a load along ``a``, the material axes i, j, k being the world X, Y, Z at

@@ -1,9 +1,9 @@
-"""The study driver: a validated spec in, the contract's result out.
+"""The study driver: a validated spec in, its result (docs/reference/result.md) out.
 
 Builds the specimens of a study (``specimens.py``), turns every requested
 test into a world, runs all worlds together in as few batches as the element
 budget allows (``LocalRunner``, or the Ray executor's runner), and reduces the
-per-run moduli to the contract's result (``summary.py``, method.md §7).
+per-run moduli to the study's result (``summary.py``, docs/method.md §7).
 Knows nothing of HTTP or the queue.
 """
 
@@ -89,9 +89,7 @@ def plan_studies(specs: list[StudySpec], device: str, report: Callable[[float, s
     A study's runs are numpy work on its own specimens (bond moduli by law and frame, beam
     constants) that releases the interpreter; with every packing in ``packings`` a study reads the
     cache only, and each is built as alone (an entry two threads compute is the same value), so the
-    plans are those of one thread, in spec order. Measured (paper sweep, 1,240 packed runs): 3.4 s
-    in one thread on a 2-core CPU; on an H200's 16-core host 2.77 s in one thread, about 2 s in
-    threads (the specimens phase 2.98 s with 0.83 s of packings and 0.14 s of regular runs)."""
+    plans are those of one thread, in spec order (figures: docs/internals/study.md#planning-in-threads)."""
     packed = [k for k, spec in enumerate(specs) if spec.specimen.arrangement != "regular"]
     for n, k in enumerate(packed):
         prepare_packings(specs[k], device, cancelled, packings)
@@ -116,11 +114,9 @@ class KernelLoads:
     packing kernels alone; the batch kernels load while they are built. Leaving the ``with``
     block cancels the loads not begun.
 
-    Measured from an empty kernel cache. On a 2-core CPU, a small packed study (16 modules):
-    12.3–13.9 s, the same as the earlier loads one block size after another (12.3–14.1 s), and
-    12.4 s against 22.2 s for the modules one after another. On an H200's 16-core host, the
-    paper's sweep in one process: 23.5 s against 24.2 s with a warm cache, the modules compiling
-    in 0.5–3.7 s each while the specimens were built."""
+    From an empty kernel cache the compiles then overlap one another and the specimens instead of
+    queueing, so a cold cache costs little more than a warm one (figures:
+    docs/internals/study.md#kernel-loads)."""
 
     def __init__(self, specs: list[StudySpec], device: str, batches: bool = True):
         packs = any(spec.specimen.arrangement != "regular" for spec in specs)
@@ -164,7 +160,7 @@ def run_studies(
     are shared between studies of equal specimen geometry. Returns one outcome
     per spec, each the same as ``run_study`` of that spec alone.
 
-    Without ``runner``: ``parallel.default_runner`` (every GPU of the host for
+    Without ``runner``: ``runners.default_runner`` (every GPU of the host for
     ``cuda``, the cores of a CPU, for a set large enough; ``processes`` sets
     the number of processes, 1 for this process alone). packings: a cache of
     packings to share with later calls (``plan_packed``), e.g. the

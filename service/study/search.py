@@ -1,5 +1,4 @@
-"""The batched search: which specimen reaches the target quantities? (contract.md, "Wider
-specimens and search"; README, "The search")
+"""The batched search: which specimen reaches the target quantities? (docs/guides/calibration.md#the-search)
 
 CMA-ES (the ``cma`` package, ask/tell) in the unit cube: parameter ``p`` of range
 ``[lo, hi]`` (``SEARCH_PARAMETERS``, ``search.ranges``) is ``u = log(p / lo) / log(hi / lo)``.
@@ -286,7 +285,8 @@ def search(cal: CalibrationSpec, device: str, runner, progress, cancelled=None) 
 
 def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: StudyResult, history: list[dict],
             stopped: str) -> dict:
-    """The contract's answer: the best candidate as its final run read it (see the module docstring)."""
+    """The answer (docs/reference/result.md#calibrationresult): the best candidate as its final run read
+    it (see the module docstring)."""
     best, targets = bests[-1], cal.bonds.target.given()
     achieved, std = readings(final, targets, cal.tests.keep_unconverged)
     notes = []

@@ -36,10 +36,9 @@ def solver_options(spec: StudySpec) -> SolverOptions:
 
 
 def float32_gains(device: str) -> bool:
-    """Whether float32 steps faster than float64 on ``device``: on a GPU (an H100 steps the paper's
-    sweep 1.7x faster, 8.4 against 14.3 s, every modulus within 0.021 % of float64's), not on a CPU
-    (this project's 2 cores, the 3 mm paper sweep of 137 runs alternated in one run: 11.6 / 12.0 s
-    against 11.9 / 12.7 s in float64)."""
+    """Whether float32 steps faster than float64 on ``device``: on a GPU, where it steps the paper's
+    sweep faster with moduli well within 0.1 % of float64's; not on a CPU, where it steps no faster
+    (figures: docs/internals/study.md#float32-on-a-gpu)."""
     return device.startswith("cuda")
 
 

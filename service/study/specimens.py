@@ -5,9 +5,10 @@ and for each off-axis angle the rotated-and-cut lattice loaded along X.
 Runs of a packed study: each replicate's packing loaded along X, Y, Z, and
 the same packing with its material frame rotated by each angle about Z.
 
-Bond values by direction (issue 16): a bond's modulus and, with sections by
-direction, its radius ratio come from its direction cosines in the material
-frame of its run, so both are recomputed for every rotated frame; a regular
+Bond values by direction (docs/guides/constants.md#beyond-the-papers-specimens):
+a bond's modulus and, with sections by direction, its radius ratio come from
+its direction cosines in the material frame of its run, so both are
+recomputed for every rotated frame; a regular
 lattice takes both by lattice axis (its bonds lie along the axes). Packings
 are cached in two levels: the compaction (geometry and seed) and the bonds
 (coordination and bonding bias), so studies that differ in bonding only
@@ -163,10 +164,9 @@ def memo(cache: dict, key: tuple, compute):
     packing's bonds in a frame are one entry for every study of a set (their laws and moduli
     differ, the bonds do not): the paper sweep's 28 packed studies share one packing per replicate,
     so its in-axis cosines are computed 10 times instead of 280, and each off-axis frame's once for
-    its four laws. Measured on a 2-core CPU (one replicate of the paper's packed studies at
-    10 mm, 124 runs, eight passes each, medians): planning 0.39 s of CPU time in one thread against
-    0.59 s without it, 0.42 s against 0.63 s wall in threads (``driver.plan_studies``), the same
-    arrays bit for bit. Threads may compute an entry twice, the same value."""
+    its four laws; the plans are the same arrays bit for bit as without the cache, sooner
+    (docs/internals/study.md#shared-direction-cosines). Threads may compute an entry twice, the same
+    value."""
     if key not in cache:
         cache[key] = compute()
     return cache[key]
@@ -265,10 +265,10 @@ def compact_replicates(spec: StudySpec, replicates, device: str, cancelled, cach
 def bond_replicates(spec: StudySpec, replicates, device: str, cache: dict) -> None:
     """Bond every compacted one of ``replicates`` not yet in ``cache`` (``bond_packing``) into ``cache``
     under ``packing_key``: the first here, the others in threads. A bonding is numpy, scipy and Warp
-    work that releases the interpreter (measured on 2 cores: two paper-size packings in 0.32 s against
-    0.58 s one after the other) and depends on its own compaction alone, so each packing is the one it
-    gets bonded alone; the first, alone, loads the kernels once. The Warp part (the candidate search's
-    hash grid) takes turns between threads (``packing.WARP_LOCK``)."""
+    work that releases the interpreter (docs/internals/study.md#bonding-in-threads) and depends on its
+    own compaction alone, so each packing is the one it gets bonded alone; the first, alone, loads the
+    kernels once. The Warp part (the candidate search's hash grid) takes turns between threads
+    (``packing.WARP_LOCK``)."""
     sp = spec.specimen
     missing = [r for r in replicates if packing_key(spec, r) not in cache]
 

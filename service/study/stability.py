@@ -4,18 +4,16 @@ A lattice (or a fibre composite) compressed along its stiff chains carries an
 axial stress ``sigma = E eps``; once it exceeds the shear modulus G of a plane
 along the load (Rosen's microbuckling of fibre composites: critical stress
 about G) the straight, fundamental path is an unstable equilibrium. Held long
-enough, the 10 mm lattice at the paper's 5 % leaves it and shears sideways
-between the frictionless plates: E_x = 18 MPa after 9,150 steps instead of
-78.54 MPa on the fundamental path (README, "Buckling past the shear
-modulus"). The default's certified reading is the fundamental path's, as the
-paper's; which one a run reads depends on how long it holds, so a study warns
-where ``sigma / G > 1``. The finite specimen and the chains' own bending
-raise the critical stress above G, and a perfect lattice leaves the straight
-path only once round-off has grown into a mode: read tightly (KE/E < 1e-9,
-residual 1e-6, e_change 1e-7; 4 mm lattice along X) it stayed straight at
-1.25, 1.5, 2 and 3 % (sigma / G = 1.7 to 4.0, 400-450 steps) and buckled at
-5 % (6.7: 29.3 MPa after 4,350 steps). Straight there is not stable, and the
-threshold is Rosen's G: the warning says "may".
+enough, a lattice at the paper's 5 % leaves it and shears sideways between
+the frictionless plates, reading a fraction of the fundamental path's modulus
+(docs/guides/warnings.md#buckling). The default's certified reading is the
+fundamental path's, as the paper's; which one a run reads depends on how long
+it holds, so a study warns where ``sigma / G > 1``. The finite specimen and
+the chains' own bending raise the critical stress above G, and a perfect
+lattice leaves the straight path only once round-off has grown into a mode,
+so a tight read past G may still stay straight. Straight there is not
+stable, and the threshold is Rosen's G: the warning says "may" (figures:
+docs/internals/study.md#microbuckling).
 
 G of a plane: measured by the study's direct shear tests (``tests.shear``),
 else for a regular lattice of Euler-Bernoulli beams with a law other than a
@@ -28,11 +26,9 @@ the material plane ab, loaded along a, carries ``sigma cos^2 theta`` along its
 a-chains and ``sigma sin^2 theta`` along its b-chains (the normal stress
 resolved on the material axes). Each is compared with the smallest known G of
 a plane containing that axis, as an in-axis run's whole stress is (theta = 0
-is the in-axis test). Measured on the CPU and one H100: the paper-size regular
-cut at 10 deg in ij at 5 % has at least three certified equilibria (26.0,
-34.6 and 47.0 MPa, carrying 2.2 to 3.9 x G_ik along i) that round-off, the
-relaxation and the start choose between (the default's affine start reads
-34.6, the ramp 26.0: ``kernels/step.py``, "Loading"); the small-strain read
+is the in-axis test). Past it a cut can have several certified equilibria
+that round-off, the relaxation and the start (``kernels/step.py``, "Loading")
+choose between (docs/internals/study.md#microbuckling); the small-strain read
 is unique.
 """
 
@@ -104,6 +100,6 @@ def buckling_warnings(spec: StudySpec, records: list[dict], shear: dict) -> list
             f"along {'their load' if test == 'in_axis' else 'the chains'}, up to {ratio:.3g} x ({where}: "
             f"{stress / 1e6:.3g} MPa at {r['plate_strain']:g} strain against G_{plane} = {modulus / 1e6:.3g} MPa, "
             f"{source}): past the microbuckling stress the straight path read here may be unstable, and a longer "
-            f"hold can read a buckled branch (README, 'Buckling past the shear modulus'); the small-strain read "
+            f"hold can read a buckled branch (docs/guides/warnings.md); the small-strain read "
             f"is the material's modulus")
     return out

@@ -1,6 +1,6 @@
-"""The contract's result dict of a study from its per-run results (method.md §7).
+"""The result dict of a study (docs/reference/result.md) from its per-run results (docs/method.md §7).
 
-Every run carries its certificate (contract.md, "Converged answers"). A run
+Every run carries its certificate (docs/guides/studies.md#converged-by-default). A run
 whose reading is not certified (step budget, divergence, no strain reading)
 is marked and left out of every mean and ratio unless ``tests.keep_unconverged``
 is set; the result's ``warnings`` say so, and say when a run turned bodily on
@@ -199,8 +199,8 @@ def study_warnings(spec: StudySpec, records: list[dict]) -> list[str]:
         out.append(f"{len(apart)} run(s) read more than {100 * NONLINEAR_WARN:g} % apart at tests.strain and at "
                    f"tests.small_strain, up to {100 * d:.3g} % ({r['test']} {r['axis']} {r['angle_deg'] or ''}): the "
                    f"test is not linear at {r['plate_strain']:g} strain (geometric nonlinearity, a jagged cut seating "
-                   f"on the plates, or a lattice buckling past its shear modulus): report both (README, 'Small "
-                   f"strain beside the test strain')")
+                   f"on the plates, or a lattice buckling past its shear modulus): report both "
+                   f"(docs/guides/warnings.md)")
     return out
 
 

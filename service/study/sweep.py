@@ -1,13 +1,14 @@
 """Study sets: many studies run as one (``orthodem sweep``), and the paper's full sweep.
 
 A set file is ``{"name": ..., "studies": [spec, ...]}`` (or a bare list of
-specs); every spec is a study spec of contract.md. ``run_studies`` runs all
+specs); every spec is a study spec (docs/reference/spec.md). ``run_studies`` runs all
 their runs as worlds of the same batches and shares packings between studies
 of equal specimen geometry, so a set costs far less than its studies one by
 one; each study's result is the one it gets alone, except ``timing``, which
 is the whole set's (wall time, and bond-steps over the set's stepping time).
 
-``paper_sweep`` is the whole paper as one set (issue 6):
+``paper_sweep`` is the whole paper as one set (``orthodem sweep --paper``,
+docs/guides/studies.md#study-sets):
 
 - the regular arrangement, in-axis X/Y/Z and off-axis 0-90 deg;
 - the packed arrangement, each of the four laws, ``replicates`` packings,

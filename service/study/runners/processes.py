@@ -11,15 +11,12 @@ The first group steps in this process, in a thread, on the first device;
 each other group steps in a process of its own (``multiprocessing`` spawn:
 CUDA and Warp are never forked) with the local runner on its device. A
 process takes about 1 s to start (Python, Warp, the kernels' load); this
-process steps through that second instead of waiting for it (16 paper
-lattices on 2 cores: 14.3 s, against 14.5-16.4 s with a process per group
-and 26.8 s in one process). Every process starts before any is sent its
-worlds: a send waits until its process has started and reads, so sending
-as each started made the starts one after another (16 lattices on a
-16-core host, 8 processes: 10.0 s that way, 4.8 s now, 19.1 s in one
-process). A world's result does not depend on its batch
-(``kernels/batch.py``), so the answer is the single-process one, world by
-world.
+process steps through that second instead of waiting for it. Every process
+starts before any is sent its worlds: a send waits until its process has
+started and reads, so sending as each started would make the starts one
+after another. (Figures: docs/internals/study.md#processes.) A world's
+result does not depend on its batch (``kernels/batch.py``), so the answer is
+the single-process one, world by world.
 
 Worlds go to a process in one pickle per group, so arrays shared by its
 worlds (a specimen's positions, a bond set read along X, Y and Z) travel
@@ -91,8 +88,9 @@ def _exit_with_parent() -> None:
 def _serve(device: str, conn) -> None:
     """A child process: start Warp, receive (worlds, options), step them on ``device``, send the
     results back; None instead of worlds ends it (not needed after all). Its kernels load once its
-    worlds have come: by then the parent has loaded (on a cold cache: compiled) them all, while 16
-    processes loading them beside the parent's compiles took its kernel load from 0.1 to 28 s."""
+    worlds have come: by then the parent has loaded (on a cold cache: compiled) them all, whereas
+    processes loading them beside the parent's compiles slow its kernel load many times over
+    (docs/internals/study.md#processes)."""
     _exit_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     wp.init()  # while the parent builds the worlds (``ProcessRunner.start``)
@@ -130,9 +128,9 @@ class ProcessRunner:
 
     def start(self, n: int | None = None) -> "ProcessRunner":
         """Start now the processes of ``devices[1:n]`` (default: all), each importing orthodem and
-        starting Warp, then waiting for its worlds: that part of a process's start (0.8 of its 1.3 s
-        on a 2-core CPU) then overlaps the caller's work, such as building a set's specimens. The
-        next ``run`` uses them; ``close`` ends those it does not."""
+        starting Warp, then waiting for its worlds: that part of a process's start (most of it:
+        docs/internals/study.md#processes) then overlaps the caller's work, such as building a set's
+        specimens. The next ``run`` uses them; ``close`` ends those it does not."""
         ctx = mp.get_context("spawn")
         try:
             for device in self.devices[1 + len(self._started): n or len(self.devices)]:
@@ -260,7 +258,7 @@ def early_runner(device: str, specs, processes: int | None = None) -> ProcessRun
     """A ``ProcessRunner`` with its processes started (``ProcessRunner.start``) where
     ``default_runner`` will choose one (on the bonds the specs are estimated to hold:
     ``estimated_bonds``), so that the processes start while the specimens are built; else None.
-    The caller closes it. Measured: README, "the processes start with the specimens"."""
+    The caller closes it. Figures: docs/internals/study.md#processes."""
     devices = devices_for(device, processes)
     runs = sum(spec.runs() for spec in specs)
     if not uses_processes(len(devices), runs, sum(estimated_bonds(spec) for spec in specs), processes):
