@@ -30,9 +30,17 @@ import time
 import uvicorn
 
 from orthodem.service.api.app import create_app
+from orthodem.service.jobs.data_dir import check_at_start, recover
+from orthodem.service.jobs.queue import DatabaseDamaged
 from orthodem.service.jobs.worker import Worker
 from orthodem.service.settings import Settings
 
+EXIT_BAD_SETTINGS = 2
+"""``serve`` refused its settings (a short token while binding beyond localhost, no token)."""
+EXIT_DATABASE_DAMAGED = 4
+"""``serve`` or ``worker`` found the job database damaged: ``orthodem recover`` rebuilds it."""
+MIN_TOKEN_CHARS = 32
+"""Characters a token needs where the server binds beyond localhost: 32 hex characters hold 128 bits."""
 STOP_WAIT_S = 15.0
 """How long ``serve`` waits for its workers to put their jobs back before it kills them."""
 YOUNG_S = 10.0
@@ -60,9 +68,18 @@ def _watch_parent(pid: int, stop: threading.Event) -> None:
             stop.set()
 
 
+def _damaged(exc: DatabaseDamaged) -> int:
+    print(f"error: {exc}", file=sys.stderr)
+    return EXIT_DATABASE_DAMAGED
+
+
 def cmd_worker(args) -> int:
     _logging()
     settings = _settings(args)
+    try:
+        check_at_start(settings)
+    except DatabaseDamaged as exc:
+        return _damaged(exc)
     worker = Worker(settings)
     signal.signal(signal.SIGTERM, lambda *_: worker.shutdown.set())
     if getattr(args, "parent", None):
@@ -93,9 +110,38 @@ class Workers:
         return subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker", "--parent", str(os.getpid())],
                                 env=env)
 
+    def beats(self) -> dict[int, float]:
+        """The last beat [s since the epoch] of every worker that wrote one, by pid."""
+        out = {}
+        for path in self.settings.workers_dir.glob("*.beat"):
+            try:
+                pid, stamp = path.read_text().split()
+                out[int(pid)] = float(stamp)
+            except (OSError, ValueError):
+                continue
+        return out
+
+    def end_hung(self) -> None:
+        """SIGKILL every worker alive whose beat is older than ``worker_timeout_s`` (stopped, or hung):
+        its job's lease runs out and another worker runs it; ``supervise`` starts a new worker."""
+        beats, now = self.beats(), time.time()
+        for k, proc in enumerate(self.procs):
+            if proc.poll() is not None:
+                continue
+            last = beats.get(proc.pid, now - (time.monotonic() - self.started[k]))  # no beat yet: since its start
+            if now - last > self.settings.worker_timeout_s:
+                log.warning("worker %d has not beaten for %.0f s: ended, another starts", proc.pid, now - last)
+                proc.kill()
+                proc.wait()
+                for path in self.settings.workers_dir.glob("*.beat"):
+                    if path.read_text().split()[:1] == [str(proc.pid)]:
+                        path.unlink(missing_ok=True)
+
     def supervise(self) -> None:
-        """Restart dead workers; a crash loop (workers dying young) doubles the pause between restarts."""
+        """Restart dead workers, end hung ones; a crash loop (workers dying young) doubles the pause
+        between restarts."""
         while not self.stopping.wait(1.0):
+            self.end_hung()
             for k, proc in enumerate(self.procs):
                 if proc.poll() is None or self.stopping.is_set():
                     continue
@@ -131,10 +177,21 @@ def cmd_serve(args) -> int:
     _logging()
     settings = _settings(args)
     host = args.host or settings.host
-    if host not in ("127.0.0.1", "localhost", "::1") and not settings.api_tokens:
-        print("error: binding beyond localhost needs ORTHODEM_API_TOKENS", file=sys.stderr)
-        return 2
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        if not settings.api_tokens:
+            print("error: binding beyond localhost needs ORTHODEM_API_TOKENS", file=sys.stderr)
+            return EXIT_BAD_SETTINGS
+        short = [k for k, t in enumerate(settings.api_tokens) if len(t) < MIN_TOKEN_CHARS]
+        if short:
+            print(f"error: binding beyond localhost needs tokens of at least {MIN_TOKEN_CHARS} characters "
+                  f"(128 bits as hex: `python -c 'import secrets; print(secrets.token_hex(16))'`); token(s) "
+                  f"{', '.join(str(k + 1) for k in short)} of ORTHODEM_API_TOKENS are shorter", file=sys.stderr)
+            return EXIT_BAD_SETTINGS
     settings.data_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        check_at_start(settings)
+    except DatabaseDamaged as exc:
+        return _damaged(exc)
     signal.signal(signal.SIGTERM, _terminated)    # before any worker exists: see the module docstring
     workers = Workers(settings, settings.workers if args.workers is None else args.workers)
     try:
@@ -149,6 +206,19 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_recover(args) -> int:
+    """Rebuild the queue from the journal (a damaged database moved aside first)."""
+    _logging()
+    settings = _settings(args)
+    moved, added = recover(settings)
+    if moved is not None:
+        print(f"the damaged database was moved to {moved}")
+    total = sum(added.values())
+    print(f"recovered {total} job(s) from the journal" + (f": {', '.join(f'{n} {s}' for s, n in sorted(added.items()))}"
+                                                          if total else ""))
+    return 0
+
+
 def add_commands(sub) -> None:
     p = sub.add_parser("serve", help="API, durable queue, workers and dashboard in one command")
     p.add_argument("--host")
@@ -160,3 +230,6 @@ def add_commands(sub) -> None:
     p.add_argument("--data-dir", help="overrides ORTHODEM_DATA_DIR")
     p.add_argument("--parent", type=int, help=argparse.SUPPRESS)   # serve's pid: stop when it is gone
     p.set_defaults(func=cmd_worker)
+    p = sub.add_parser("recover", help="rebuild the job queue from its journal (a damaged database is moved aside)")
+    p.add_argument("--data-dir", help="overrides ORTHODEM_DATA_DIR")
+    p.set_defaults(func=cmd_recover)

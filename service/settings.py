@@ -25,7 +25,12 @@ class Settings(BaseSettings):
     reap_every_s: how often the API puts jobs of lost workers back to the queue;
     backoff_max_s: the longest a worker waits between tries while the database or
     the disk refuses writes (it starts at poll_s and doubles); min_free_bytes: free
-    space under data_dir below which /healthz reports the disk full.
+    space under data_dir below which /healthz reports the disk full and new jobs are refused;
+    max_active_jobs: queued and running jobs one client (token, else address) may have (429
+    beyond); max_spec_bytes: the largest spec, as normalised JSON (422 beyond); retention_s: how
+    long a job that ended is kept, with its files (0: forever); max_streams: open event streams
+    per client (429 beyond); worker_timeout_s: a worker whose beat is older is hung: ``serve``
+    ends it and starts another.
     """
 
     model_config = SettingsConfigDict(env_prefix="ORTHODEM_")
@@ -49,6 +54,11 @@ class Settings(BaseSettings):
     reap_every_s: float = 5.0
     backoff_max_s: float = 60.0
     min_free_bytes: int = 20_000_000
+    max_active_jobs: int = 100
+    max_spec_bytes: int = 300_000
+    retention_s: float = 30 * 86400.0
+    max_streams: int = 20
+    worker_timeout_s: float = 60.0
 
     @field_validator("api_tokens", mode="before")
     @classmethod
@@ -60,6 +70,11 @@ class Settings(BaseSettings):
     @property
     def db_path(self) -> Path:
         return self.data_dir / "queue.sqlite3"
+
+    @property
+    def workers_dir(self) -> Path:
+        """Where each worker process writes its beat (``<worker id>.beat``)."""
+        return self.data_dir / "workers"
 
     @property
     def results_dir(self) -> Path:

@@ -74,10 +74,11 @@ def test_openapi_lists_the_error_answers(client):
 import hmac  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
+import sqlite3  # noqa: E402
 import time  # noqa: E402
 
 from orthodem.service.api.deps import known_token  # noqa: E402
-from orthodem.service.jobs.results import result_paths  # noqa: E402
+from orthodem.service.jobs.results import checksum_path, result_paths  # noqa: E402
 from tests.faults import fill, read_only, tmpfs  # noqa: E402
 
 
@@ -144,6 +145,9 @@ def test_a_result_written_with_nan_before_the_fix_is_served_as_strict_json(clien
     data["off_axis"] = {"plane": "ij", "angles_deg": [0, 90], "E": [1.0, 2.0], "E_std": [0.0, 0.0],
                         "E_hankinson": [1.0, 2.0], "relative_error": [0.0, 0.0], "nrmse": float("nan")}
     json_path.write_text(json.dumps(data))                            # NaN, as the old summary wrote it
+    checksum_path(settings, job_id).unlink()                          # ... before results had checksums
+    with sqlite3.connect(settings.db_path) as db:
+        db.execute("UPDATE jobs SET result_sha256=NULL")
     r = client.get(f"/v1/jobs/{job_id}/result")
     assert r.status_code == 200 and "NaN" not in r.text
     assert r.json()["off_axis"]["nrmse"] is None

@@ -164,3 +164,12 @@ def test_the_front_door_exports_what_the_doors_use():
                  "write_study_h5", "write_specimen_h5", "write_specimen_vtk", "write_study_vtk", "StudyFile",
                  "bench"):
         assert name in study.__all__ and hasattr(study, name), name
+
+
+def test_every_package_is_installed():
+    """pyproject lists every package folder (an unlisted one is missing from a wheel)."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    packages = {name for name, path in MODULES.items() if path.name == "__init__.py"}
+    assert packages <= listed, sorted(packages - listed)

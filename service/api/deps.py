@@ -47,6 +47,14 @@ def get_owner(request: Request, settings: Annotated[Settings, Depends(get_settin
     return hashlib.sha256(token.encode()).hexdigest()[:16]
 
 
+def get_client(request: Request, owner: Annotated[str | None, Depends(get_owner)]) -> str:
+    """Who a quota counts against: the token's owner, else the client's address."""
+    if owner is not None:
+        return owner
+    return f"address:{request.client.host if request.client else 'unknown'}"
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 QueueDep = Annotated[Queue, Depends(get_queue)]
 OwnerDep = Annotated[str | None, Depends(get_owner)]
+ClientDep = Annotated[str, Depends(get_client)]

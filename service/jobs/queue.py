@@ -15,8 +15,18 @@ job that was reaped, cancelled or finished meanwhile:
 
 An ``Idempotency-Key`` is stored with the SHA-256 of the normalised spec it
 came with; the same key with another spec is refused (``IdempotencyConflict``).
-``check_writable`` commits a write to a one-row ``health`` table: what
-``/healthz`` asks before it answers that the queue works.
+``check_writable`` commits a write to a one-row ``health`` table and
+``integrity`` runs SQLite's ``quick_check``: what ``/healthz`` asks before it
+answers that the queue works. The database file is opened, never created,
+after the queue's start: a database deleted under a running service is
+reported unavailable, not silently replaced by an empty one.
+
+With a ``journal`` (``journal.py``) every accepted job and every end is also
+appended to an append-only file beside the results, before the transaction
+commits, so ``recover`` can rebuild the queue from it. With ``adopt``, a job
+whose complete result is already on disk (a worker wrote it, then the
+database refused the finish) is marked succeeded wherever the queue meets it:
+at a claim and at a reap, never run again nor counted as a lost attempt.
 """
 
 from __future__ import annotations
@@ -31,8 +41,11 @@ import uuid
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable
 
 from orthodem.schemas.job import TERMINAL, Job
+
+from .journal import Journal
 
 log = logging.getLogger("orthodem.queue")
 
@@ -61,7 +74,9 @@ CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idempotency_key) WHER
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_ns);
 CREATE TABLE IF NOT EXISTS health (id INTEGER PRIMARY KEY CHECK (id = 1), checked_at TEXT NOT NULL);
 """
-MIGRATIONS = {"spec_sha256": "ALTER TABLE jobs ADD COLUMN spec_sha256 TEXT"}
+MIGRATIONS = {"spec_sha256": "ALTER TABLE jobs ADD COLUMN spec_sha256 TEXT",
+              "result_sha256": "ALTER TABLE jobs ADD COLUMN result_sha256 TEXT",
+              "client": "ALTER TABLE jobs ADD COLUMN client TEXT NOT NULL DEFAULT ''"}
 """Columns added since the first schema, added to an older database when it is opened."""
 
 
@@ -82,21 +97,30 @@ def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
-class Queue:
-    """Jobs in the SQLite file ``path``; ``clock`` is time.time (tests may replace it)."""
+class DatabaseDamaged(Exception):
+    """The queue's database file fails SQLite's integrity check, or is not a database."""
 
-    def __init__(self, path: str | Path, lease_s: float = 30.0, max_attempts: int = 3, clock=time.time):
+
+class Queue:
+    """Jobs in the SQLite file ``path``; ``clock`` is time.time (tests may replace it).
+
+    journal: where accepted jobs and their ends are also recorded (None: nowhere);
+    adopt: ``adopt(job_id)`` -> the SHA-256 of the job's complete result on disk, or None."""
+
+    def __init__(self, path: str | Path, lease_s: float = 30.0, max_attempts: int = 3, clock=time.time,
+                 journal: Journal | None = None, adopt: Callable[[str], str | None] | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.lease_s, self.max_attempts, self.clock = lease_s, max_attempts, clock
+        self.journal, self.adopt = journal, adopt
         try:
             self._create()
-        except sqlite3.OperationalError as exc:  # read-only, full or unreachable storage: every call will
-            log.warning("queue %s: %s", self.path, exc)  # say so (a 503, a worker's backoff), not a crash loop
+        except sqlite3.DatabaseError as exc:  # read-only, full, unreachable or damaged storage: every call
+            log.warning("queue %s: %s", self.path, exc)  # says so (a 503, a worker's backoff), not a crash loop
 
     def _create(self) -> None:
         """The schema, and the columns of MIGRATIONS an older database lacks."""
-        with self._connect() as db:
+        with self._connect(create=True) as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(SCHEMA)
             columns = {row["name"] for row in db.execute("PRAGMA table_info(jobs)")}
@@ -105,14 +129,22 @@ class Queue:
                     db.execute(statement)
 
     @contextmanager
-    def _connect(self):
+    def _connect(self, create: bool = False):
+        """A connection to the database file (created only with ``create``), closed on every path."""
+        db = None
         try:
-            db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+            uri = f"file:{self.path.resolve()}?mode={'rwc' if create else 'rw'}"
+            db = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             db.row_factory = sqlite3.Row
             db.execute("PRAGMA busy_timeout=30000")
             db.execute("PRAGMA synchronous=NORMAL")
-        except sqlite3.OperationalError as exc:
-            raise self._explained(exc) from exc
+        except sqlite3.Error as exc:
+            if db is not None:
+                db.close()
+            if not create and not self.path.exists():
+                raise sqlite3.OperationalError(f"the job database {self.path.name} is missing "
+                                               f"(run `orthodem recover`)") from exc
+            raise self._explained(exc) if isinstance(exc, sqlite3.OperationalError) else exc from exc
         try:
             yield db
         finally:
@@ -150,9 +182,10 @@ class Queue:
 
     # ------------------------------------------------------------------ API side
     def submit(self, spec: dict, name: str, owner: str = "", idempotency_key: str | None = None,
-               kind: str = "study") -> tuple[Job, bool]:
+               kind: str = "study", client: str = "") -> tuple[Job, bool]:
         """Queue a job; returns (job, created). A known idempotency key returns its job if it came
-        with the same spec, and raises IdempotencyConflict if not."""
+        with the same spec, and raises IdempotencyConflict if not. ``client``: who sent it (the
+        token's owner, else the address), for the per-client quota (``active_count``)."""
         digest = spec_digest(spec)
         with self._write() as db:
             if idempotency_key is not None:
@@ -162,13 +195,28 @@ class Queue:
                     if (row["spec_sha256"] or spec_digest(json.loads(row["spec"]))) != digest:
                         raise IdempotencyConflict(self._job(row))
                     return self._job(row), False
-            job_id = uuid.uuid4().hex
+            job_id, created_at, created_ns = uuid.uuid4().hex, now_iso(), time.time_ns()
             db.execute(
-                "INSERT INTO jobs (id, owner, idempotency_key, name, kind, spec, spec_sha256, status, created_at,"
-                " created_ns) VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
-                (job_id, owner, idempotency_key, name, kind, json.dumps(spec), digest, now_iso(), time.time_ns()))
+                "INSERT INTO jobs (id, owner, client, idempotency_key, name, kind, spec, spec_sha256, status,"
+                " created_at, created_ns) VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
+                (job_id, owner, client, idempotency_key, name, kind, json.dumps(spec), digest, created_at,
+                 created_ns))
             row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+            if self.journal is not None:  # before the commit: a job answered 202 is in the journal
+                self.journal.append({"event": "accepted", "id": job_id, "owner": owner, "client": client,
+                                     "idempotency_key": idempotency_key, "name": name, "kind": kind,
+                                     "spec": spec, "created_at": created_at, "created_ns": created_ns})
         return self._job(row), True
+
+    def active_count(self, client: str) -> int:
+        """Jobs of ``client`` queued or running."""
+        with self._connect() as db:
+            return db.execute("SELECT COUNT(*) FROM jobs WHERE client=? AND status IN ('queued', 'running')",
+                              (client,)).fetchone()[0]
+
+    def _ended(self, job_id: str, status: str) -> None:
+        if self.journal is not None:
+            self.journal.append({"event": "ended", "id": job_id, "status": status, "finished_at": now_iso()})
 
     def get(self, job_id: str, owner: str | None = None) -> Job | None:
         with self._connect() as db:
@@ -176,6 +224,16 @@ class Queue:
         if row is None or (owner is not None and row["owner"] != owner):
             return None
         return self._job(row)
+
+    def get_many(self, ids: list[str]) -> dict[str, Job]:
+        """The jobs of ``ids`` that exist, by id (one query per 500 ids)."""
+        out = {}
+        with self._connect() as db:
+            for k in range(0, len(ids), 500):
+                chunk = ids[k:k + 500]
+                rows = db.execute(f"SELECT * FROM jobs WHERE id IN ({','.join('?' * len(chunk))})", chunk).fetchall()
+                out.update({r["id"]: self._job(r) for r in rows})
+        return out
 
     def spec(self, job_id: str) -> dict:
         with self._connect() as db:
@@ -206,9 +264,21 @@ class Queue:
             if row["status"] == "queued":
                 db.execute("UPDATE jobs SET status='cancelled', finished_at=?, message='cancelled before start'"
                            " WHERE id=? AND status='queued'", (now_iso(), job_id))
+                self._ended(job_id, "cancelled")
             elif row["status"] == "running":
                 db.execute("UPDATE jobs SET cancel_requested=1 WHERE id=? AND status='running'", (job_id,))
         return self.get(job_id)
+
+    def integrity(self) -> str | None:
+        """None when SQLite's ``quick_check`` finds the database whole, else what it found."""
+        try:
+            with self._connect() as db:
+                rows = [r[0] for r in db.execute("PRAGMA quick_check").fetchall()]
+        except sqlite3.DatabaseError as exc:
+            if "missing" in str(exc):
+                return str(exc)
+            return f"the job database does not read: {exc}"
+        return None if rows == ["ok"] else "; ".join(rows[:3])
 
     def ping(self) -> bool:
         with self._connect() as db:
@@ -221,12 +291,16 @@ class Queue:
 
     # --------------------------------------------------------------- worker side
     def claim(self, worker: str) -> tuple[Job, dict] | None:
-        """Atomically take the oldest queued job: (job, spec), or None."""
+        """Atomically take the oldest queued job: (job, spec), or None. A queued job whose complete
+        result is on disk already (``adopt``) is marked succeeded instead of run again."""
         self.reap()
         with self._write() as db:
-            row = db.execute("SELECT * FROM jobs WHERE status='queued' ORDER BY created_ns LIMIT 1").fetchone()
-            if row is None:
-                return None
+            while True:
+                row = db.execute("SELECT * FROM jobs WHERE status='queued' ORDER BY created_ns LIMIT 1").fetchone()
+                if row is None:
+                    return None
+                if not self._adopted(db, row["id"], "status='queued'"):
+                    break
             db.execute(
                 "UPDATE jobs SET status='running', worker=?, attempts=attempts+1, lease_until=?,"
                 " started_at=?, progress=0, message='started', error=NULL WHERE id=? AND status='queued'",
@@ -254,16 +328,38 @@ class Queue:
             return not row["cancel_requested"]
 
     def finish(self, job_id: str, worker: str, attempt: int, status: str, error: str | None = None,
-               message: str = "") -> bool:
-        """Move this worker's running job to a terminal status; False if it was not its job any more."""
+               message: str = "", result_sha256: str | None = None) -> bool:
+        """Move this worker's running job to a terminal status (with the SHA-256 of its result file);
+        False if it was not its job any more."""
         assert status in TERMINAL
         with self._write() as db:
             cur = db.execute(
-                "UPDATE jobs SET status=?, error=?, message=?, finished_at=?, lease_until=NULL,"
+                "UPDATE jobs SET status=?, error=?, message=?, finished_at=?, lease_until=NULL, result_sha256=?,"
                 " progress=CASE WHEN ?='succeeded' THEN 1.0 ELSE progress END"
                 " WHERE id=? AND status='running' AND worker=? AND attempts=?",
-                (status, error, message, now_iso(), status, job_id, worker, attempt))
+                (status, error, message, now_iso(), result_sha256, status, job_id, worker, attempt))
+            if cur.rowcount == 1:
+                self._ended(job_id, status)
             return cur.rowcount == 1
+
+    def _adopted(self, db, job_id: str, where: str) -> bool:
+        """Mark ``job_id`` (in the state ``where``) succeeded if its complete result is on disk."""
+        digest = self.adopt(job_id) if self.adopt is not None else None
+        if digest is None:
+            return False
+        cur = db.execute(f"UPDATE jobs SET status='succeeded', finished_at=?, lease_until=NULL, progress=1.0,"
+                         f" result_sha256=?, message='done (its result, written before a storage fault, adopted)'"
+                         f" WHERE id=? AND {where}", (now_iso(), digest, job_id))
+        if cur.rowcount == 1:
+            log.warning("job %s: adopted the result it wrote before a storage fault", job_id)
+            self._ended(job_id, "succeeded")
+        return cur.rowcount == 1
+
+    def result_sha256(self, job_id: str) -> str | None:
+        """The SHA-256 of a succeeded job's result file, as its worker stored it."""
+        with self._connect() as db:
+            row = db.execute("SELECT result_sha256 FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return None if row is None else row["result_sha256"]
 
     def release(self, job_id: str, worker: str, attempt: int, message: str) -> bool:
         """Put this worker's running job back to ``queued`` (the worker is stopping, or its storage
@@ -280,21 +376,63 @@ class Queue:
             return cur.rowcount == 1
 
     def reap(self) -> int:
-        """Requeue (or fail, past max_attempts) running jobs whose lease expired."""
+        """Settle running jobs whose lease expired: adopted where their result is complete on disk,
+        cancelled where a cancel was asked, failed past ``max_attempts``, else queued again."""
         t = self.clock()
+        done = 0
         with self._write() as db:
-            cancelled = db.execute(
-                "UPDATE jobs SET status='cancelled', finished_at=?, lease_until=NULL, message='cancelled'"
-                " WHERE status='running' AND lease_until < ? AND cancel_requested=1",
-                (now_iso(), t)).rowcount
-            failed = db.execute(
-                "UPDATE jobs SET status='failed', finished_at=?, lease_until=NULL,"
-                " error='worker lost ' || attempts || ' time(s): attempts exhausted'"
-                " WHERE status='running' AND lease_until < ? AND attempts >= ?",
-                (now_iso(), t, self.max_attempts)).rowcount
-            requeued = db.execute(
-                "UPDATE jobs SET status='queued', worker=NULL, lease_until=NULL,"
-                " message='worker lost, queued again'"
-                " WHERE status='running' AND lease_until < ?",
-                (t,)).rowcount
-        return failed + requeued + cancelled
+            expired = db.execute("SELECT id, attempts, cancel_requested FROM jobs WHERE status='running'"
+                                 " AND lease_until < ?", (t,)).fetchall()
+            for row in expired:
+                job_id, where = row["id"], "status='running' AND lease_until < ?"
+                if self._adopted(db, job_id, f"status='running' AND lease_until < {t!r}"):
+                    done += 1
+                elif row["cancel_requested"]:
+                    done += db.execute("UPDATE jobs SET status='cancelled', finished_at=?, lease_until=NULL,"
+                                       f" message='cancelled' WHERE id=? AND {where}", (now_iso(), job_id, t)).rowcount
+                    self._ended(job_id, "cancelled")
+                elif row["attempts"] >= self.max_attempts:
+                    done += db.execute("UPDATE jobs SET status='failed', finished_at=?, lease_until=NULL,"
+                                       " error='worker lost ' || attempts || ' time(s): attempts exhausted'"
+                                       f" WHERE id=? AND {where}", (now_iso(), job_id, t)).rowcount
+                    self._ended(job_id, "failed")
+                else:
+                    done += db.execute("UPDATE jobs SET status='queued', worker=NULL, lease_until=NULL,"
+                                       f" message='worker lost, queued again' WHERE id=? AND {where}",
+                                       (job_id, t)).rowcount
+        return done
+
+    # ------------------------------------------------------------ retention, recovery
+    def purge(self, older_than_s: float) -> list[str]:
+        """Remove the jobs that ended (succeeded, failed, cancelled) more than ``older_than_s`` ago;
+        a queued or running job is never removed. Returns their ids (the caller removes their files)."""
+        cutoff = datetime.fromtimestamp(self.clock() - older_than_s, timezone.utc).isoformat(timespec="milliseconds")
+        with self._write() as db:
+            ids = [r["id"] for r in db.execute(
+                "SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') AND finished_at < ?",
+                (cutoff,)).fetchall()]
+            db.executemany("DELETE FROM jobs WHERE id=?", [(i,) for i in ids])
+        return ids
+
+    def recover(self, journal: Journal) -> dict[str, int]:
+        """Add to the queue every job of ``journal`` it lacks: ended ones as they ended, ones with a
+        complete result on disk succeeded, the others queued. Returns the count by status added."""
+        added: dict[str, int] = {}
+        with self._write() as db:
+            known = {r["id"] for r in db.execute("SELECT id FROM jobs").fetchall()}
+            for job_id, r in journal.jobs().items():
+                if job_id in known:
+                    continue
+                digest = self.adopt(job_id) if self.adopt is not None else None
+                status = "succeeded" if digest else r["status"] if r["status"] in ("failed", "cancelled") else "queued"
+                spec = r.get("spec") or {}
+                db.execute(
+                    "INSERT INTO jobs (id, owner, client, idempotency_key, name, kind, spec, spec_sha256, status,"
+                    " created_at, created_ns, finished_at, result_sha256, message, progress)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (job_id, r.get("owner", ""), r.get("client", ""), r.get("idempotency_key"), r.get("name", ""),
+                     r.get("kind", "study"), json.dumps(spec), spec_digest(spec), status, r.get("created_at", now_iso()),
+                     r.get("created_ns", 0), r.get("finished_at") if status != "queued" else None, digest,
+                     f"recovered from the journal ({status})", 1.0 if status == "succeeded" else 0.0))
+                added[status] = added.get(status, 0) + 1
+        return added

@@ -51,6 +51,15 @@ def classify(exc: BaseException) -> StorageFault | None:
     return None
 
 
+def free_bytes(directory: Path) -> int | None:
+    """Bytes free to a user under ``directory`` (None where it cannot be read)."""
+    try:
+        st = os.statvfs(directory)
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
+
+
 def probe_directory(directory: Path, min_free_bytes: int) -> StorageFault | None:
     """Whether results can be written under ``directory``: a small file written, synced and
     removed, and at least ``min_free_bytes`` free."""

@@ -16,7 +16,15 @@ How a job can end besides its own success or failure:
   job goes back to ``queued`` (``Queue.release``), not counted as an attempt;
 - a storage fault (read-only database, full disk: ``storage.py``): the job
   goes back to ``queued`` and the worker waits, doubling the wait from
-  ``poll_s`` up to ``backoff_max_s``, and logs why.
+  ``poll_s`` up to ``backoff_max_s``, and logs why. A fault after the result
+  is written costs nothing: the worker tries the finish again with the same
+  backoff, and where its lease ran out meanwhile the queue adopts the result
+  it finds complete on disk (``Queue.adopt``) instead of running it again.
+
+While it runs, a worker writes its beat (``<worker id>.beat`` under
+``workers_dir``) every ``heartbeat_s``: ``serve`` ends a worker whose beat is
+older than ``worker_timeout_s`` (hung, or stopped) and starts another, and
+``/healthz`` counts the workers whose beat is fresh.
 
 A failed job's ``error`` is the reason in a sentence; the traceback goes to
 the worker's log, never to the user.
@@ -37,8 +45,8 @@ from orthodem.schemas.job import Job
 from orthodem.schemas.spec import SpecError, parse_spec
 from orthodem.service.settings import Settings
 
+from .data_dir import open_queue
 from .executors import Executor, make_executor
-from .queue import Queue
 from .results import write_calibration, write_result
 from .storage import StorageFault, classify
 
@@ -69,6 +77,7 @@ class Outcome:
     error: str | None = None
     message: str = ""
     fault: StorageFault | None = None
+    result_sha256: str | None = None
 
 
 class Lease:
@@ -122,11 +131,45 @@ class Lease:
 class Worker:
     def __init__(self, settings: Settings, executor: Executor | None = None):
         self.settings = settings
-        self.queue = Queue(settings.db_path, settings.lease_s, settings.max_attempts)
+        self.queue = open_queue(settings)
         self.executor = executor or make_executor(settings)
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.shutdown = threading.Event()
         """Set to stop: the running job goes back to the queue and ``serve_forever`` returns."""
+        self.beat_path = settings.workers_dir / f"{self.id.replace(':', '_')}.beat"
+
+    def beat(self) -> None:
+        """Write this worker's beat: its pid and the time [s since the epoch] (``serve`` and
+        ``/healthz`` read it)."""
+        try:
+            self.beat_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.beat_path.with_name(self.beat_path.name + ".tmp")
+            tmp.write_text(f"{os.getpid()} {time.time():.3f}\n")
+            tmp.replace(self.beat_path)
+        except OSError as exc:  # a full or read-only disk: the beat goes stale, which is what it is
+            log.warning("worker %s: could not write its beat: %s", self.id, exc)
+
+    def _beat_forever(self, stop: threading.Event) -> None:
+        while not stop.wait(self.settings.heartbeat_s):
+            self.beat()
+
+    def _finish(self, job: Job, outcome: Outcome) -> None:
+        """``Queue.finish``, tried again with backoff while the storage refuses it (for at most a
+        lease: after that the queue adopts a complete result or runs the job again)."""
+        wait, deadline = self.settings.poll_s, time.monotonic() + self.settings.lease_s
+        while True:
+            try:
+                self.queue.finish(job.id, self.id, job.attempts, outcome.status, error=outcome.error,
+                                  message=outcome.message, result_sha256=outcome.result_sha256)
+                return
+            except Exception as exc:
+                fault = classify(exc)
+                if fault is None or time.monotonic() + wait > deadline or self.shutdown.is_set():
+                    raise StorageError(fault) if fault is not None else exc
+                log.warning("job %s: could not record its end (%s); trying again in %.1f s", job.id, fault.detail,
+                            wait)
+                self.shutdown.wait(wait)
+                wait = min(2 * wait, self.settings.backoff_max_s)
 
     def run_one(self) -> bool:
         """Run the oldest queued job, if any; returns whether one was run. Raises StorageError
@@ -146,8 +189,7 @@ class Worker:
                 log.warning("job %s: could not put it back (%s); its lease expires and it is requeued", job.id, exc)
             raise StorageError(outcome.fault)
         elif not lease.settled:
-            self.queue.finish(job.id, self.id, job.attempts, outcome.status, error=outcome.error,
-                              message=outcome.message)
+            self._finish(job, outcome)
         return True
 
     def _execute(self, job: Job, spec_data: dict, lease: Lease) -> Outcome:
@@ -155,13 +197,15 @@ class Worker:
         try:
             if job.kind == "calibration":
                 answer = self.executor.calibration(spec_data, lease.report, lease.cancelled)
-                write_calibration(self.settings, job.id, answer)
-                return Outcome("succeeded", message="reachable" if answer.reachable else answer.message[:200])
+                digest = write_calibration(self.settings, job.id, answer)
+                return Outcome("succeeded", message="reachable" if answer.reachable else answer.message[:200],
+                               result_sha256=digest)
             spec = parse_spec(spec_data, self.settings.max_elements, self.settings.max_job_elements)
             outcome = self.executor.study(spec, lease.report, lease.cancelled)
-            write_result(self.settings, job.id, outcome)
+            digest = write_result(self.settings, job.id, outcome)
             failed = [r for r in outcome.result.runs if not r.converged]
-            return Outcome("succeeded", message=f"{len(failed)} run(s) did not converge" if failed else "done")
+            return Outcome("succeeded", message=f"{len(failed)} run(s) did not converge" if failed else "done",
+                           result_sha256=digest)
         except InterruptedError:
             if self.shutdown.is_set() and not lease.stop.is_set():
                 return Outcome("released")
@@ -180,6 +224,16 @@ class Worker:
         """Run jobs until ``stop`` (default ``self.shutdown``) is set; back off while the storage refuses writes."""
         if stop is not None:
             self.shutdown = stop
+        self.beat()
+        beating = threading.Event()
+        threading.Thread(target=self._beat_forever, args=(beating,), daemon=True).start()
+        try:
+            self._serve(beating)
+        finally:
+            beating.set()
+            self.beat_path.unlink(missing_ok=True)
+
+    def _serve(self, beating: threading.Event) -> None:
         failures = 0
         while not self.shutdown.is_set():
             try:

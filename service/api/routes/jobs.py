@@ -1,4 +1,4 @@
-"""``/v1/jobs``: submit studies, follow them, fetch their results (contract.md, HTTP API)."""
+"""``/v1/jobs``: submit studies, follow them, fetch their results (docs/reference/http.md)."""
 
 from __future__ import annotations
 
@@ -15,11 +15,12 @@ from orthodem.schemas.http import ERRORS, ErrorBody, RunElements
 from orthodem.schemas.job import TERMINAL, Job, JobList
 from orthodem.schemas.result import CalibrationResult, StudyResult, with_finite_numbers
 from orthodem.schemas.spec import CalibrationSpec, JobSpec, SpecError, StudySpec, check_element_limit
-from orthodem.service.api.deps import OwnerDep, QueueDep, SettingsDep
+from orthodem.service.api.deps import ClientDep, OwnerDep, QueueDep, SettingsDep
 from orthodem.service.study import StudyFile, StudyFileError
 from orthodem.service.api.errors import ApiError, ResultCorrupt
 from orthodem.service.jobs.queue import IdempotencyConflict
-from orthodem.service.jobs.results import result_paths
+from orthodem.service.jobs.results import result_paths, verified
+from orthodem.service.jobs.storage import free_bytes
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses={k: ERRORS[k] for k in (422, 500, 503)})
 
@@ -53,17 +54,34 @@ def submit(
     spec: Annotated[JobSpec, Body(openapi_examples={
         "regular": {"summary": "small regular lattice", "value": EXAMPLE_SPEC},
         "calibration": {"summary": "calibrate a regular lattice", "value": EXAMPLE_CALIBRATION}})],
-    queue: QueueDep, owner: OwnerDep, settings: SettingsDep, response: Response,
+    queue: QueueDep, owner: OwnerDep, client: ClientDep, settings: SettingsDep, response: Response,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ) -> Job:
     """Queue a study, or a calibration (``"kind": "calibration"``) (202).
-    The same ``Idempotency-Key`` with the same spec returns the same job (200); with another spec, 409."""
+    The same ``Idempotency-Key`` with the same spec returns the same job (200); with another spec, 409.
+    Refused: a spec larger than ``ORTHODEM_MAX_SPEC_BYTES`` (422), a client with
+    ``ORTHODEM_MAX_ACTIVE_JOBS`` queued or running already (429), a data directory with less than
+    ``ORTHODEM_MIN_FREE_BYTES`` free (503 disk_full)."""
     try:
         check_element_limit(spec, settings.max_elements, settings.max_job_elements)
     except SpecError as exc:
         raise ApiError(422, exc.messages, "invalid_request") from None
+    data = spec.model_dump(mode="json")
+    size = len(json.dumps(data, separators=(",", ":")))
+    if size > settings.max_spec_bytes:
+        raise ApiError(422, [f"spec: {size} bytes as JSON, more than {settings.max_spec_bytes} "
+                             f"(ORTHODEM_MAX_SPEC_BYTES)"], "invalid_request")
+    free = free_bytes(settings.data_dir)
+    if free is not None and free < settings.min_free_bytes:
+        raise ApiError(503, f"the data directory's disk has {free} bytes free, less than {settings.min_free_bytes} "
+                            f"(ORTHODEM_MIN_FREE_BYTES): no new job until space is freed", "disk_full",
+                       headers={"Retry-After": "60"})
+    if queue.active_count(client) >= settings.max_active_jobs:
+        raise ApiError(429, f"{settings.max_active_jobs} jobs of yours are queued or running "
+                            f"(ORTHODEM_MAX_ACTIVE_JOBS): submit again once some have ended", "too_many_jobs",
+                       headers={"Retry-After": "30"})
     try:
-        job, created = queue.submit(spec.model_dump(mode="json"), spec.name, owner or "", idempotency_key, spec.kind)
+        job, created = queue.submit(data, spec.name, owner or "", idempotency_key, spec.kind, client)
     except IdempotencyConflict as exc:
         raise ApiError(409, f"{exc}: send a new Idempotency-Key for a new spec", "idempotency_key_reused") from None
     if not created:
@@ -88,6 +106,7 @@ def get_job(job_id: str, queue: QueueDep, owner: OwnerDep) -> Job:
 
 
 def _finished(job_id: str, queue, owner, settings, which: int):
+    """The result file (0: JSON, 1: HDF5) of a succeeded job, checked against its checksums."""
     job = _found(queue.get(job_id, owner))
     if job.status != "succeeded":
         raise ApiError(status.HTTP_409_CONFLICT, f"job is {job.status}, the result exists once it has succeeded",
@@ -97,6 +116,9 @@ def _finished(job_id: str, queue, owner, settings, which: int):
         if job.kind == "calibration" and which == 1:
             raise ApiError(status.HTTP_409_CONFLICT, "a calibration has no HDF5 file", "not_ready")
         raise ResultCorrupt(f"the result file of succeeded job {job_id} is missing")
+    problem = verified(settings, job_id, path, queue.result_sha256(job_id))
+    if problem is not None:
+        raise ResultCorrupt(problem)
     return path
 
 
@@ -129,7 +151,7 @@ def get_result(job_id: str, queue: QueueDep, owner: OwnerDep, settings: Settings
 
 
 @router.get("/{job_id}/result.h5", response_class=FileResponse, responses={
-    200: {"content": {"application/x-hdf5": {}}, "description": "the whole study (contract.md, Files)"},
+    200: {"content": {"application/x-hdf5": {}}, "description": "the whole study (docs/reference/files.md)"},
     404: ERRORS[404], 409: ERRORS[409]})
 def get_result_h5(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
     """The whole study as HDF5 (checked to open as one before it is sent: 500 result_corrupt if not)."""
@@ -189,23 +211,32 @@ def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, 
 @router.get("/{job_id}/events", response_class=EventSourceResponse, responses={
     200: {"content": {"text/event-stream": {}}, "description": "events `job` with the job's JSON"},
     404: ERRORS[404]})
-async def events(job_id: str, request: Request, queue: QueueDep, owner: OwnerDep, settings: SettingsDep):
-    """Server-sent events: the job (status, progress) on every change, until it ends."""
-    _found(queue.get(job_id, owner))
+async def events(job_id: str, request: Request, queue: QueueDep, owner: OwnerDep, client: ClientDep,
+                 settings: SettingsDep):
+    """Server-sent events: the job (status, progress) on every change, until it ends. One watcher
+    reads the queue for every open stream (``api/events.py``); at most ``ORTHODEM_MAX_STREAMS`` open
+    streams per client (429)."""
+    _found(await asyncio.to_thread(queue.get, job_id, owner))
+    hub = request.app.state.events
+    if hub.open_streams(client) >= settings.max_streams:
+        raise ApiError(429, f"{settings.max_streams} event streams of yours are open (ORTHODEM_MAX_STREAMS)",
+                       "too_many_streams", headers={"Retry-After": "10"})
+    inbox = hub.subscribe(job_id, client)
 
     async def stream():
-        last = None
-        while True:
-            job = await asyncio.to_thread(queue.get, job_id, owner)
-            if job is None:
-                return
-            payload = job.model_dump_json()
-            if payload != last:
-                last = payload
-                yield {"event": "job", "data": payload}
-            if job.status in TERMINAL or await request.is_disconnected():
-                return
-            await asyncio.sleep(settings.poll_s)
+        try:
+            while True:
+                try:
+                    job = await asyncio.wait_for(inbox.get(), timeout=15.0)
+                except TimeoutError:
+                    if await request.is_disconnected():
+                        return
+                    continue
+                yield {"event": "job", "data": job.model_dump_json()}
+                if job.status in TERMINAL:
+                    return
+        finally:
+            hub.unsubscribe(job_id, inbox, client)
 
     return EventSourceResponse(stream())
 
