@@ -40,6 +40,22 @@ class Strict(BaseModel):
         return self.model_dump(mode="json", exclude_unset=True)
 
 
+def fully_set(model: BaseModel) -> BaseModel:
+    """A copy of ``model`` whose every field counts as set, nested models too: ``json_dict`` then
+    writes all of it (a spec echoed in a result, defaults filled in), without validating it again."""
+    out = model.model_copy()
+    for name in type(out).model_fields:
+        value = getattr(out, name)
+        if isinstance(value, BaseModel):
+            object.__setattr__(out, name, fully_set(value))
+        elif isinstance(value, list):
+            object.__setattr__(out, name, [fully_set(v) if isinstance(v, BaseModel) else v for v in value])
+        elif isinstance(value, dict):
+            object.__setattr__(out, name, {k: fully_set(v) if isinstance(v, BaseModel) else v for k, v in value.items()})
+    object.__setattr__(out, "__pydantic_fields_set__", set(type(out).model_fields))
+    return out
+
+
 def _f(description: str, default=..., **kw):
     return Field(default, description=description, **kw)
 
@@ -67,8 +83,8 @@ class Certificate(Strict):
     """Why a run's reading can be trusted (docs/guides/studies.md, converged by default)."""
 
     converged: bool = _f("Whether every figure of the certificate was met")
-    reason: Literal["step_budget", "diverged", "cancelled", "no_strain"] | None = _f(
-        "Why the run is not certified; null when it is")
+    reason: Literal["step_budget", "diverged", "cancelled", "no_strain", "buckled"] | None = _f(
+        "Why the run is not certified (buckled: read on a buckled branch, its force collapsed); null when it is")
     kinetic_to_elastic: Number = _f("Kinetic over elastic energy at the reading [1]")
     residual: Number = _f("Out-of-balance force of the interior elements over the plate force [1]")
     e_change: Number = _f("Relative change of E over the last checks [1]")
@@ -90,7 +106,7 @@ class RunRecord(Strict):
     steps: int = _f("Time steps taken")
     kinetic_to_elastic: Number = _f("Kinetic over elastic energy at the reading [1]")
     converged: bool = _f("Whether the reading is certified")
-    status: Literal["running", "converged", "step budget exhausted", "diverged", "no strain reading"] = _f(
+    status: Literal["running", "converged", "step budget exhausted", "diverged", "no strain reading", "buckled"] = _f(
         "How the run ended")
     certificate: Certificate = _f("The run's certificate")
     rotation_deg: Number = _f("Rigid rotation of the specimen at the reading [deg]")

@@ -170,8 +170,9 @@ class LawTable(_Strict):
 
     theta_deg: Annotated[Grid, Field(description="angle from the i axis [deg], increasing in [0, 90]")]
     phi_deg: Annotated[Grid, Field(description="angle in the (j, k) plane from j [deg], increasing in [0, 90]")]
-    young_modulus: Annotated[list[list[Annotated[float, Field(gt=0)]]], Field(max_length=181, description=(
-        "bond Young's modulus [Pa]: one row per theta_deg, one value per phi_deg"))]
+    young_modulus: Annotated[list[list[Modulus]], Field(max_length=181, description=(
+        "bond Young's modulus [Pa]: one row per theta_deg, one value per phi_deg; every node within the "
+        "bounds of a bond modulus, and the largest over the smallest at most the moduli's contrast limit"))]
     radius_ratio: Annotated[list[list[RatioValue]] | None, Field(max_length=181, description=(
         "optional radius ratio of the bond sections, same shape; default: bonds.radius_ratio"))] = None
 
@@ -190,6 +191,8 @@ class LawTable(_Strict):
             if grid is not None and (len(grid) != rows or any(len(row) != cols for row in grid)):
                 raise ValueError(f"bonds.table.{name} must have {rows} rows (one per theta_deg) "
                                  f"of {cols} values (one per phi_deg)")
+        nodes = [v for row in self.young_modulus for v in row]
+        _contrast({"min": min(nodes), "max": max(nodes)}, "bonds.table.young_modulus")
         return self
 
 

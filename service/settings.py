@@ -55,7 +55,7 @@ class Settings(BaseSettings):
     backoff_max_s: float = 60.0
     min_free_bytes: int = 20_000_000
     max_active_jobs: int = 100
-    max_spec_bytes: int = 300_000
+    max_spec_bytes: int = 131_072
     retention_s: float = 30 * 86400.0
     max_streams: int = 20
     worker_timeout_s: float = 60.0

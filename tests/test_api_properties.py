@@ -17,4 +17,7 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
 def test_no_server_errors(case):
     response = case.call()
+    if case.path == "/readyz" and response.status_code == 503:  # no worker beside this app: documented
+        assert response.json()["code"] == "no_workers", response.text
+        return
     assert response.status_code < 500, response.text

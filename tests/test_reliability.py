@@ -328,3 +328,86 @@ def test_the_journal_keeps_what_the_queue_accepted(settings):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# ------------------------------------------------------------------ 6. every modulus bounded; diverged runs stored
+@pytest.mark.parametrize("nodes, message", [
+    ([[1e15, 1e8], [1e8, 1e8]], "bonds.table.young_modulus.0.0 must be <= 1e+13"),
+    ([[1e300, 1e-300], [1e8, 1e8]], "bonds.table.young_modulus.0.1 must be >= 1"),
+    ([[1e12, 1e5], [1e8, 1e8]], "bonds.table.young_modulus: the largest over the smallest must be <= 1e+06"),
+])
+def test_table_nodes_are_bounded_as_every_modulus(nodes, message):
+    from orthodem.schemas.spec import SpecError, parse_spec
+
+    with pytest.raises(SpecError) as exc:
+        parse_spec({"bonds": {"law": "table", "table": {"theta_deg": [0, 90], "phi_deg": [0, 90],
+                                                        "young_modulus": nodes}}})
+    assert any(m.startswith(message) for m in exc.value.messages), exc.value.messages
+
+
+def test_a_diverged_run_is_stored_like_any_unconverged_one_and_no_tmp_is_left(tmp_path):
+    import h5py
+    import numpy as np
+
+    import orthodem
+    from orthodem.service.study import write_json, write_study_h5
+
+    study = orthodem.run(STUDY, progress=False)
+    record = study.outcome.result.runs[0]
+    record.E, record.rigid_rotation_deg, record.converged = None, [None, None, None], False  # as a diverged run's
+    write_study_h5(tmp_path / "r.h5", study.outcome)
+    with h5py.File(tmp_path / "r.h5") as f:
+        assert np.isnan(f["runs/0"].attrs["rigid_rotation_deg"]).all() and f["runs/0"].attrs["E"] == "none"
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "bad.json", {"E": float("nan")})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+
+
+# ------------------------------------------------------------------ 8. a buckled branch is not a reading
+def test_a_run_read_on_a_buckled_branch_is_not_certified(tmp_path):
+    """A regular lattice of slender bonds (radius ratio 0.1) at the paper's 5 %: it leaves the straight
+    path and read E_x = 0.0076 of eq. (2) as a certified answer; now the run is flagged buckled, left
+    out of the means and the command exits 3. Along y (its own chains are soft) it reads eq. (2)."""
+    spec = {**STUDY, "specimen": {"arrangement": "regular", "size": 6 * 2 * R}, "bonds": {"radius_ratio": 0.1},
+            "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "strain": 0.05, "small_strain": None}}
+    path = tmp_path / "spec.json"
+    path.write_text(json.dumps(spec))
+    out = tmp_path / "r.json"
+    assert main(["run", str(path), "--quiet", "--out", str(out)]) == 3
+    result = json.loads(out.read_text())
+    x, y = (r for r in result["runs"])
+    assert x["status"] == "buckled" and x["certificate"]["reason"] == "buckled" and not x["converged"]
+    assert result["in_axis"]["x"]["E"] is None and "buckled" in result["warnings"][0]
+    assert y["converged"] and result["in_axis"]["y"]["E"] == pytest.approx(5e6 * 3.141592653589793 / 4 * 0.01,
+                                                                            rel=1e-3)
+
+
+def test_the_buckling_test_reads_the_mechanism_not_a_set_up_difference():
+    """A straight lattice at 5 % and an off-axis cut that seats on the plates (its small-strain and
+    test-strain reads differ) are not buckled; a collapsed force with a lateral mode is."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from orthodem.service.study.stability import buckled
+
+    x = np.stack(np.meshgrid(*[np.arange(4.0)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    world = SimpleNamespace(position=x, radius=np.full(len(x), 0.5), axis=0, strain=0.05)
+    history = np.zeros((5, 10))
+    history[:, 2] = [10.0, 9.8, 9.7, 9.7, 9.7]                      # relaxing from the affine start
+    straight = x + np.c_[-0.05 * (x[:, 0] - 1.5), 0.01 * x[:, 1], 0.01 * x[:, 2]]
+    assert not buckled(world, SimpleNamespace(history=history, force=9.7, position=straight))
+    history[:, 2] = [10.0, 2.0, 0.5, 0.1, 0.06]                     # the force collapsed
+    sideways = straight + np.c_[np.zeros(len(x)), 1.0 * np.sin(np.pi * x[:, 0] / 3), np.zeros(len(x))]
+    assert buckled(world, SimpleNamespace(history=history, force=0.06, position=sideways))
+    assert not buckled(world, SimpleNamespace(history=history, force=0.06, position=straight))  # no lateral mode
+
+
+def test_replicates_that_scatter_widely_warn_that_the_specimen_is_too_small():
+    from orthodem.service.study.stability import scatter_warnings
+
+    wide = {"x": {"E": 10.0, "E_std": 5.0, "E_replicates": [5.0, 15.0]},
+            "y": {"E": 10.0, "E_std": 0.3, "E_replicates": [9.7, 10.3]}}
+    assert "E_x 50 %" in scatter_warnings(wide, {})[0] and "E_y" not in scatter_warnings(wide, {})[0]
+    assert scatter_warnings({"y": wide["y"]}, {}) == []
+    assert scatter_warnings({"x": {"E": 10.0, "E_std": None, "E_replicates": [10.0]}}, {}) == []

@@ -187,7 +187,8 @@ def test_killed_worker_job_runs_again(tmp_path):
             done = wait_for(c, job["id"], {"succeeded", "failed"}, timeout=300)
             assert done["status"] == "succeeded" and done["attempts"] == 2
             assert c.get(f"/v1/jobs/{job['id']}/result").status_code == 200
-        assert sorted(p.name for p in (tmp_path / "crash" / "results").iterdir()) == [f"{job['id']}.h5", f"{job['id']}.json"]
+        assert sorted(p.name for p in (tmp_path / "crash" / "results").iterdir()) == [
+            f"{job['id']}.h5", f"{job['id']}.json", f"{job['id']}.sha256"]
     finally:
         s.stop()
 

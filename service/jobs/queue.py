@@ -46,6 +46,7 @@ from typing import Callable
 from orthodem.schemas.job import TERMINAL, Job
 
 from .journal import Journal
+from .storage import DATABASE_CORRUPT, classify
 
 log = logging.getLogger("orthodem.queue")
 
@@ -270,14 +271,16 @@ class Queue:
         return self.get(job_id)
 
     def integrity(self) -> str | None:
-        """None when SQLite's ``quick_check`` finds the database whole, else what it found."""
+        """None when SQLite's ``quick_check`` finds the database whole, else what it found (a database
+        that cannot be read for a storage fault, read-only or missing, is not called damaged: the
+        write check reports those)."""
         try:
             with self._connect() as db:
                 rows = [r[0] for r in db.execute("PRAGMA quick_check").fetchall()]
-        except sqlite3.DatabaseError as exc:
-            if "missing" in str(exc):
-                return str(exc)
-            return f"the job database does not read: {exc}"
+        except sqlite3.DatabaseError as exc:  # damaged, or a storage fault that other checks report
+            fault = classify(exc)
+            return f"the job database does not read: {exc}" if fault is None or fault.code == DATABASE_CORRUPT \
+                else None
         return None if rows == ["ok"] else "; ".join(rows[:3])
 
     def ping(self) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
@@ -18,10 +19,30 @@ from orthodem.schemas.spec import StudySpec
 from .specimens import SpecimenData
 
 
+@contextmanager
 def _atomic(path: str | os.PathLike):
-    """Write to ``path + '.tmp'``, then rename (a crash never leaves half a file)."""
+    """Write to the yielded ``path + '.tmp'``, then rename it to ``path`` (a crash never leaves half a
+    file); a write that fails removes the temporary file."""
     path = Path(path)
-    return path, path.with_name(path.name + ".tmp")
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        yield tmp
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _attribute(value):
+    """A run record's value as an HDF5 attribute: null as "none", a dict as JSON, a list of numbers
+    with nulls as float64 with NaN where a value is null (a diverged run's)."""
+    if value is None:
+        return "none"
+    if isinstance(value, dict):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return np.array([np.nan if v is None else v for v in value], dtype=np.float64)
+    return value
 
 
 def write_json(path, obj) -> None:
@@ -29,11 +50,10 @@ def write_json(path, obj) -> None:
     obj: a result model (its ``json_dict``) or JSON-like data."""
     if isinstance(obj, BaseModel):
         obj = obj.json_dict()
-    final, tmp = _atomic(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(obj, indent=1, allow_nan=False)
-    tmp.write_text(text)
-    tmp.replace(final)
+    with _atomic(path) as tmp:
+        tmp.write_text(text)
 
 
 def _write_specimen_group(g, specimen, spec) -> None:
@@ -57,11 +77,9 @@ def write_specimen_h5(path, specimen, spec) -> None:
     bond_young_modulus; attributes arrangement, seed, volume_fraction,
     coordination, fabric_tensor (3, 3) ``<n (x) n>`` and fabric_axis_share (3,)
     (kernels/fabric.py), spec (normalised spec JSON)."""
-    final, tmp = _atomic(path)
-    with h5py.File(tmp, "w") as f:
+    with _atomic(path) as tmp, h5py.File(tmp, "w") as f:
         _write_specimen_group(f, specimen, spec)
         f.attrs["spec"] = spec.model_dump_json()
-    tmp.replace(final)
 
 
 def write_study_h5(path, outcome) -> None:
@@ -71,8 +89,7 @@ def write_study_h5(path, outcome) -> None:
     final element positions."""
     result = outcome.result.json_dict()
     spec = outcome.result.spec
-    final, tmp = _atomic(path)
-    with h5py.File(tmp, "w") as f:
+    with _atomic(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["result"] = json.dumps(result, allow_nan=False)
         f.attrs["spec"] = spec.model_dump_json()
         for s in outcome.specimens:
@@ -85,8 +102,7 @@ def write_study_h5(path, outcome) -> None:
             g.create_dataset("initial_position", data=run.world.position)
             g.create_dataset("final_position", data=res.position)
             for key, value in result["runs"][k].items():
-                g.attrs[key] = "none" if value is None else json.dumps(value) if isinstance(value, dict) else value
-    tmp.replace(final)
+                g.attrs[key] = _attribute(value)
 
 
 def _vtk_mesh(position, radius, pairs, young, displacement=None, axial_force=None):
@@ -112,9 +128,8 @@ def write_specimen_vtk(path, specimen, position=None, young=None) -> None:
     length = np.linalg.norm(pos[j] - pos[i], axis=1)
     axial = young * np.pi * specimen.bond_radius**2 * (length - l0) / l0
     mesh = _vtk_mesh(pos, specimen.radius, specimen.bond_pairs, young, pos - pos0, axial)
-    final, tmp = _atomic(path)
-    mesh.write(str(tmp), file_format="vtu")
-    tmp.replace(final)
+    with _atomic(path) as tmp:
+        mesh.write(str(tmp), file_format="vtu")
 
 
 def write_study_vtk(prefix, outcome) -> list[str]:

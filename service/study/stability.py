@@ -36,8 +36,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from orthodem.kernels.lattice import PLANES, lattice_shear_modulus
+from orthodem.kernels.types import HISTORY_FIELDS
 from orthodem.schemas.spec import StudySpec
+
+HIST_FORCE_COLUMN = HISTORY_FIELDS.index("force")
 
 PLANES_ALONG = {"x": ("ij", "ik"), "y": ("ij", "jk"), "z": ("ik", "jk")}
 """The material planes that contain each load axis (a shear of them tilts the load's chains)."""
@@ -103,3 +108,61 @@ def buckling_warnings(spec: StudySpec, records: list[dict], shear: dict) -> list
             f"hold can read a buckled branch (docs/guides/warnings.md); the small-strain read "
             f"is the material's modulus")
     return out
+
+
+BUCKLED_FORCE_SHARE = 0.5
+"""A compression whose plate force at the reading is below this share of the largest force of its run
+has collapsed: at a plate strain that never decreases, the force fell (a negative tangent stiffness).
+The converged default starts from the affine compression, whose non-affine relaxation lowered the
+force by at most 5.3 % in packings of 1.5 to 3 mm (docs/internals/study.md#buckled-runs); a lattice
+that buckled sideways kept 0.6 %."""
+BUCKLED_NONAFFINE = 1.0
+"""... and whose displacements, less their best affine fit, exceed (RMS) the displacement the plates
+impose (strain x length): the lateral mode of a buckled specimen. Packings of 1.5 to 3 mm reached
+0.41 of it, a buckled lattice 1.52."""
+
+
+def nonaffine_share(world, position) -> float:
+    """RMS of the displacements [m] less their best affine fit, over strain x length along the load [1]."""
+    x0 = np.asarray(world.position)
+    u = np.asarray(position) - x0
+    basis = np.c_[x0 - x0.mean(axis=0), np.ones(len(x0))]
+    coef, *_ = np.linalg.lstsq(basis, u, rcond=None)
+    rest = u - basis @ coef
+    length = np.ptp(x0[:, world.axis]) + 2.0 * float(np.mean(world.radius))
+    return float(np.sqrt(np.mean(np.sum(rest**2, axis=1))) / (abs(world.strain) * length))
+
+
+def buckled(world, res) -> bool:
+    """Whether a compression run was read on a buckled branch: its plate force collapsed along the
+    run (``BUCKLED_FORCE_SHARE``) and its displacements carry a lateral mode (``BUCKLED_NONAFFINE``;
+    the force alone where the run kept no positions). For compressions between plates."""
+    if res.history is None or len(res.history) < 2:
+        return False
+    force = np.abs(res.history[:, HIST_FORCE_COLUMN])
+    peak = float(np.max(force)) if np.all(np.isfinite(force)) else 0.0
+    if peak <= 0.0 or not math.isfinite(res.force) or abs(res.force) >= BUCKLED_FORCE_SHARE * peak:
+        return False
+    return res.position is None or nonaffine_share(world, res.position) > BUCKLED_NONAFFINE
+
+
+SCATTER_WARN = 0.2
+"""Coefficient of variation (std / mean) of a modulus over replicates above which a study warns that
+its specimen is too small to be representative: at the paper's 10 mm the packings' moduli scatter by
+about 3 % (E_i 11.62 ± 0.33 MPa, docs/measurements/paper.md), so 20 % is a specimen far below a
+representative volume."""
+
+
+def scatter_warnings(in_axis: dict, shear: dict) -> list[str]:
+    """One warning naming every modulus whose replicates scatter beyond ``SCATTER_WARN``."""
+    wide = []
+    for name, entry, key in [*((f"E_{a}", e, "E") for a, e in in_axis.items()),
+                             *((f"G_{p}", g, "G") for p, g in shear.items())]:
+        mean, std, n = entry.get(key), entry.get(f"{key}_std"), len(entry.get(f"{key}_replicates") or [])
+        if mean and std is not None and n > 1 and std / abs(mean) > SCATTER_WARN:
+            wide.append(f"{name} {100 * std / abs(mean):.0f} %")
+    if not wide:
+        return []
+    return [f"the replicates scatter widely ({', '.join(wide)} std/mean; about 3 % at the paper's 10 mm): the "
+            f"specimen is too small to be representative: a larger specimen.size gives the material's moduli "
+            f"(docs/guides/warnings.md)"]

@@ -19,13 +19,13 @@ import math
 import numpy as np
 
 from orthodem.kernels.types import Status, WorldResult
-from orthodem.schemas.result import StudyResult, with_finite_numbers
+from orthodem.schemas.result import StudyResult, fully_set, with_finite_numbers
 from orthodem.schemas.spec import StudySpec
 
 from .analysis import anisotropy, hankinson, mean_std, nrmse, nrmse_undefined, orthotropic_fit, relative_error
 from .constants import constants_summary
 from .specimens import AXES, Run
-from .stability import buckling_warnings
+from .stability import buckled, buckling_warnings, scatter_warnings
 
 ROTATION_STRAIN_SHARE = 1e-3
 """A rigid rotation theta moves the strain regression along the load by theta^2 / 2 (second order,
@@ -42,18 +42,29 @@ def _finite(x: float) -> float | None:
 
 
 def run_record(run: Run, res: WorldResult) -> dict:
-    """One run of the result: what it read and its certificate."""
+    """One run of the result: what it read and its certificate (a run read on a buckled branch,
+    ``stability.buckled``, is not certified)."""
     status = Status(res.status)
     readable = status not in (Status.NO_STRAIN, Status.DIVERGED)
+    if res.converged and run.test != "shear" and buckled(run.world, res):
+        return {**_record(run, res, status, readable), "converged": False, "status": "buckled",
+                "certificate": {**_certificate(res, status), "converged": False, "reason": "buckled"}}
+    return _record(run, res, status, readable)
+
+
+def _certificate(res: WorldResult, status: Status) -> dict:
+    return {"converged": res.converged, "reason": status.reason, "kinetic_to_elastic": _finite(res.kinetic_to_elastic),
+            "residual": _finite(res.residual), "e_change": _finite(res.e_change)}
+
+
+def _record(run: Run, res: WorldResult, status: Status, readable: bool) -> dict:
     return {
         "test": run.test, "axis": run.axis, "angle_deg": run.angle_deg, "replicate": run.replicate,
         "plane": run.plane, "strain_level": run.level, "plate_strain": run.world.strain,
         "E": _finite(res.E) if readable else None, "force": _finite(res.force), "strain": _finite(res.strain),
         "steps": res.steps, "kinetic_to_elastic": _finite(res.kinetic_to_elastic), "converged": res.converged,
         "status": status.label,
-        "certificate": {"converged": res.converged, "reason": status.reason,
-                        "kinetic_to_elastic": _finite(res.kinetic_to_elastic), "residual": _finite(res.residual),
-                        "e_change": _finite(res.e_change)},
+        "certificate": _certificate(res, status),
         "rotation_deg": res.rotation_deg, "rigid_rotation_deg": [math.degrees(r) for r in res.rotation],
         "constraint_couple": list(res.couple), "rigid_work_share": res.rigid_work_share,
         "poisson": {AXES[(AXES.index(run.axis) + 1 + k) % 3]: None if run.test == "shear" else _finite(res.poisson[k])
@@ -216,7 +227,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     records = [run_record(run, res) for run, res in zip(runs, results)]
     keep = spec.tests.keep_unconverged
     out: dict = {
-        "spec": spec.model_dump(mode="json"),
+        "spec": fully_set(spec),  # the spec as given, defaults filled in
         "specimens": [{"replicate": s.replicate, "elements": int(len(s.radius)), "bonds": int(len(s.bond_pairs)),
                        "volume_fraction": s.volume_fraction, "coordination": s.coordination,
                        "reattached_bonds": s.reattached, "fabric": s.fabric} for s in specimens],
@@ -238,6 +249,7 @@ def summarize(spec: StudySpec, specimens, runs: list[Run], results: list[WorldRe
     if spec.tests.shear:
         out["shear"] = shear_summary(spec, records, keep)
     out["warnings"] += buckling_warnings(spec, records, out.get("shear", {}))
+    out["warnings"] += scatter_warnings(out["in_axis"], out.get("shear", {}))
     small = spec.tests.small_strain
     level, strain = ("test", spec.tests.strain) if small is None else ("small", small)
     out.update(constants_summary(out, selected_runs(records, keep, level, test="in_axis"), strain))
