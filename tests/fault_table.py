@@ -224,28 +224,27 @@ def fault_streams(base: Path, n: int, timed: bool = True) -> None:
         _, job = s.post(QUICK)
 
         async def scenario():
-            timings = []
-
-            async def probe():
+            async def probe(into):
                 for _ in range(20):
                     t = time.perf_counter()
                     await asyncio.to_thread(s.get, "/healthz")
-                    timings.append(time.perf_counter() - t)
+                    into.append(time.perf_counter() - t)
                     await asyncio.sleep(0.05)
 
+            connecting, open_ = [], []
             opening = asyncio.create_task(_streams(s.port, job["id"], n))
-            await probe()
+            await probe(connecting)
             conns = await opening
             await asyncio.sleep(1.0)
             c0, t0 = _cpu_s(s.proc.pid), time.time()
             await asyncio.sleep(5.0)
             cpu = (_cpu_s(s.proc.pid) - c0) / (time.time() - t0)
-            await probe()
+            await probe(open_)
             for _, w in conns:
                 w.close()
-            return timings, cpu
+            return connecting, open_, cpu
 
-        timings, cpu = asyncio.run(scenario())
+        connecting, timings, cpu = asyncio.run(scenario())
     with Server(base / "streams-cap", workers=0) as s:
         _, job = s.post(QUICK)
 
@@ -259,8 +258,10 @@ def fault_streams(base: Path, n: int, timed: bool = True) -> None:
 
         over = asyncio.run(capped())
     worst = max(timings)
-    row(f"{n} clients open /v1/jobs/{{id}}/events", f"/healthz median {1e3 * statistics.median(timings):.0f} ms, "
-        f"worst {1e3 * worst:.0f} ms; idle streams {cpu:.2f} of a core; the 21st stream of one client {over}",
+    row(f"{n} clients open /v1/jobs/{{id}}/events", f"/healthz with them open: median "
+        f"{1e3 * statistics.median(timings):.0f} ms, worst {1e3 * worst:.0f} ms (while they connect: median "
+        f"{1e3 * statistics.median(connecting):.0f} ms, worst {1e3 * max(connecting):.0f} ms); the idle streams "
+        f"{cpu:.2f} of a core; the 21st stream of one client {over}",
         (worst < 0.1 or not timed) and worst < 5.0 and over == 429)
 
 

@@ -226,14 +226,14 @@ class Queue:
             return None
         return self._job(row)
 
-    def get_many(self, ids: list[str]) -> dict[str, Job]:
-        """The jobs of ``ids`` that exist, by id (one query per 500 ids)."""
+    def get_many(self, ids: list[str]) -> dict[str, tuple[Job, str]]:
+        """The jobs of ``ids`` that exist, by id, each with its owner (one query per 500 ids)."""
         out = {}
         with self._connect() as db:
             for k in range(0, len(ids), 500):
                 chunk = ids[k:k + 500]
                 rows = db.execute(f"SELECT * FROM jobs WHERE id IN ({','.join('?' * len(chunk))})", chunk).fetchall()
-                out.update({r["id"]: self._job(r) for r in rows})
+                out.update({r["id"]: (self._job(r), r["owner"]) for r in rows})
         return out
 
     def spec(self, job_id: str) -> dict:

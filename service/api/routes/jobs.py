@@ -216,8 +216,8 @@ async def events(job_id: str, request: Request, queue: QueueDep, owner: OwnerDep
     """Server-sent events: the job (status, progress) on every change, until it ends. One watcher
     reads the queue for every open stream (``api/events.py``); at most ``ORTHODEM_MAX_STREAMS`` open
     streams per client (429)."""
-    _found(await asyncio.to_thread(queue.get, job_id, owner))
     hub = request.app.state.events
+    _found(await hub.lookup(job_id, owner))
     if hub.open_streams(client) >= settings.max_streams:
         raise ApiError(429, f"{settings.max_streams} event streams of yours are open (ORTHODEM_MAX_STREAMS)",
                        "too_many_streams", headers={"Retry-After": "10"})
