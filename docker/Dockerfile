@@ -11,10 +11,14 @@ COPY pyproject.toml README.md ./
 COPY kernels kernels
 COPY schemas schemas
 COPY service service
+COPY examples /opt/orthodem/examples
 RUN pip install --no-cache-dir .
 RUN useradd --create-home --uid 1000 orthodem && mkdir -p /data && chown orthodem /data
 USER orthodem
 VOLUME /data
 EXPOSE 8000
-# binding beyond localhost needs ORTHODEM_API_TOKENS (comma-separated bearer tokens)
-CMD ["orthodem", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "0"]
+HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
+  CMD ["python3", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4)"]
+# binding beyond localhost needs ORTHODEM_API_TOKENS (comma-separated bearer tokens of 32 characters or more);
+# `docker run` alone serves with one worker; compose runs the API and the workers apart
+CMD ["orthodem", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "1"]

@@ -6,6 +6,7 @@ services:
     build: {context: .., dockerfile: docker/Dockerfile}
     environment:
       ORTHODEM_API_TOKENS: ${ORTHODEM_API_TOKENS:?set ORTHODEM_API_TOKENS}
+    command: ["orthodem", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "0"]
     ports: ["8000:8000"]
     volumes: [data:/data]
   worker:

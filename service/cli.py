@@ -7,6 +7,8 @@ import json
 import math
 import re
 import sys
+import tempfile
+from pathlib import Path
 
 from pydantic import ValidationError
 
@@ -192,11 +194,12 @@ def _at_least_one(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orthodem", description="Orthotropic DEM studies (beam-bonded spheres).")
-    parser.add_argument("--version", action="version", version=f"orthodem {orthodem.__version__}")
+    parser.add_argument("--version", action="version", version=f"orthodem {orthodem.__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a study in this process")
-    p.add_argument("spec")
+    p.add_argument("spec", help="study spec JSON file (docs/reference/spec.md)")
     p.add_argument("--out", help="result JSON file")
     p.add_argument("--h5", help="study HDF5 file")
     p.add_argument("--vtk", help="VTK file prefix (specimens at their final state)")
@@ -225,15 +228,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("specimen", help="build one specimen and write it as HDF5")
-    p.add_argument("spec")
-    p.add_argument("--out", required=True)
-    p.add_argument("--replicate", type=int, default=0)
+    p.add_argument("spec", help="study spec JSON file")
+    p.add_argument("--out", required=True, help="specimen HDF5 file (docs/reference/files.md)")
+    p.add_argument("--replicate", type=int, default=0, help="which replicate of a packed spec (default 0)")
     p.add_argument("--vtk", help="also write a VTK file")
     p.set_defaults(func=cmd_specimen)
 
     p = sub.add_parser("calibrate", help="bond moduli that give target in-axis moduli; with a search block, "
                                          "the batched search for any targets")
-    p.add_argument("target")
+    p.add_argument("target", help="calibration target JSON file: a spec with bonds.target (and a search block)")
     p.add_argument("--out", help="calibration JSON file")
     p.add_argument("--device", help="cpu, cuda or cuda:N")
     p.set_defaults(func=cmd_calibrate)
@@ -277,10 +280,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+OUTPUTS = ("out", "h5", "vtk", "json")
+"""The options that name a file a command writes: checked before any work."""
+
+
+def check_outputs(args) -> None:
+    """SpecError naming the option for every output whose folder is missing or refuses a file, so
+    that a long run never ends on a write it cannot make."""
+    errors = []
+    for name in OUTPUTS:
+        value = getattr(args, name, None)
+        if not value or args.func is cmd_schema:
+            continue
+        folder = Path(value).expanduser().resolve().parent
+        try:
+            with tempfile.NamedTemporaryFile(dir=folder, prefix=".orthodem-probe-"):
+                pass
+        except OSError as exc:
+            errors.append(f"--{name} {value}: cannot write there ({exc.strerror or exc})")
+    if errors:
+        raise SpecError(errors)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_outputs(args)
         return args.func(args)
     except SpecError as exc:
         for msg in exc.messages:

@@ -25,6 +25,7 @@ by the CLI.
 
 from __future__ import annotations
 
+import html
 import json
 import time
 from dataclasses import dataclass, field
@@ -98,6 +99,16 @@ class _Reporter:
             self.bar.close()
 
 
+def _display(value, unit: str = "Pa") -> str:
+    """A figure for people: a modulus in MPa (labelled), a ratio as it is, "-" where null, and
+    numerical noise (below 1e-12 of a unit) as 0."""
+    if value is None:
+        return "-"
+    if unit == "Pa":
+        return f"{value / 1e6:.4g} MPa"
+    return "0" if abs(value) < 1e-12 else f"{value:.4g}"
+
+
 def _frame(rows: list[dict]):
     try:
         import pandas as pd
@@ -106,7 +117,7 @@ def _frame(rows: list[dict]):
     return pd.DataFrame(rows)
 
 
-@dataclass
+@dataclass(repr=False)
 class Study:
     """The answer of one study: ``result`` (the result JSON, docs/reference/result.md) and the arrays behind it
     (``outcome``: specimens, runs and per-run results, for files)."""
@@ -134,6 +145,34 @@ class Study:
     def table(self):
         """One row per run (pandas DataFrame): test, axis, angle, replicate, E [Pa], force, strain, steps, ..."""
         return _frame([{k: v for k, v in r.items() if not isinstance(v, (dict, list))} for r in self.result["runs"]])
+
+    def constants_rows(self) -> list[dict]:
+        """The engineering constants the study read: name, value, std over replicates, unit (SI)."""
+        c, sd = self.result.get("constants") or {}, self.result.get("constants_std") or {}
+        return [{"name": k, "value": v, "std": sd.get(k), "unit": "1" if k.startswith("nu") else "Pa"}
+                for k, v in c.items() if v is not None]
+
+    def constants(self):
+        """``constants_rows`` as a pandas DataFrame (columns name, value, std, unit)."""
+        return _frame(self.constants_rows())
+
+    def __repr__(self) -> str:
+        name = self.result.get("spec", {}).get("name", "study")
+        moduli = ", ".join(f"E_{a} = {_display(v.get('E'))}" for a, v in self.result.get("in_axis", {}).items())
+        return (f"Study({name!r}: {len(self.result.get('runs', []))} runs" + (f", {moduli}" if moduli else "")
+                + f", {len(self.warnings)} warning(s))")
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: the in-axis moduli and the constants (MPa shown, labelled), the warnings."""
+        name = html.escape(str(self.result.get("spec", {}).get("name", "study")))
+        rows = [(f"E_{a}", v.get("E"), v.get("E_std"), "Pa") for a, v in self.result.get("in_axis", {}).items()]
+        rows += [(r["name"], r["value"], r["std"], r["unit"]) for r in self.constants_rows()
+                 if not r["name"].startswith("E_")]
+        cells = "".join(f"<tr><td>{html.escape(n)}</td><td>{_display(v, u)}</td><td>{_display(e, u)}</td></tr>"
+                        for n, v, e, u in rows)
+        warnings = "".join(f"<li>{html.escape(w)}</li>" for w in self.warnings)
+        return (f"<b>{name}</b>: {len(self.result.get('runs', []))} runs<table><tr><th></th><th>value</th>"
+                f"<th>std</th></tr>{cells}</table>" + (f"<ul>{warnings}</ul>" if warnings else ""))
 
     def curve(self):
         """The off-axis curve (pandas DataFrame): angle [deg], E, E_std, E_hankinson, relative_error."""

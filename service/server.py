@@ -221,8 +221,8 @@ def cmd_recover(args) -> int:
 
 def add_commands(sub) -> None:
     p = sub.add_parser("serve", help="API, durable queue, workers and dashboard in one command")
-    p.add_argument("--host")
-    p.add_argument("--port", type=int)
+    p.add_argument("--host", help="address to listen on (default ORTHODEM_HOST, 127.0.0.1)")
+    p.add_argument("--port", type=int, help="port to listen on (default ORTHODEM_PORT, 8000)")
     p.add_argument("--workers", type=int, help="worker processes (default ORTHODEM_WORKERS or 1)")
     p.add_argument("--data-dir", help="overrides ORTHODEM_DATA_DIR")
     p.set_defaults(func=cmd_serve)

@@ -119,8 +119,9 @@ def row(fault: str, figures: str, held: bool) -> None:
 
 
 def fault_finish_refused(base: Path) -> None:
-    """The database refuses writes as a run ends: the worker's finish is refused (the database file
-    made read-only to SQLite by a lock held in another process) for a few seconds."""
+    """The database refuses writes as a run ends: another process holds it locked past SQLite's
+    30 s busy timeout, so the worker's finish, its heartbeats and the reaper are all refused
+    ("database is locked") and the job's lease runs out meanwhile."""
     data = base / "finish"
     with Server(data) as s:
         _, job = s.post(SLOW)
@@ -129,12 +130,12 @@ def fault_finish_refused(base: Path) -> None:
         while s.job(job["id"])["progress"] < 0.9:
             time.sleep(0.05)
         lock.execute("BEGIN EXCLUSIVE")  # every write waits: SQLite's busy timeout, then "database is locked"
-        time.sleep(8.0)
+        time.sleep(35.0)
         lock.execute("ROLLBACK")
         lock.close()
         done = s.wait(job["id"], 120)
         code = s.get(f"/v1/jobs/{job['id']}/result")[0]
-    row("the database refuses writes for 8 s as a run ends", f"{done['status']}, attempts {done['attempts']}, "
+    row("the database refuses writes for 35 s as a run ends", f"{done['status']}, attempts {done['attempts']}, "
         f"result {code}", done["status"] == "succeeded" and code == 200)
 
 

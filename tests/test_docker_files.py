@@ -18,6 +18,10 @@ def test_dockerfile_copies_existing_paths_and_runs_serve():
     assert re.search(r"^USER\s+orthodem$", text, flags=re.M)          # non-root
     assert "VOLUME /data" in text and "ORTHODEM_DATA_DIR=/data" in text
     assert '"orthodem", "serve"' in text
+    cmd = re.search(r"^CMD (\[.*\])$", text, flags=re.M).group(1)
+    assert '"--workers", "1"' in cmd                                     # docker run alone runs the jobs
+    assert re.search(r"^HEALTHCHECK .*\n?.*/healthz", text, flags=re.M)
+    assert "COPY examples" in text
     assert "ARG BASE=" in text                                           # CUDA base by build arg
 
 
@@ -26,5 +30,6 @@ def test_compose_shares_the_data_volume():
     api, worker = compose["services"]["api"], compose["services"]["worker"]
     assert api["volumes"] == worker["volumes"] == ["data:/data"]
     assert worker["command"] == ["orthodem", "worker"]
+    assert api["command"][-2:] == ["--workers", "0"]                    # the API apart from its workers
     assert "ORTHODEM_API_TOKENS" in api["environment"]
     assert "data" in compose["volumes"]

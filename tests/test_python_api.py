@@ -60,3 +60,19 @@ def test_the_example_script_runs():
                          timeout=300)
     assert run.returncode == 0, run.stderr
     assert "E_x" in run.stdout and "eq. 2" in run.stdout
+
+
+def test_a_study_shows_itself_briefly_in_a_notebook():
+    """``repr`` is one line, not the whole result; the HTML view labels its display unit; the
+    constants table keeps SI units and names them (eq. 2: E_i = E_bi pi/4)."""
+    import math
+
+    study = orthodem.run({"specimen": {"arrangement": "regular", "size": 4 * 2 * 2.381e-4},
+                          "tests": {"constants": True, "strain": 0.01}, "solver": {"device": "cpu"}}, progress=False)
+    text = repr(study)
+    assert text.startswith("Study(") and "\n" not in text and len(text) < 200 and "E_x = 78.54 MPa" in text
+    page = study._repr_html_()
+    assert "<table>" in page and "78.54 MPa" in page and "nu_ij" in page
+    rows = {r["name"]: r for r in study.constants_rows()}
+    assert rows["E_i"]["unit"] == "Pa" and rows["nu_ij"]["unit"] == "1"
+    assert rows["E_i"]["value"] == pytest.approx(1e8 * math.pi / 4, rel=2e-3)

@@ -60,7 +60,7 @@ def test_run_regular_in_axis_writes_result_and_h5(tmp_path, capsys):
         g = f["specimens/0"]
         assert g["position"].shape == (216, 3) and g["bond_pairs"].shape == (540, 2)
         assert set(g) == {"position", "radius", "bond_pairs", "bond_radius", "bond_young_modulus"}
-        assert set(f["runs"]) == {str(k) for k in range(6)}
+        assert sorted(f["runs"]) == [str(k) for k in range(6)]     # one run group each, in run order
         assert f["runs/0/force"].shape == f["runs/0/strain"].shape
     assert "E_x" in printed.out
 

@@ -56,12 +56,60 @@ def write_json(path, obj) -> None:
         tmp.write_text(text)
 
 
+HISTORY_UNITS = {"step": "1", "plate_displacement": "m", "force": "N", "strain": "1", "kinetic_energy": "J",
+                 "elastic_energy": "J", "force_fixed_plate": "N", "force_moving_plate": "N", "E": "Pa",
+                 "residual": "1"}
+"""Unit of each history column (``kernels.types.HISTORY_FIELDS``); "1": a count or a ratio."""
+
+RUN_COLUMNS = (("test", "S8", ""), ("axis", "S1", ""), ("angle_deg", "f8", "deg"), ("replicate", "i8", "1"),
+               ("plane", "S2", ""), ("strain_level", "S5", ""), ("plate_strain", "f8", "1"), ("E", "f8", "Pa"),
+               ("force", "f8", "N"), ("strain", "f8", "1"), ("steps", "i8", "1"), ("converged", "?", ""),
+               ("status", "S24", ""), ("precision", "S7", ""))
+"""Columns of the ``tables/runs`` dataset: name, HDF5 type, unit (a null number is NaN, a null
+string empty)."""
+
+
+def _dataset(g, name: str, data, units: str):
+    """A dataset with its ``units`` attribute ("1" for counts and ratios, "" for names)."""
+    d = g.create_dataset(name, data=data)
+    d.attrs["units"] = units
+    return d
+
+
+def run_group(index: int, runs: int) -> str:
+    """The group of run ``index`` of ``runs``: ``runs/<index>``, zero-padded to the width of the run
+    count so that the groups sort in run order."""
+    return f"runs/{index:0{len(str(max(runs - 1, 0)))}d}"
+
+
+def _tables(f, result: dict) -> None:
+    """The result's tables as datasets beside its JSON: ``tables/runs`` (one row per run) and, where
+    the study read them, ``tables/constants`` (name, value, std, unit)."""
+    rows = result["runs"]
+    table = np.zeros(len(rows), dtype=[(name, kind) for name, kind, _ in RUN_COLUMNS])
+    for k, r in enumerate(rows):
+        for name, kind, _ in RUN_COLUMNS:
+            value = r.get(name)
+            table[name][k] = (np.nan if value is None else value) if kind in ("f8",) else \
+                (value or "").encode() if kind.startswith("S") else value
+    d = _dataset(f, "tables/runs", table, "")
+    d.attrs["columns_units"] = json.dumps({name: unit for name, _, unit in RUN_COLUMNS})
+    constants, std = result.get("constants"), result.get("constants_std") or {}
+    if constants:
+        names = list(constants)
+        c = np.zeros(len(names), dtype=[("name", "S5"), ("value", "f8"), ("std", "f8"), ("units", "S2")])
+        for k, name in enumerate(names):
+            c[k] = (name.encode(), np.nan if constants[name] is None else constants[name],
+                    np.nan if std.get(name) is None else std[name], b"1" if name.startswith("nu") else b"Pa")
+        _dataset(f, "tables/constants", c, "")
+
+
 def _write_specimen_group(g, specimen, spec) -> None:
-    g.create_dataset("position", data=specimen.position)
-    g.create_dataset("radius", data=specimen.radius)
-    g.create_dataset("bond_pairs", data=specimen.bond_pairs.astype(np.int64))
-    g.create_dataset("bond_radius", data=specimen.bond_radius)
-    g.create_dataset("bond_young_modulus", data=specimen.bond_young_modulus)
+    _dataset(g, "position", specimen.position, "m")
+    _dataset(g, "radius", specimen.radius, "m")
+    _dataset(g, "bond_pairs", specimen.bond_pairs.astype(np.int64), "1")
+    _dataset(g, "bond_radius", specimen.bond_radius, "m")
+    _dataset(g, "bond_young_modulus", specimen.bond_young_modulus, "Pa")
     g.attrs["arrangement"] = spec.specimen.arrangement
     g.attrs["seed"] = spec.specimen.seed + specimen.replicate
     g.attrs["replicate"] = specimen.replicate
@@ -83,10 +131,12 @@ def write_specimen_h5(path, specimen, spec) -> None:
 
 
 def write_study_h5(path, outcome) -> None:
-    """The whole study: attribute ``result`` (JSON), ``specimens/<replicate>/``
-    as in the specimen file, ``runs/<index>/`` the per-run history (one dataset
-    per field of kernels.types.HISTORY_FIELDS, sampled at every check) and the
-    final element positions."""
+    """The whole study (docs/reference/files.md): attribute ``result`` (JSON),
+    ``specimens/<replicate>/`` as in the specimen file, ``runs/<index>/`` (zero-padded:
+    ``run_group``) the per-run history (one dataset per field of
+    kernels.types.HISTORY_FIELDS, sampled at every check, the step count as integers)
+    and the initial and final element positions, ``tables/`` the result's tables;
+    every dataset carries its ``units``."""
     result = outcome.result.json_dict()
     spec = outcome.result.spec
     with _atomic(path) as tmp, h5py.File(tmp, "w") as f:
@@ -94,15 +144,18 @@ def write_study_h5(path, outcome) -> None:
         f.attrs["spec"] = spec.model_dump_json()
         for s in outcome.specimens:
             _write_specimen_group(f.create_group(f"specimens/{s.replicate}"), s, spec)
+        n = len(outcome.runs)
         for k, (run, res) in enumerate(zip(outcome.runs, outcome.run_results)):
-            g = f.create_group(f"runs/{k}")
+            g = f.create_group(run_group(k, n))
             for c, name in enumerate(HISTORY_FIELDS):
-                g.create_dataset(name, data=res.history[:, c])
-            g.create_dataset("time", data=res.history[:, 0] * res.dt)
-            g.create_dataset("initial_position", data=run.world.position)
-            g.create_dataset("final_position", data=res.position)
+                column = res.history[:, c]
+                _dataset(g, name, column.astype(np.int64) if name == "step" else column, HISTORY_UNITS[name])
+            _dataset(g, "time", res.history[:, 0] * res.dt, "s")
+            _dataset(g, "initial_position", run.world.position, "m")
+            _dataset(g, "final_position", res.position, "m")
             for key, value in result["runs"][k].items():
                 g.attrs[key] = _attribute(value)
+        _tables(f, result)
 
 
 def _vtk_mesh(position, radius, pairs, young, displacement=None, axial_force=None):

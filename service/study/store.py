@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .files import write_specimen_vtk
+from .files import run_group, write_specimen_vtk
 from .specimens import SpecimenData
 
 
@@ -39,8 +39,12 @@ class StudyFile:
     def __exit__(self, *exc) -> None:
         self.file.close()
 
+    def _run(self, index: int) -> str:
+        runs = len(self.file["runs"]) if "runs" in self.file else 0
+        return run_group(index, runs)
+
     def has_run(self, index: int) -> bool:
-        return f"runs/{index}" in self.file
+        return index >= 0 and self._run(index) in self.file
 
     def has_specimen(self, replicate: int) -> bool:
         return f"specimens/{replicate}" in self.file
@@ -48,7 +52,7 @@ class StudyFile:
     def run_positions(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Initial and final element positions [m], shape [N, 3] each, of run ``index``."""
         try:
-            g = self.file[f"runs/{index}"]
+            g = self.file[self._run(index)]
             return g["initial_position"][:], g["final_position"][:]
         except (OSError, KeyError) as exc:
             raise StudyFileError(f"run {index} of {self.path.name} does not read back: {exc}") from None
