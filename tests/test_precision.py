@@ -154,7 +154,7 @@ def test_a_table_laws_moduli_set_its_float32_limits():
     assert run_precision(spec([[1e6], [1e6 * FLOAT32_AUTO_MAX_CONTRAST]]), "cuda") == "float32"
     assert run_precision(spec([[1e6], [1e6 * FLOAT32_AUTO_MAX_CONTRAST * 10]]), "cuda") == "float64"
     with pytest.raises(SpecError, match="must be <= 1e\\+17 1/s\\^2 with solver.precision float32"):
-        spec([[1e6], [1e13]], "float32")  # 1e13 / (1000 kg/m^3 * (0.25 mm)^2) = 1.6e17 1/s^2
+        spec([[1e7], [1e13]], "float32")  # (a contrast of 1e6, the most a table may have) 1e13 / (1000 kg/m^3 * (0.25 mm)^2) = 1.6e17 1/s^2
 
 
 def test_only_the_auto_studies_of_a_set_rerun_in_float64(device):
