@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+import re
+
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
 from .spec import StudySpec
 
@@ -28,6 +30,38 @@ Plane = Literal["ij", "ik", "jk"]
 
 Precision = Literal["float32", "float64"]
 """What a run's state stepped in."""
+
+
+WARNING_KINDS = (
+    ("buckled", r"runs did not give a certified reading \([^)]*buckled"),
+    ("unconverged", r"did not give a certified reading"),
+    ("precision", r"re-run in float64"),
+    ("rotation", r"turned bodily"),
+    ("nonlinear", r"apart at tests\.strain and at tests\.small_strain"),
+    ("buckling", r"may be past microbuckling"),
+    ("scatter", r"replicates scatter widely"),
+    ("non-finite", r"was not a finite number"),
+    ("search", r"final run of the best candidate"),
+)
+"""The stable code of each kind of warning and what its sentence says; the first that matches
+names it (docs/guides/warnings.md has a section per code)."""
+WARNINGS_DOC = "docs/guides/warnings.md"
+
+
+class WarningDetail(BaseModel):
+    """One warning, for programs: a stable code, the sentence and the page that explains it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    code: str = Field(description="Stable code: " + ", ".join(code for code, _ in WARNING_KINDS) + " or other")
+    message: str = Field(description="The warning, as in warnings")
+    doc: str = Field(description="Where the docs explain it and what to do (docs/guides/warnings.md#code)")
+
+
+def warning_detail(message: str) -> WarningDetail:
+    """The code and page of a warning sentence."""
+    code = next((code for code, pattern in WARNING_KINDS if re.search(pattern, message)), "other")
+    return WarningDetail(code=code, message=message, doc=f"{WARNINGS_DOC}#{code}" if code != "other" else WARNINGS_DOC)
 
 
 class Strict(BaseModel):
@@ -58,6 +92,25 @@ def fully_set(model: BaseModel) -> BaseModel:
 
 def _f(description: str, default=..., **kw):
     return Field(default, description=description, **kw)
+
+
+class Warned(Strict):
+    """A result with ``warnings``: ``warning_details`` is formed from them whenever it is written
+    (and dropped where a stored result is read back: it is never out of step with ``warnings``)."""
+
+    warnings: list[str] = _f("What a user must know about these numbers; [] when clean", [])
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derived(cls, data):
+        if isinstance(data, dict) and "warning_details" in data:
+            data = {k: v for k, v in data.items() if k != "warning_details"}
+        return data
+
+    @computed_field(description="One per warning: its stable code, the sentence and the page of the docs")
+    @property
+    def warning_details(self) -> list[WarningDetail]:
+        return [warning_detail(w) for w in self.warnings]
 
 
 class Fabric(Strict):
@@ -240,11 +293,10 @@ class Timing(Strict):
     processes: int = _f("Processes that stepped the runs", 1)
 
 
-class StudyResult(Strict):
+class StudyResult(Warned):
     """The result of one study (``GET /v1/jobs/{id}/result``, ``orthodem run --out``)."""
 
     spec: StudySpec = _f("The spec as given, defaults filled in")
-    warnings: list[str] = _f("What a user must know about these numbers; [] when clean", [])
     specimens: list[SpecimenRecord] = _f("One record per specimen (replicate)")
     in_axis: dict[Axis, AxisModulus] = _f("In-axis moduli per tested axis", {})
     anisotropy: Anisotropy | None = _f("Degrees of anisotropy (x, y, z tested)", None)
@@ -302,7 +354,7 @@ class SearchTiming(Strict):
     device: str = _f("Device the runs stepped on")
 
 
-class CalibrationResult(Strict):
+class CalibrationResult(Warned):
     """The answer of a calibration (``orthodem calibrate``, job kind ``calibration``); a search (a
     target with a ``search`` block) fills the fields from ``parameters`` on."""
 
@@ -311,7 +363,6 @@ class CalibrationResult(Strict):
     achieved: dict[str, Number] = _f("What the answer reads per target name [Pa or 1]")
     iterations: list[CalibrationEntry] = _f("Each iteration's point (a search: each generation's best)")
     message: str = _f("Why the target is not reachable; empty when it is")
-    warnings: list[str] = _f("What a user must know about these numbers", [])
     unconverged_runs: int = _f("Runs without a certified reading, left out", 0)
     runs_by_precision: dict[Precision, int] | None = _f("Runs by what they stepped in", None)
     parameters: dict[str, float] | None = _f("A search's best parameter values", None)

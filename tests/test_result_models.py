@@ -103,3 +103,26 @@ def test_the_reference_pages_in_the_docs_are_generated_from_the_models():
     folder = Path(__file__).resolve().parents[1] / "docs" / "reference"
     for name, text in reference.reference_pages().items():
         assert (folder / name).read_text() == text, f"docs/reference/{name} is stale"
+
+
+def test_every_warning_has_a_stable_code_and_a_page_that_explains_it(study):
+    """``warning_details`` is formed from ``warnings`` (one each, in order), every code's anchor is a
+    section of docs/guides/warnings.md, and a stored result's details are formed anew on reading."""
+    import re
+
+    from orthodem.schemas.result import WARNING_KINDS, warning_detail
+
+    details = study.result["warning_details"]
+    assert [d["message"] for d in details] == study.result["warnings"] and details
+    page = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "warnings.md").read_text()
+    anchors = {re.sub(r"[^a-z0-9 -]", "", h.lower()).strip().replace(" ", "-")
+               for h in re.findall(r"^## (.+)$", page, flags=re.M)}
+    assert {code for code, _ in WARNING_KINDS} <= anchors
+    samples = {"3 of 9 runs did not give a certified reading (buckled, step budget exhausted): ...": "buckled",
+               "3 of 9 runs did not give a certified reading (step budget exhausted): ...": "unconverged",
+               "2 run(s) did not certify in float32 and were re-run in float64 (solver.precision 'auto')": "precision",
+               "off_axis.nrmse was not a finite number: reported as null": "non-finite",
+               "something new": "other"}
+    assert {m: warning_detail(m).code for m in samples} == samples
+    stored = {**study.result, "warning_details": [{"code": "stale", "message": "x", "doc": "y"}]}
+    assert StudyResult.model_validate(stored).warning_details == StudyResult.model_validate(study.result).warning_details

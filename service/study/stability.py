@@ -99,14 +99,10 @@ def buckling_warnings(spec: StudySpec, records: list[dict], shear: dict) -> list
         modulus, source = g[plane]
         material_axis = "ijk"["xyz".index(axis)]
         where = r["axis"] if test == "in_axis" else f"{r['angle_deg']:g} deg in {r['plane']}, along {material_axis}"
-        what = "an axial stress E x strain" if test == "in_axis" else "a stress along their chains (E x strain x cos^2)"
         out.append(
-            f"{len(found)} {test.replace('_', '-')} run(s) carry {what} above the shear modulus of a plane "
-            f"along {'their load' if test == 'in_axis' else 'the chains'}, up to {ratio:.3g} x ({where}: "
-            f"{stress / 1e6:.3g} MPa at {r['plate_strain']:g} strain against G_{plane} = {modulus / 1e6:.3g} MPa, "
-            f"{source}): past the microbuckling stress the straight path read here may be unstable, and a longer "
-            f"hold can read a buckled branch (docs/guides/warnings.md); the small-strain read "
-            f"is the material's modulus")
+            f"{len(found)} {test.replace('_', '-')} run(s) may be past microbuckling: stress along the chains up to "
+            f"{ratio:.3g} x ({where}: {stress / 1e6:.3g} MPa at {r['plate_strain']:g} strain against "
+            f"G_{plane} = {modulus / 1e6:.3g} MPa, {source}); the small-strain read is the material's modulus")
     return out
 
 
