@@ -9,6 +9,7 @@ import json
 import os
 import re
 import shutil
+import sqlite3
 from pathlib import Path
 
 import httpx
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from orthodem.paper import PAPER_RADIUS
-from orthodem.service.jobs.results import result_paths
+from orthodem.service.jobs.results import _write_checksums, result_paths
 from orthodem.service.settings import Settings
 from tests.test_service_http import Server
 
@@ -320,6 +321,7 @@ def search_answer(answer):
     """The calibration answer with a batched search's fields (contract.md, "Wider specimens and search"):
     synthetic numbers in the format being built, on top of a real answer."""
     history = [{"generation": g, "evaluations": 8 * (g + 1), "best": 2.0 * 0.3 ** g, "mean": 5.0 * 0.5 ** g,
+                "generation_best": 2.0 * 0.3 ** g, "failed": 0, "unconverged_runs": 0, "wall_s": 1.0,
                 "best_parameters": {"young_modulus.i": 48.0 + g, "radius_ratio.i": 1.0 - 0.01 * g}} for g in range(6)]
     return {**answer, "history": history,
             "parameters": {"young_modulus.i": 48.46, "young_modulus.j": 4.923, "radius_ratio.i": 0.95},
@@ -341,8 +343,12 @@ def test_calibration_form_and_a_search_answer(page, server):
     assert page.locator("#calibration-residuals-block").is_hidden()
 
     # the same job answering as a search would: the file the worker wrote, with the search's fields
-    path = result_paths(Settings(data_dir=server.data_dir), job_id)[0]
+    settings = Settings(data_dir=server.data_dir)
+    path = result_paths(settings, job_id)[0]
     path.write_text(json.dumps(search_answer(answer)))
+    digest = _write_checksums(settings, job_id, [path])            # as its worker would have
+    with sqlite3.connect(settings.db_path) as db:
+        db.execute("UPDATE jobs SET result_sha256=? WHERE id=?", (digest, job_id))
     page.evaluate("document.getElementById('calibration-panel').dataset.shown = ''")
     search = view(page, server, row, job_id, "#calibration-panel")
     page.locator("#calibration-history .main-svg").first.wait_for(timeout=20_000)
@@ -364,3 +370,27 @@ def test_calibration_form_and_a_search_answer(page, server):
     no_raw_nulls(page, scope)
     ARTIFACTS.mkdir(exist_ok=True)
     page.locator(scope).screenshot(path=str(ARTIFACTS / "dashboard-calibration.png"))
+
+
+@pytest.mark.parametrize("path, ready", [("/docs", ".swagger-ui .opblock"), ("/redoc", "[data-section-id]")])
+def test_the_api_docs_work_offline(browser, server, path, ready):
+    """Swagger UI and ReDoc are served from the package (no CDN): every request outside the server is
+    refused, and the page still draws the API's operations. (ReDoc's footer asks for its maker's logo
+    image from outside: refused, it is decoration; no script, style or font goes outside.)"""
+    context = browser.new_context()
+    page = context.new_page()
+    outside = []
+
+    def route(r):
+        if r.request.url.startswith(server.url):
+            r.continue_()
+        else:
+            outside.append((r.request.resource_type, r.request.url))
+            r.abort()
+
+    page.route("**/*", route)
+    page.goto(server.url + path)
+    page.locator(ready).first.wait_for(timeout=20_000)
+    assert "/v1/jobs" in page.content()
+    assert [url for kind, url in outside if kind != "image"] == []
+    context.close()

@@ -59,3 +59,16 @@ def test_orthodem_run_from_the_installed_wheel(wheel, tmp_path):
     result = json.loads(out.read_text())
     assert result["anisotropy"]["Ei_Ej"] == pytest.approx(20.0, rel=5e-3)   # eq. 2: E_bi / E_bj
     assert result["anisotropy"]["Ei_Ek"] == pytest.approx(100.0, rel=5e-3)  # E_bi / E_bk
+
+
+def test_the_package_declares_its_licence_and_ships_its_type_hints():
+    import tomllib
+    from importlib import resources
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == {"text": "MIT"} and (ROOT / "LICENSE").read_text().startswith("MIT License")
+    assert "Typing :: Typed" in project["classifiers"] and "License :: OSI Approved :: MIT License" in project["classifiers"]
+    for name in ("orthodem", "orthodem.kernels", "orthodem.schemas", "orthodem.service"):
+        assert resources.files(name).joinpath("py.typed").is_file(), name
+    for doc in ("CHANGELOG.md", "CITATION.cff"):
+        assert (ROOT / doc).is_file()

@@ -13,7 +13,9 @@ import logging
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
+import orthodem
 from orthodem.service.api import errors
 from orthodem.service.api.limits import BodyLimit
 from orthodem.service.api.events import EventHub
@@ -55,7 +57,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             reaper.cancel()
             hub.close()
 
-    app = FastAPI(title="orthodem", version="0.1.0", lifespan=lifespan,
+    app = FastAPIOffline(title="orthodem", version=orthodem.__version__, lifespan=lifespan,  # /docs, /redoc offline
                   description="Orthotropic elastic solids with beam-bonded discrete elements: "
                               "submit studies, follow them, fetch effective-modulus curves.")
     app.state.settings = settings
