@@ -86,9 +86,10 @@ def cmd_sweep(args) -> int:
     studies = {"name": "paper sweep", "studies": study.paper_sweep(args.replicates, args.size)} if args.paper else args.set
     answer = python_api.sweep(studies, solver=overrides, progress=_progress(args), processes=args.processes)
     results = [s.result for s in answer.studies]
+    model = answer.model
     if args.out:
-        study.write_json(args.out, answer.result)
-    timing = answer.result["timing"]
+        study.write_json(args.out, model)
+    timing = model.timing.model_dump()
     print(format_set_summary(results))
     print(f"{len(results)} studies, {timing['runs']} runs in {answer.wall_s:.1f} s on {timing['device']}")
     _print_warnings(answer.warnings)

@@ -198,11 +198,17 @@ class StudySet:
     wall_s: float
 
     @property
-    def result(self) -> dict:
+    def model(self) -> SetResult:
+        """The set's result as its pydantic model (the studies' own models, not validated again)."""
         runs = sum(len(s.result["runs"]) for s in self.studies)
         device = self.studies[0].result["timing"]["device"] if self.studies else ""
-        return SetResult.model_validate({"name": self.name, "studies": [s.result for s in self.studies],
-                                         "timing": {"wall_s": self.wall_s, "runs": runs, "device": device}}).json_dict()
+        return SetResult(name=self.name, studies=[s.model for s in self.studies],
+                         timing={"wall_s": self.wall_s, "runs": runs, "device": device})
+
+    @property
+    def result(self) -> dict:
+        """The set's result JSON as a dict."""
+        return self.model.json_dict()
 
     @property
     def warnings(self) -> list[str]:

@@ -130,8 +130,9 @@ def test_the_doors_use_the_front_door_only():
             assert inner == [], f"{name} imports {inner}"
 
 
-OPTIONAL = {"ray", "pandas"}
-"""Optional dependencies: imported where they are used."""
+OPTIONAL = {"ray", "pandas", "cma"}
+"""Imported where they are used: the optional dependencies, and cma (about 1.1 s of scipy.stats that
+every process start would pay for the searches alone)."""
 
 
 def test_imports_sit_at_the_top_of_modules():

@@ -35,10 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")  # "could not import matplotlib": cma's plots are not used
-    import cma
-
 from orthodem.schemas.result import StudyResult
 
 from orthodem.schemas.spec import (
@@ -213,7 +209,12 @@ def evaluate(cal: CalibrationSpec, u, values: dict[str, float], result: StudyRes
 
 
 def _cma(cal: CalibrationSpec, space: Space):
-    """CMA-ES in the unit cube from the spec's start values, with the search block's settings."""
+    """CMA-ES in the unit cube from the spec's start values, with the search block's settings. cma is
+    imported here, by the one function that uses it: its import (scipy.stats) is about 1.1 s, which
+    every process start would pay (a study, a sweep, the server) for the searches alone."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "could not import matplotlib": cma's plots are not used
+        import cma  # noqa: PLC0415 (see the docstring)
     s = cal.search
     options = {"bounds": [0.0, 1.0], "popsize": s.popsize, "seed": s.seed, "verbose": -9}
     if len(space.names) == 1:
