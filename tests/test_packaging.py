@@ -66,8 +66,8 @@ def test_the_package_declares_its_licence_and_ships_its_type_hints():
     from importlib import resources
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    assert project["license"] == {"text": "MIT"} and (ROOT / "LICENSE").read_text().startswith("MIT License")
-    assert "Typing :: Typed" in project["classifiers"] and "License :: OSI Approved :: MIT License" in project["classifiers"]
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License") and "Typing :: Typed" in project["classifiers"]
     for name in ("orthodem", "orthodem.kernels", "orthodem.schemas", "orthodem.service"):
         assert resources.files(name).joinpath("py.typed").is_file(), name
     for doc in ("CHANGELOG.md", "CITATION.cff"):
