@@ -394,3 +394,24 @@ def test_the_api_docs_work_offline(browser, server, path, ready):
     assert "/v1/jobs" in page.content()
     assert [url for kind, url in outside if kind != "image"] == []
     context.close()
+
+
+def test_the_form_opens_on_a_quick_study_and_shows_its_cost_before_submit(page, server):
+    """The default is the quick preset (seconds); its cost line is POST /v1/estimate's; a paper-size
+    study, estimated at minutes on a CPU, asks before it is submitted (declined: no job)."""
+    quick = httpx.post(f"{server.url}/v1/estimate", json=_preset_spec(page, "quick")).json()
+    assert page.locator("input[name=name]").input_value() == "quick regular 6³ (seconds)"
+    page.locator("#cost", has_text=f"≈ {quick['runs']} runs of {quick['elements']} elements").wait_for(timeout=10_000)
+    assert quick["seconds"] < 60 and quick["device"] in page.locator("#cost").inner_text()
+    page.click("button[data-preset=on_off]")
+    page.locator("#cost", has_text="min on").or_(page.locator("#cost", has_text=" h on")).wait_for(timeout=10_000)
+    asked = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    before = httpx.get(f"{server.url}/v1/jobs").json()["count"]
+    page.click("#submit")
+    page.wait_for_timeout(1500)
+    assert asked and "Submit it?" in asked[0] and httpx.get(f"{server.url}/v1/jobs").json()["count"] == before
+
+
+def _preset_spec(page, key):
+    return page.evaluate(f"window.ORTHODEM_PRESETS['{key}'].spec")

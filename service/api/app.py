@@ -19,7 +19,7 @@ import orthodem
 from orthodem.service.api import errors
 from orthodem.service.api.limits import BodyLimit
 from orthodem.service.api.events import EventHub
-from orthodem.service.api.routes import dashboard, health, jobs
+from orthodem.service.api.routes import dashboard, estimate, health, jobs
 from orthodem.service.jobs.data_dir import open_queue, purge_expired
 from orthodem.service.jobs.queue import Queue
 from orthodem.service.settings import Settings
@@ -67,5 +67,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.include_router(health.router)
     app.include_router(jobs.router)
+    app.include_router(estimate.router)
     app.include_router(dashboard.router)
     return app

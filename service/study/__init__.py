@@ -10,6 +10,7 @@ read back by ``StudyFile``. Nothing here knows of HTTP or the queue.
 from .bench import main as bench
 from .calibrate import calibrate
 from .driver import StudyOutcome, run_studies, run_study
+from .estimate import calibration_cost, study_cost
 from .files import write_json, write_specimen_h5, write_specimen_vtk, write_study_h5, write_study_vtk
 from .runners import LocalRunner, ProcessRunner, RayRunner, Runner, ray_connect, ray_device
 from .solver import resolve_device, run_precision
@@ -19,7 +20,7 @@ from .sweep import paper_sweep, parse_set
 
 __all__ = [
     "LocalRunner", "ProcessRunner", "RayRunner", "Runner", "SpecimenData", "StudyFile", "StudyFileError",
-    "StudyOutcome", "bench", "build_specimen", "calibrate", "paper_sweep", "parse_set", "ray_connect",
+    "StudyOutcome", "bench", "build_specimen", "calibrate", "calibration_cost", "study_cost", "paper_sweep", "parse_set", "ray_connect",
     "ray_device", "resolve_device", "run_precision", "run_studies", "run_study", "write_json",
     "write_specimen_h5", "write_specimen_vtk", "write_study_h5", "write_study_vtk",
 ]

@@ -81,6 +81,20 @@ function layout(title, xtitle, ytitle, extra = {}) {
 }
 
 // ------------------------------------------------------------------- job list
+// "42 s", "3.5 min", "2.1 h"
+function duration(seconds) {
+  if (seconds < 90) return `${seconds.toFixed(seconds < 10 ? 1 : 0)} s`;
+  if (seconds < 5400) return `${(seconds / 60).toFixed(1)} min`;
+  return `${(seconds / 3600).toFixed(1)} h`;
+}
+
+// The time left of a running job from its progress so far (blank until 2 % of it is done)
+function eta(job) {
+  if (job.status !== "running" || !job.started_at || job.progress < 0.02) return "";
+  const elapsed = (new Date() - new Date(job.started_at)) / 1000;
+  return duration(elapsed * (1 - job.progress) / job.progress);
+}
+
 function wall(job) {
   if (!job.started_at) return "";
   const end = job.finished_at ? new Date(job.finished_at) : new Date();
@@ -105,7 +119,9 @@ function jobRow(j) {
       <td>${escapeHtml(j.name)}</td>
       <td class="status status-${escapeHtml(j.status)}">${escapeHtml(j.status)}${j.attempts > 1 ? ` (attempt ${j.attempts})` : ""}
           ${w ? `<span class="job-warning" title="${escapeHtml(w.full)}">⚠ ${escapeHtml(w.short)}</span>` : ""}</td>
-      <td><progress max="1" value="${j.progress}"></progress> ${(100 * j.progress).toFixed(0)} %</td>
+      <td><progress max="1" value="${j.progress}"></progress> ${(100 * j.progress).toFixed(0)} %
+          <small class="phase">${["queued", "running"].includes(j.status) ? escapeHtml(j.message || "") : ""}</small></td>
+      <td class="eta">${eta(j)}</td>
       <td>${escapeHtml(j.created_at.replace("T", " ").slice(0, 19))}</td>
       <td>${wall(j)}</td>
       <td>${j.status === "succeeded" ? '<button class="view">view</button>' : ""}
@@ -280,6 +296,23 @@ async function postJob(spec, targetForm, generalEl, byField) {
 }
 const submitSpec = (spec) => postJob(spec, form, $("#form-error"), !$("#advanced").open);
 
+// The cost line beside Submit: POST /v1/estimate of the form's spec (null where it does not validate)
+let lastCost = null;
+async function updateCost() {
+  let spec;
+  try { spec = $("#advanced").open ? JSON.parse($("#spec-json").value) : specFromForm(); } catch (err) { return null; }
+  const r = await api("/v1/estimate", {method: "POST", headers: {"Content-Type": "application/json"}, body: JSON.stringify(spec)});
+  if (!r.ok) { $("#cost").textContent = ""; lastCost = null; return null; }
+  lastCost = await r.json();
+  $("#cost").textContent = `≈ ${lastCost.runs} runs of ${lastCost.elements.toLocaleString("en")} elements, ` +
+    `about ${duration(lastCost.seconds)} on ${lastCost.device}`;
+  $("#cost").dataset.seconds = lastCost.seconds;
+  return lastCost;
+}
+let costTimer = null;
+form.addEventListener("input", () => { clearTimeout(costTimer); costTimer = setTimeout(updateCost, 300); });
+form.addEventListener("change", () => { clearTimeout(costTimer); costTimer = setTimeout(updateCost, 300); });
+
 form.addEventListener("submit", async (e) => {
   e.preventDefault();
   clearErrors();
@@ -287,13 +320,21 @@ form.addEventListener("submit", async (e) => {
   try { spec = $("#advanced").open ? JSON.parse($("#spec-json").value) : specFromForm(); } catch (err) {
     $("#form-error").textContent = "spec JSON: " + err.message; return;
   }
+  const cost = await updateCost();
+  if (cost && cost.seconds > 60 &&
+      !window.confirm(`This study is estimated at about ${duration(cost.seconds)} on ${cost.device} ` +
+                      `(${cost.runs} runs of ${cost.elements.toLocaleString("en")} elements). Submit it?`)) return;
   await submitSpec(spec);
 });
 
 document.querySelectorAll(".preset").forEach((b) => b.addEventListener("click", () => {
   clearErrors();
   fillForm(window.ORTHODEM_PRESETS[b.dataset.preset].spec);
+  updateCost();
 }));
+// The form opens on a study that answers in seconds (the spec's own defaults stay the paper's)
+fillForm(window.ORTHODEM_PRESETS.quick.spec);
+updateCost();
 $("#advanced").addEventListener("toggle", () => { if ($("#advanced").open) $("#spec-json").value = JSON.stringify(specFromForm(), null, 2); });
 
 // ------------------------------------------------------------ result: tables
