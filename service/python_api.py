@@ -174,12 +174,50 @@ class Study:
         return (f"<b>{name}</b>: {len(self.result.get('runs', []))} runs<table><tr><th></th><th>value</th>"
                 f"<th>std</th></tr>{cells}</table>" + (f"<ul>{warnings}</ul>" if warnings else ""))
 
-    def curve(self):
-        """The off-axis curve (pandas DataFrame): angle [deg], E, E_std, E_hankinson, relative_error."""
-        off = self.result.get("off_axis") or {}
-        keys = [k for k in ("E", "E_std", "E_hankinson", "relative_error") if off.get(k) is not None]
-        angles = off.get("angles_deg", [])
-        return _frame([{"angle_deg": a, **{k: off[k][n] for k in keys}} for n, a in enumerate(angles)])
+    def curve_rows(self, plane: str = "ij") -> list[dict]:
+        """The off-axis curve of ``plane``, one row per angle, each column named with its unit: angle
+        [deg], E, E_std, E_small_strain, E_hankinson, E_fit (the orthotropic fit) [Pa] and
+        relative_error [1] (a fraction; the dashboard shows it in %)."""
+        off = (self.result.get("off_axis_planes") or {}).get(plane) or (self.result.get("off_axis") if plane == "ij"
+                                                                        else None) or {}
+        fit = (off.get("orthotropic_fit") or {}).get("E_fit")
+        columns = {"E [Pa]": off.get("E"), "E_std [Pa]": off.get("E_std"), "E_small_strain [Pa]": off.get("E_small_strain"),
+                   "E_hankinson [Pa]": off.get("E_hankinson"), "E_fit [Pa]": fit,
+                   "relative_error [1]": off.get("relative_error")}
+        columns = {k: v for k, v in columns.items() if v is not None}
+        return [{"angle_deg [deg]": a, **{k: v[n] for k, v in columns.items()}} for n, a in enumerate(off.get("angles_deg", []))]
+
+    def curve(self, plane: str = "ij"):
+        """``curve_rows`` as a pandas DataFrame."""
+        return _frame(self.curve_rows(plane))
+
+    def summary_rows(self) -> list[dict]:
+        """One row per tested axis: E, its std and the small-strain E [Pa], the replicates counted."""
+        return [{"axis": a, "E [Pa]": v.get("E"), "E_std [Pa]": v.get("E_std"),
+                 "E_small_strain [Pa]": v.get("E_small_strain"), "replicates": len(v.get("E_replicates") or [])}
+                for a, v in self.result.get("in_axis", {}).items()]
+
+    def summary(self):
+        """``summary_rows`` as a pandas DataFrame."""
+        return _frame(self.summary_rows())
+
+    def plot(self, plane: str = "ij"):
+        """A Plotly figure of the off-axis curve of ``plane`` in MPa (measured ± std, Hankinson, the
+        orthotropic fit, small strain), as the dashboard draws it; ``fig.show()`` in a notebook."""
+        import plotly.graph_objects as go  # noqa: PLC0415 (plotting is for notebooks: not every start)
+
+        rows = self.curve_rows(plane)
+        angles = [r["angle_deg [deg]"] for r in rows]
+        fig = go.Figure()
+        for key, name, dash in (("E [Pa]", "measured", None), ("E_hankinson [Pa]", "Hankinson (eq. 11)", "dash"),
+                                ("E_fit [Pa]", "orthotropic fit", "dot"), ("E_small_strain [Pa]", "small strain", "dashdot")):
+            if rows and key in rows[0]:
+                error = [r.get("E_std [Pa]") or 0.0 for r in rows] if key == "E [Pa]" else None
+                fig.add_scatter(x=angles, y=[None if r[key] is None else r[key] / 1e6 for r in rows], name=name,
+                                line={"dash": dash}, error_y=None if error is None else
+                                {"type": "data", "array": [e / 1e6 for e in error]})
+        fig.update_layout(title=f"Off-axis modulus, plane {plane}", xaxis_title="angle α [deg]", yaxis_title="E [MPa]")
+        return fig
 
     def save(self, json_path: str | Path | None = None, h5: str | Path | None = None) -> None:
         """Write the result JSON and/or the study's HDF5 file (docs/reference/files.md)."""

@@ -130,9 +130,9 @@ def test_the_doors_use_the_front_door_only():
             assert inner == [], f"{name} imports {inner}"
 
 
-OPTIONAL = {"ray", "pandas", "cma"}
-"""Imported where they are used: the optional dependencies, and cma (about 1.1 s of scipy.stats that
-every process start would pay for the searches alone)."""
+OPTIONAL = {"ray", "pandas", "cma", "plotly"}
+"""Imported where they are used: the optional dependencies, cma (about 1.1 s of scipy.stats that
+every process start would pay for the searches alone) and plotly's figures (notebooks only)."""
 
 
 def test_imports_sit_at_the_top_of_modules():
