@@ -6,6 +6,7 @@ the API in the same test: the raw number a cell carries (``data-value``, exact) 
 the text it shows (at the digits shown)."""
 
 import json
+import math
 import os
 import re
 import shutil
@@ -95,6 +96,9 @@ def check_cell(page, key, expected, unit=1.0, digits=4, scope="#result-panel"):
         assert (raw, text) == ("", DASH), key
         return
     assert float(raw) == expected, key
+    if shown(text) == 0.0 and expected != 0.0:                         # numerical noise is shown as 0
+        assert abs(expected / unit) < 1e-12, (key, text)
+        return
     assert shown(text) == pytest.approx(expected / unit, rel=10 ** (1 - digits), abs=1e-300), (key, text)
 
 
@@ -295,6 +299,14 @@ def test_nine_constants(page, server):
     assert page.locator("#compliance thead th").all_inner_texts()[1:] == ["i", "j", "k", "jk", "ik", "ij"]
     check_runs(page, result)
     assert page.locator("#runs tbody tr", has_text="shear").count() == sum(r["test"] == "shear" for r in result["runs"])
+    # the in-axis chart on a log axis with labelled ticks (E_z beside E_x stays visible)
+    axis = page.evaluate("document.getElementById('plot-inaxis').layout.yaxis")
+    assert axis["type"] == "log" and {1, 2, 5} <= {round(t / 10 ** math.floor(math.log10(t))) for t in axis["tickvals"]}
+    # a wood engineer's axis names: the keys stay i, j, k, the labels read L, R, T
+    page.select_option("#axis-names", "LRT")
+    assert page.locator("#constants th", has_text="G_LR").count() == 1 and page.locator("#poisson th", has_text="RT").count()
+    check_cell(page, "G_ij", c["G_ij"], 1e6, 5)
+    page.select_option("#axis-names", "ijk")
     no_raw_nulls(page)
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard-constants.png"), full_page=True)

@@ -37,7 +37,19 @@ const detailText = (body) => [].concat(body.detail).join("\n");
 // ------------------------------------------------------------------ formatting
 // Result numbers are null where a figure is undefined (the result's warnings say why): shown as "—".
 const isNum = (x) => typeof x === "number" && Number.isFinite(x);
-const fmt = (x, digits = 4) => (!isNum(x) ? "—" : x === 0 ? "0" : x.toPrecision(digits));
+// numerical noise (|x| below 1e-12 of its display unit: a lattice's ν of 2e-34) shows as 0
+const NOISE = 1e-12;
+const fmt = (x, digits = 4) => (!isNum(x) ? "—" : Math.abs(x) < NOISE ? "0" : x.toPrecision(digits));
+
+// A log axis with labelled ticks at 1, 2 and 5 of every decade the values span (Plotly labels only the decades)
+function logAxis(title, values) {
+  const v = values.filter((x) => isNum(x) && x > 0);
+  if (!v.length) return {title: {text: title}, type: "log"};
+  const lo = Math.floor(Math.log10(Math.min(...v))), hi = Math.ceil(Math.log10(Math.max(...v)));
+  const ticks = [];
+  for (let d = lo; d <= hi; d++) for (const m of [1, 2, 5]) ticks.push(m * 10 ** d);
+  return {title: {text: title}, type: "log", tickvals: ticks, ticktext: ticks.map((t) => +t.toPrecision(1) + "")};
+}
 const scaled = (x, unit) => (isNum(x) ? x / unit : null);
 const mpa = (x) => scaled(x, MPA);
 const fmtMPa = (x, digits = 5) => fmt(mpa(x), digits);
@@ -390,9 +402,9 @@ function renderConstants(res) {
     `E and ν read at ${+(100 * strain).toPrecision(3)} % plate strain, G at ${+(100 * shear).toPrecision(3)} % shear strain`;
   $("#constants-strain").dataset.value = strain ?? "";
   fillTable("#constants", ["modulus", "value [MPa]", "± std"],
-    MODULI.map((k) => tr([th(k), td(fmtMPa(c[k]), k, c[k]), td(fmtMPa(sd[k], 3), `${k}_std`, sd[k])])));
+    MODULI.map((k) => tr([th(mat(k)), td(fmtMPa(c[k]), k, c[k]), td(fmtMPa(sd[k], 3), `${k}_std`, sd[k])])));
   fillTable("#poisson", ["plane ab", "ν_ab", "± std", "reverse ν_ba", "± std", "reciprocity"],
-    POISSON_PAIRS.map(([plane, ab, ba]) => tr([th(plane), td(fmt(c[ab], 4), ab, c[ab]), td(fmt(sd[ab], 2), `${ab}_std`, sd[ab]),
+    POISSON_PAIRS.map(([plane, ab, ba]) => tr([th(mat(plane)), td(fmt(c[ab], 4), ab, c[ab]), td(fmt(sd[ab], 2), `${ab}_std`, sd[ab]),
       td(fmt(c[ba], 4), ba, c[ba]), td(fmt(sd[ba], 2), `${ba}_std`, sd[ba]),
       td(fmt(rec[plane], 3), `reciprocity_${plane}`, rec[plane])])));
   renderCompliance(res);
@@ -511,7 +523,9 @@ function plotInAxis(inAxis) {
     error_y: {type: "data", array: axes.map((a) => mpa(inAxis[a][std])), visible: true}});
   const traces = [bars("E", "E", "E_std")];
   if (axes.some((a) => isNum(inAxis[a].E_small_strain))) traces.push(bars("E small strain", "E_small_strain", "E_small_strain_std"));
-  Plotly.newPlot("plot-inaxis", traces, layout("In-axis moduli", "axis", "E [MPa]", {barmode: "group"}), PLOT_CONFIG);
+  const all = traces.flatMap((t) => t.y);
+  Plotly.newPlot("plot-inaxis", traces, layout("In-axis moduli", "axis", "E [MPa]",
+    {barmode: "group", yaxis: logAxis("E [MPa]", all)}), PLOT_CONFIG);
 }
 
 function plotRelativeError(planes) {
@@ -536,7 +550,18 @@ function clearResult() {
   showWarnings($("#result-warnings"), []);
 }
 
+// Material axes as a wood engineer reads them: i, j, k shown as L, R, T where chosen (the keys stay i, j, k)
+const WOOD = {i: "L", j: "R", k: "T"};
+const woodAxes = () => $("#axis-names") && $("#axis-names").value === "LRT";
+function mat(name) {
+  if (!woodAxes()) return name;
+  return name.replace(/^(E|G|nu|ν)_([ijk]+)$/, (m, q, ax) => `${q}_${[...ax].map((a) => WOOD[a]).join("")}`)
+             .replace(/^([ijk]{2})$/, (m, ax) => [...ax].map((a) => WOOD[a]).join(""));
+}
+let lastResult = null;
+
 function renderResult(res) {
+  lastResult = res;
   showWarnings($("#result-warnings"), res.warnings);
   $("#summary tbody").innerHTML = summaryRows(res).join("");
   renderSpecimens(res.specimens || []);
@@ -567,6 +592,8 @@ async function showResult(id) {
   renderResult(body);
   $("#result-panel").dataset.shown = id;
 }
+
+$("#axis-names").addEventListener("change", () => { if (lastResult) renderResult(lastResult); });
 
 $("#view3d").addEventListener("click", async () => {
   const id = $("#result-panel").dataset.job;
@@ -673,7 +700,8 @@ $("#compare-btn").addEventListener("click", async () => {
     polars.push(polarTrace(res.off_axis.angles_deg, c));
   }
   $("#compare-panel").hidden = false;
-  Plotly.newPlot("compare-curve", curves, layout("Off-axis moduli compared (plane ij)", "angle α [°]", "E [MPa]", {yaxis: {title: {text: "E [MPa]"}, type: "log"}}), PLOT_CONFIG);
+  Plotly.newPlot("compare-curve", curves, layout("Off-axis moduli compared (plane ij)", "angle α [°]", "E [MPa]",
+    {yaxis: logAxis("E [MPa]", curves.flatMap((c) => c.y))}), PLOT_CONFIG);
   Plotly.newPlot("compare-polar", polars, {title: {text: "E(α) [MPa], polar (plane ij)"}, margin: {t: 40, r: 30, b: 30, l: 30}}, PLOT_CONFIG);
 });
 
