@@ -25,6 +25,6 @@ for axis, bond_modulus in zip("xyz", (1.0e8, 5.0e6, 1.0e6)):
     print(f"E_{axis} = {measured / 1e6:8.4f} MPa  (eq. 2: {closed_form / 1e6:8.4f} MPa)")
 print("warnings:", study.warnings or "none")
 try:
-    print(study.table()[["test", "axis", "E", "steps", "converged"]])
+    print(study.table()[["test", "axis", "E [Pa]", "steps [1]", "converged"]])
 except ImportError as exc:  # pandas is optional
     print(exc)

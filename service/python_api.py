@@ -99,6 +99,16 @@ class _Reporter:
             self.bar.close()
 
 
+RUN_UNITS = {"angle_deg": "deg", "plate_strain": "1", "E": "Pa", "force": "N", "strain": "1", "steps": "1",
+             "kinetic_to_elastic": "1", "rotation_deg": "deg", "rigid_work_share": "1", "dt": "s", "elements": "1",
+             "bonds": "1"}
+"""The unit of every number of a run record (docs/reference/result.md)."""
+
+
+def _with_unit(key: str) -> str:
+    return f"{key} [{RUN_UNITS[key]}]" if key in RUN_UNITS else key
+
+
 def _display(value, unit: str = "Pa") -> str:
     """A figure for people: a modulus in MPa (labelled), a ratio as it is, "-" where null, and
     numerical noise (below 1e-12 of a unit) as 0."""
@@ -143,8 +153,10 @@ class Study:
         return list(self.result.get("warnings", []))
 
     def table(self):
-        """One row per run (pandas DataFrame): test, axis, angle, replicate, E [Pa], force, strain, steps, ..."""
-        return _frame([{k: v for k, v in r.items() if not isinstance(v, (dict, list))} for r in self.result["runs"]])
+        """One row per run (pandas DataFrame): test, axis, angle, replicate, E, force, strain, steps, ...,
+        each number's column named with its unit (``E [Pa]``, ``force [N]``)."""
+        return _frame([{_with_unit(k): v for k, v in r.items() if not isinstance(v, (dict, list))}
+                       for r in self.result["runs"]])
 
     def constants_rows(self) -> list[dict]:
         """The engineering constants the study read: name, value, std over replicates, unit (SI)."""

@@ -31,7 +31,7 @@ def test_run_takes_a_dict_a_model_or_a_file_and_reports_progress(tmp_path):
     assert seen[0][0] == 0.0 and seen[-1] == (1.0, "done")
     assert isinstance(a, orthodem.Study) and a.model.in_axis["y"].E == a.result["in_axis"]["y"]["E"]
     table = a.table()
-    assert list(table["axis"]) == ["x", "y"] and (table["E"] > 0).all()
+    assert list(table["axis"]) == ["x", "y"] and (table["E [Pa]"] > 0).all()
     a.save(json_path=tmp_path / "r.json", h5=tmp_path / "r.h5")
     assert json.loads((tmp_path / "r.json").read_text())["in_axis"]["x"]["E"] == a.result["in_axis"]["x"]["E"]
 
