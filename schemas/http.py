@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 
 class ErrorBody(BaseModel):
@@ -28,6 +28,16 @@ class Health(BaseModel):
     status: str
     workers: int = 0
     """Workers whose beat is fresh (younger than ``ORTHODEM_WORKER_TIMEOUT_S``)."""
+
+
+class Estimate(BaseModel):
+    """``POST /v1/estimate``: what a job would cost (a rule of thumb, docs/reference/http.md)."""
+
+    runs: int = Field(description="Runs (worlds) of the job")
+    elements: int = Field(description="Elements of one specimen")
+    expected_steps: int = Field(description="Time steps of all runs together, as typical runs take")
+    seconds: float = Field(description="Expected wall time on the device [s]")
+    device: str = Field(description="The device the workers use (cpu, cuda, cuda:N)")
 
 
 class RunElements(BaseModel):

@@ -312,6 +312,10 @@ class StudyResult(Warned):
     reciprocity: PlaneFigures | None = _f("Relative asymmetry |ν_ab/E_a - ν_ba/E_b| / mean per plane [1]", None)
     reciprocity_reason: dict[Plane, str] | None = _f("Why a plane's reciprocity is null", None)
     positive_definite: bool | None = _f("Whether the symmetric part of the compliance is positive definite", None)
+    cauchy_ratios: PlaneFigures | None = _f(
+        "Cauchy ratios of the stiffness C = S⁻¹ [1]: C_jk/C_44 (jk), C_ik/C_55 (ik), C_ij/C_66 (ij); 1 for central "
+        "forces deformed affinely (docs/method.md §10)", None)
+    cauchy_ratios_reason: str | None = _f("Why the Cauchy ratios are missing", None)
     runs: list[RunRecord] = _f("Every run")
     timing: Timing = _f("Where and how long")
 
@@ -377,6 +381,7 @@ class CalibrationResult(Warned):
     history: list[SearchGeneration] | None = _f("Every generation", None)
     constants: Constants | None = _f(f"The best candidate's constants ({_CONSTANT})", None)
     constants_std: Constants | None = _f(f"Their standard deviation ({_CONSTANT})", None)
+    cauchy_ratios: PlaneFigures | None = _f("The best candidate's Cauchy ratios [1] (its study's)", None)
     search: dict | None = _f("The search block as run, defaults filled in", None)
     study: StudyResult | None = _f("The final study of the best candidate", None)
     timing: SearchTiming | None = _f("Where and how long", None)

@@ -513,7 +513,9 @@ TARGET_POISSON = ("nu_ij", "nu_ik", "nu_jk")
 """Target Poisson ratios nu_ab = -eps_b / eps_a under a load along a [1]."""
 TARGET_RATIOS = ("Ei_Ej", "Ei_Ek", "Ej_Ek")
 """Target degrees of anisotropy: ratios of in-axis moduli [1]."""
-TARGET_NAMES = TARGET_MODULI + TARGET_POISSON + TARGET_RATIOS
+TARGET_SHEAR_RATIOS = ("Gij_Ei", "Gik_Ei", "Gjk_Ei")
+"""Target shear moduli in dimensionless form: G_ab / E_i [1] (a wood's handbook ratios G_LR/E_L, ...)."""
+TARGET_NAMES = TARGET_MODULI + TARGET_POISSON + TARGET_RATIOS + TARGET_SHEAR_RATIOS
 NEWTON_TARGET = ("E_i", "E_j", "E_k")
 """What the calibration without a search block meets (Newton on the log-moduli, or eq. 2)."""
 LOAD_AXIS = {"i": "x", "j": "y", "k": "z"}
@@ -525,6 +527,8 @@ def target_tests(name: str) -> tuple[list[str], list[str]]:
     E_a and nu_ab from the load along a, Ea_Eb from the loads along a and b, G_ab from shear ab."""
     if name.startswith("G_"):
         return [], [name[2:]]
+    if name in TARGET_SHEAR_RATIOS:        # G_ab / E_i: shear ab and the load along i
+        return [LOAD_AXIS["i"]], [name[1:3]]
     if name.startswith(("E_", "nu_")):
         return [LOAD_AXIS[name.split("_")[1][0]]], []
     return [LOAD_AXIS[name[1]], LOAD_AXIS[name[4]]], []
@@ -551,6 +555,9 @@ class Target(_Strict):
     Ei_Ej: Annotated[AnisotropyRatio | None, Field(description="E_i / E_j")] = None
     Ei_Ek: Annotated[AnisotropyRatio | None, Field(description="E_i / E_k")] = None
     Ej_Ek: Annotated[AnisotropyRatio | None, Field(description="E_j / E_k")] = None
+    Gij_Ei: Annotated[AnisotropyRatio | None, Field(description="G_ij / E_i [1] (needs tests.shear 'ij')")] = None
+    Gik_Ei: Annotated[AnisotropyRatio | None, Field(description="G_ik / E_i [1] (needs tests.shear 'ik')")] = None
+    Gjk_Ei: Annotated[AnisotropyRatio | None, Field(description="G_jk / E_i [1] (needs tests.shear 'jk')")] = None
 
     @model_validator(mode="after")
     def _named_and_bounded(self) -> "Target":
@@ -618,6 +625,8 @@ class Search(_Strict):
         "initial step of CMA-ES as a share of each parameter's log range"))] = 0.3
     weights: Annotated[dict[str, Annotated[float, Field(gt=0, le=1e6)]], Field(max_length=len(TARGET_NAMES),
                        description="weight of a target in the objective (default 1)")] = {}
+    tolerances: Annotated[dict[str, Annotated[float, Field(gt=0, le=1)]], Field(max_length=len(TARGET_NAMES),
+                          description="relative tolerance of a target (default: the calibration's tolerance)")] = {}
 
     @field_validator("parameters")
     @classmethod
@@ -655,6 +664,10 @@ class Search(_Strict):
         for name in self.weights:
             if name not in targets:
                 raise ValueError(f"search.weights.{name} weighs no target (bonds.target names {', '.join(targets)})")
+        for name in self.tolerances:
+            if name not in targets:
+                raise ValueError(f"search.tolerances.{name} is the tolerance of no target (bonds.target names "
+                                 f"{', '.join(targets)})")
         for name in targets:
             axes, planes = target_tests(name)
             for axis in axes:

@@ -78,6 +78,15 @@ def reciprocity(e: dict, nu: dict) -> tuple[dict, dict]:
     return out, reasons
 
 
+def cauchy_ratios(s: np.ndarray) -> dict[str, float]:
+    """C_jk / C_44, C_ik / C_55 and C_ij / C_66 of the stiffness C = S^-1 (Voigt order i, j, k, jk,
+    ik, ij), by plane [1]: each is 1 in a network of central forces deformed affinely (the Cauchy
+    relations, docs/method.md §10); bond bending raises the shear terms, non-affine relaxation lowers
+    the lateral ones."""
+    c = np.linalg.inv(s)
+    return {"jk": float(c[1, 2] / c[3, 3]), "ik": float(c[0, 2] / c[4, 4]), "ij": float(c[0, 1] / c[5, 5])}
+
+
 def positive_definite(s: np.ndarray) -> bool:
     """Whether the symmetric part of ``s`` has only positive eigenvalues."""
     return bool(np.all(np.linalg.eigvalsh(0.5 * (s + s.T)) > 0.0))
@@ -117,6 +126,10 @@ def constants_summary(result: dict, in_axis_runs: list[dict], strain: float) -> 
     s = compliance_matrix(e, nu, g)
     asymmetry, reasons = reciprocity(e, nu)
     out.update(compliance=s.tolist(), reciprocity=asymmetry, positive_definite=positive_definite(s))
+    try:
+        out["cauchy_ratios"] = cauchy_ratios(s)
+    except np.linalg.LinAlgError:
+        out["cauchy_ratios_reason"] = "the compliance is singular: it has no stiffness to compare"
     if reasons:
         out["reciprocity_reason"] = reasons
     return out

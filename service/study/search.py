@@ -42,6 +42,7 @@ from orthodem.schemas.spec import (
     TARGET_MODULI,
     TARGET_POISSON,
     TARGET_RATIOS,
+    TARGET_SHEAR_RATIOS,
     Bonds,
     CalibrationSpec,
     Specimen,
@@ -155,8 +156,8 @@ def readings(result: StudyResult, names, keep: bool = False) -> tuple[dict, dict
     column = lambda key: [rep[key] for rep in per.values() if key in rep]  # noqa: E731
     mean, std = {}, {}
     for name in names:
-        if name in TARGET_RATIOS:
-            a, b = f"E_{name[1]}", f"E_{name[4]}"
+        if name in TARGET_RATIOS or name in TARGET_SHEAR_RATIOS:   # Ea_Eb, or Gab_Ei: G_ab over E_i
+            a, b = (f"E_{name[1]}", f"E_{name[4]}") if name in TARGET_RATIOS else (f"G_{name[1:3]}", "E_i")
             ea, eb = mean_std(column(a))[0], mean_std(column(b))[0]
             mean[name] = ea / eb if ea is not None and eb is not None else None
             std[name] = mean_std([rep[a] / rep[b] for rep in per.values() if a in rep and b in rep])[1]
@@ -231,8 +232,10 @@ def _generation(cal: CalibrationSpec, space: Space, us, tests: Tests, g: int, ru
 
 
 def within(cal: CalibrationSpec, achieved: dict) -> bool:
-    """Whether every target is read within the calibration's tolerance (relative)."""
-    return all(achieved.get(n) is not None and abs(achieved[n] / t - 1) <= cal.tolerance
+    """Whether every target is read within its tolerance (relative): ``search.tolerances``, else the
+    calibration's ``tolerance``."""
+    tolerances = cal.search.tolerances if cal.search is not None else {}
+    return all(achieved.get(n) is not None and abs(achieved[n] / t - 1) <= tolerances.get(n, cal.tolerance)
                for n, t in cal.bonds.target.given().items())
 
 
@@ -307,7 +310,7 @@ def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: S
         "stopped": stopped, "history": history,
         "iterations": [{"bond_young_modulus": b.e_b, "achieved": b.achieved} for b in bests],
         "message": "" if reachable else limits(cal, space, best, achieved, residuals, stopped),
-        "constants": final.constants, "constants_std": final.constants_std,
+        "constants": final.constants, "constants_std": final.constants_std, "cauchy_ratios": final.cauchy_ratios,
         "search": cal.search.model_dump(mode="json"), "study": final,
     }
     unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r.converged for r in final.runs)
