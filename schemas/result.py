@@ -353,6 +353,18 @@ class SearchGeneration(Strict):
     best_parameters: dict[str, float] = _f("Best parameter values so far")
 
 
+class SearchValidation(Strict):
+    """The best candidate read on packings the search never saw: the answer is judged here."""
+
+    seeds: list[int] = _f("Seeds of the fresh packings")
+    achieved: dict[str, Number] = _f("Mean over the fresh packings per target [Pa or 1]")
+    std: dict[str, Number] = _f("Standard deviation over the fresh packings [Pa or 1]")
+    std_of_mean: dict[str, Number] = _f("Standard deviation of the mean: std / sqrt(packings read) [Pa or 1]")
+    residuals: dict[str, Number] = _f("achieved / target - 1 per target [1]")
+    within_tolerance: bool = _f("Whether every target is within its tolerance on the fresh packings")
+    unconverged_runs: int = _f("Runs on the fresh packings without a certified reading")
+
+
 class SearchTiming(Strict):
     wall_s: float = _f("Wall time of the search [s]")
     device: str = _f("Device the runs stepped on")
@@ -362,7 +374,8 @@ class CalibrationResult(Warned):
     """The answer of a calibration (``orthodem calibrate``, job kind ``calibration``); a search (a
     target with a ``search`` block) fills the fields from ``parameters`` on."""
 
-    reachable: bool = _f("Whether every target was met within the tolerance")
+    reachable: bool = _f("Whether every target was met within its tolerance (a packed search: on the fresh "
+                         "packings of validation)")
     bond_young_modulus: dict[Literal["i", "j", "k"], Number] = _f("The answer's bond moduli [Pa]")
     achieved: dict[str, Number] = _f("What the answer reads per target name [Pa or 1]")
     iterations: list[CalibrationEntry] = _f("Each iteration's point (a search: each generation's best)")
@@ -384,6 +397,7 @@ class CalibrationResult(Warned):
     cauchy_ratios: PlaneFigures | None = _f("The best candidate's Cauchy ratios [1] (its study's)", None)
     search: dict | None = _f("The search block as run, defaults filled in", None)
     study: StudyResult | None = _f("The final study of the best candidate", None)
+    validation: SearchValidation | None = _f("The best candidate on fresh packings (packed specimens)", None)
     timing: SearchTiming | None = _f("Where and how long", None)
 
 

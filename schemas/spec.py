@@ -606,6 +606,15 @@ _NOT_SEARCHED = {
 }
 
 
+class Validation(_Strict):
+    """Fresh packings a search's answer is judged on: ``replicates`` packings whose seeds the search
+    never saw (``specimen.seed + seed_offset`` on)."""
+
+    replicates: Annotated[int, Field(ge=1, le=1000, description="fresh packings the answer is read on")] = 10
+    seed_offset: Annotated[int, Field(ge=1, le=2**30, description=(
+        "the first fresh packing's seed is specimen.seed + seed_offset (at least specimen.replicates)"))] = 1000
+
+
 class Search(_Strict):
     """The batched search (docs/guides/calibration.md#the-search): CMA-ES over ``parameters``
     (log scale, within ``ranges``), each generation of ``popsize`` candidates x the replicates
@@ -627,6 +636,9 @@ class Search(_Strict):
                        description="weight of a target in the objective (default 1)")] = {}
     tolerances: Annotated[dict[str, Annotated[float, Field(gt=0, le=1)]], Field(max_length=len(TARGET_NAMES),
                           description="relative tolerance of a target (default: the calibration's tolerance)")] = {}
+    validation: Annotated[Validation, Field(description=(
+        "the fresh packings the answer is judged on (packed specimens; a regular lattice has one specimen)"))] = \
+        Validation()
 
     @field_validator("parameters")
     @classmethod
@@ -730,6 +742,9 @@ class CalibrationSpec(_Strict):
         targets = self.bonds.target.given()
         if self.search is not None:
             self.search.resolve(self.specimen.arrangement, self.start_values(), targets, self.tests)
+            if self.specimen.arrangement == "packed" and self.search.validation.seed_offset < self.specimen.replicates:
+                raise ValueError(f"search.validation.seed_offset must be >= specimen.replicates "
+                                 f"({self.specimen.replicates}): the fresh packings' seeds would be searched ones")
             ratios = [self.search.range_of(n)[1] if n in self.search.parameters else self.start_values()[n]
                       for n in ("young_modulus.i", "young_modulus.j")]
             e_max = self.start_moduli().k * max(1.0, *ratios)

@@ -65,3 +65,37 @@ def test_bad_shear_targets_and_tolerances_are_refused_naming_the_field(patch, me
     with pytest.raises(SpecError) as exc:
         parse_calibration({**BASE, "search": {}, **patch})
     assert any(m.startswith(message) for m in exc.value.messages), exc.value.messages
+
+
+def test_a_search_answer_is_judged_on_packings_it_never_saw():
+    """``validation``: the best candidate on 3 fresh packings (seeds 1 + 1000 on, the search read 1 and
+    2); its readings are those of a study of that candidate on those seeds run apart; std of the mean
+    is std / sqrt(3); the answer's ``reachable`` is the fresh packings' verdict."""
+    import math
+
+    from orthodem.service.study import calibrate, run_study
+    from orthodem.service.study.search import candidate_spec
+    from tests.test_search import packed_search
+
+    data = packed_search(validation={"replicates": 3, "seed_offset": 1000})
+    answer = calibrate(data).json_dict()
+    v = answer["validation"]
+    assert v["seeds"] == [1001, 1002, 1003] and not set(v["seeds"]) & {1, 2}
+    assert answer["reachable"] == v["within_tolerance"]
+    cal = parse_calibration(data)
+    spec = candidate_spec(cal, answer["parameters"], cal.tests, answer["scale"])
+    spec = spec.model_copy(update={"specimen": spec.specimen.model_copy(update={"seed": 1001, "replicates": 3})})
+    alone = run_study(spec).result.json_dict()
+    e = {a: alone["in_axis"][a]["E"] for a in "xyz"}
+    assert v["achieved"]["Ei_Ej"] == pytest.approx(e["x"] / e["y"], rel=1e-12)
+    assert v["achieved"]["Ei_Ek"] == pytest.approx(e["x"] / e["z"], rel=1e-12)
+    for name in ("Ei_Ej", "Ei_Ek"):
+        assert v["std_of_mean"][name] == pytest.approx(v["std"][name] / math.sqrt(3), rel=1e-12)
+        assert v["residuals"][name] == pytest.approx(v["achieved"][name] / data["bonds"]["target"][name] - 1)
+
+
+def test_fresh_packings_must_not_be_searched_ones():
+    with pytest.raises(SpecError, match="search.validation.seed_offset must be >= specimen.replicates"):
+        parse_calibration({"specimen": {"size": 0.002, "replicates": 3}, "bonds": {"target": {"Ei_Ej": 2.0}},
+                           "tests": {"in_axis": ["x", "y"], "off_axis_deg": []},
+                           "search": {"validation": {"seed_offset": 2}}})

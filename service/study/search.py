@@ -279,18 +279,52 @@ def search(cal: CalibrationSpec, device: str, runner, progress, cancelled=None) 
             break
     best = bests[-1]
     final = run_studies([candidate_spec(cal, best.values, cal.tests, best.scale, f"{cal.name}: best")], device,
-                        lambda f, m: progress(SEARCH_SHARE + (1 - SEARCH_SHARE) * f, "final run of the best candidate"),
+                        lambda f, m: progress(SEARCH_SHARE + (1 - SEARCH_SHARE) * f / 2, "final run of the best candidate"),
                         cancelled, runner, packings=cache)[0].result
-    answer = _answer(cal, space, bests, final, history, stopped)
+    fresh = validation(cal, best, device, runner, cancelled,
+                       lambda f, m: progress(SEARCH_SHARE + (1 - SEARCH_SHARE) * (0.5 + f / 2), "fresh packings"))
+    answer = _answer(cal, space, bests, final, history, stopped, fresh)
     answer["timing"] = {"wall_s": time.perf_counter() - t0, "device": runner.device}
     progress(1.0, "done")
     return answer
 
 
+def validation(cal: CalibrationSpec, best: Candidate, device: str, runner, cancelled, progress) -> dict | None:
+    """The best candidate read on ``search.validation.replicates`` packings whose seeds the search never
+    saw (``specimen.seed + seed_offset`` on): mean, std, std of the mean and residual of every target,
+    and whether each is within its tolerance there. None for a regular lattice (one specimen, no seed)."""
+    if cal.specimen.arrangement != "packed":
+        return None
+    v = cal.search.validation
+    spec = candidate_spec(cal, best.values, cal.tests, best.scale, f"{cal.name}: best, fresh packings")
+    seed = cal.specimen.seed + v.seed_offset
+    spec = spec.model_copy(update={"specimen": spec.specimen.model_copy(update={"seed": seed,
+                                                                               "replicates": v.replicates})})
+    result = run_studies([spec], device, progress, cancelled, runner)[0].result
+    targets = cal.bonds.target.given()
+    mean, std = readings(result, targets, cal.tests.keep_unconverged)
+    counted = {n: len(_per_replicate_values(result, n, cal.tests.keep_unconverged)) for n in targets}
+    return {"seeds": list(range(seed, seed + v.replicates)), "achieved": mean, "std": std,
+            "std_of_mean": {n: (std[n] / math.sqrt(counted[n]) if std[n] is not None and counted[n] else None)
+                            for n in targets},
+            "residuals": {n: (mean[n] / t - 1 if mean[n] is not None else None) for n, t in targets.items()},
+            "within_tolerance": within(cal, mean),
+            "unconverged_runs": sum(not r.converged for r in result.runs)}
+
+
+def _per_replicate_values(result: StudyResult, name: str, keep: bool) -> list[float]:
+    """The replicates that read target ``name`` (both moduli of a ratio)."""
+    per = _per_replicate(result, keep)
+    if name in TARGET_RATIOS or name in TARGET_SHEAR_RATIOS:
+        a, b = (f"E_{name[1]}", f"E_{name[4]}") if name in TARGET_RATIOS else (f"G_{name[1:3]}", "E_i")
+        return [rep[a] / rep[b] for rep in per.values() if a in rep and b in rep]
+    return [rep[name] for rep in per.values() if name in rep]
+
+
 def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: StudyResult, history: list[dict],
-            stopped: str) -> dict:
+            stopped: str, fresh: dict | None = None) -> dict:
     """The answer (docs/reference/result.md#calibrationresult): the best candidate as its final run read
-    it (see the module docstring)."""
+    it (see the module docstring), judged on the fresh packings where there are some (``validation``)."""
     best, targets = bests[-1], cal.bonds.target.given()
     achieved, std = readings(final, targets, cal.tests.keep_unconverged)
     notes = []
@@ -302,7 +336,10 @@ def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: S
         notes.append(f"the final run of the best candidate (bond moduli scaled by {best.scale:.4g}) reads up to "
                      f"{100 * drift:.2g} % from the search's reading: the runs are not read within the tolerance")
     residuals = {n: (achieved[n] / t - 1 if achieved[n] is not None else None) for n, t in targets.items()}
-    reachable = within(cal, achieved)
+    reachable = within(cal, achieved) if fresh is None else fresh["within_tolerance"]
+    if fresh is not None and within(cal, achieved) and not reachable:
+        notes.append(f"the best candidate meets the targets on the searched packings but not on "
+                     f"{len(fresh['seeds'])} fresh ones (validation): the answer does not hold beyond its sample")
     answer = {
         "reachable": reachable, "parameters": best.values, "bond_young_modulus": best.e_b, "scale": best.scale,
         "targets": targets, "achieved": achieved, "achieved_std": std, "residuals": residuals,
@@ -312,8 +349,10 @@ def _answer(cal: CalibrationSpec, space: Space, bests: list[Candidate], final: S
         "message": "" if reachable else limits(cal, space, best, achieved, residuals, stopped),
         "constants": final.constants, "constants_std": final.constants_std, "cauchy_ratios": final.cauchy_ratios,
         "search": cal.search.model_dump(mode="json"), "study": final,
+        **({"validation": fresh} if fresh is not None else {}),
     }
-    unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r.converged for r in final.runs)
+    unconverged = sum(h["unconverged_runs"] for h in history) + sum(not r.converged for r in final.runs) + \
+        (fresh["unconverged_runs"] if fresh is not None else 0)
     answer = certified(answer, unconverged)
     answer["warnings"] += notes
     return answer
