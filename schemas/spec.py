@@ -759,7 +759,12 @@ class CalibrationSpec(_Strict):
         targets need), or a calibration iteration (X, Y, Z of every replicate at 4 points; 1 point regular)."""
         if self.search is not None:
             t = self.search.tests(self.bonds.target.given(), self.tests)
-            return self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
+            generation = self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
+            if self.specimen.arrangement != "packed":
+                return generation
+            fresh = self.study().model_copy(update={"tests": self.tests, "specimen": self.specimen.model_copy(
+                update={"replicates": self.search.validation.replicates})})
+            return max(generation, fresh.runs())   # the fresh packings' study (the spec's tests) is a batch too
         return self.study().specimen.replicates * 3 * (1 if self.specimen.arrangement == "regular" else 4)
 
     def start_moduli(self) -> YoungModulus:

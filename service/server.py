@@ -30,8 +30,9 @@ import time
 import uvicorn
 
 from orthodem.service.api.app import create_app
-from orthodem.service.jobs.data_dir import check_at_start, recover
+from orthodem.service.jobs.data_dir import beats, check_at_start, recover
 from orthodem.service.jobs.queue import DatabaseDamaged
+from orthodem.service.jobs.storage import probe_directory
 from orthodem.service.jobs.worker import Worker
 from orthodem.service.settings import Settings
 
@@ -110,32 +111,26 @@ class Workers:
         return subprocess.Popen([sys.executable, "-m", "orthodem.service.cli", "worker", "--parent", str(os.getpid())],
                                 env=env)
 
-    def beats(self) -> dict[int, float]:
-        """The last beat [s since the epoch] of every worker that wrote one, by pid."""
-        out = {}
-        for path in self.settings.workers_dir.glob("*.beat"):
-            try:
-                pid, stamp = path.read_text().split()
-                out[int(pid)] = float(stamp)
-            except (OSError, ValueError):
-                continue
-        return out
-
     def end_hung(self) -> None:
         """SIGKILL every worker alive whose beat is older than ``worker_timeout_s`` (stopped, or hung):
         its job's lease runs out and another worker runs it; ``supervise`` starts a new worker."""
-        beats, now = self.beats(), time.time()
+        last, now = beats(self.settings), time.time()
+        if probe_directory(self.settings.workers_dir, self.settings.min_free_bytes) is not None:
+            return  # the storage refuses the beats: a storage fault, which the workers back off on
         for k, proc in enumerate(self.procs):
             if proc.poll() is not None:
                 continue
-            last = beats.get(proc.pid, now - (time.monotonic() - self.started[k]))  # no beat yet: since its start
-            if now - last > self.settings.worker_timeout_s:
-                log.warning("worker %d has not beaten for %.0f s: ended, another starts", proc.pid, now - last)
+            stamp = last.get(proc.pid, now - (time.monotonic() - self.started[k]))  # no beat yet: since its start
+            if now - stamp > self.settings.worker_timeout_s:
+                log.warning("worker %d has not beaten for %.0f s: ended, another starts", proc.pid, now - stamp)
                 proc.kill()
                 proc.wait()
                 for path in self.settings.workers_dir.glob("*.beat"):
-                    if path.read_text().split()[:1] == [str(proc.pid)]:
-                        path.unlink(missing_ok=True)
+                    try:
+                        if path.read_text().split()[:1] == [str(proc.pid)]:
+                            path.unlink(missing_ok=True)
+                    except OSError:
+                        continue
 
     def supervise(self) -> None:
         """Restart dead workers, end hung ones; a crash loop (workers dying young) doubles the pause

@@ -411,3 +411,132 @@ def test_replicates_that_scatter_widely_warn_that_the_specimen_is_too_small():
     assert "E_x 50 %" in scatter_warnings(wide, {})[0] and "E_y" not in scatter_warnings(wide, {})[0]
     assert scatter_warnings({"y": wide["y"]}, {}) == []
     assert scatter_warnings({"x": {"E": 10.0, "E_std": None, "E_replicates": [10.0]}}, {}) == []
+
+
+# ------------------------------------------------------------------ found in review
+def test_appends_while_the_journal_is_compacted_are_never_lost(tmp_path):
+    """Appends from one Journal and compactions from another (as the API's purge and a submit do)."""
+    import threading
+
+    from orthodem.service.jobs.journal import Journal
+
+    path = tmp_path / "journal.jsonl"
+    writer, compactor = Journal(path), Journal(path)
+    done = threading.Event()
+
+    def compact():
+        while not done.is_set():
+            compactor.compact({"nothing-to-remove"})
+
+    t = threading.Thread(target=compact)
+    t.start()
+    for k in range(300):
+        writer.append({"event": "accepted", "id": f"j{k}"})
+    done.set()
+    t.join()
+    assert len(Journal(path).jobs()) == 300
+
+
+def test_the_estimate_asks_for_the_token_as_every_v1_call(settings):
+    settings.api_tokens = ["t" * 32]
+    with TestClient(create_app(settings)) as client:
+        assert client.post("/v1/estimate", json=STUDY).status_code == 401
+        r = client.post("/v1/estimate", json=STUDY, headers={"Authorization": "Bearer " + "t" * 32})
+        assert r.status_code == 200 and r.json()["runs"] == 1
+
+
+def test_a_duplicate_key_is_found_in_any_encoding_json_reads(client):
+    for body in ('\ufeff{"name": "a", "name": "b"}'.encode(), '{"name": "a", "name": "b"}'.encode("utf-16")):
+        r = client.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 422 and r.json()["detail"] == ["name: the key is given twice in one object"]
+    assert client.get("/v1/jobs").json()["count"] == 0
+
+
+def test_the_fresh_packings_count_in_the_jobs_elements():
+    from orthodem.schemas.spec import SpecError, check_element_limit, parse_calibration
+
+    data = {"specimen": {"size": 0.003, "replicates": 1}, "bonds": {"target": {"Ei_Ej": 2.0}},
+            "tests": {"in_axis": ["x", "y"], "off_axis_deg": [], "small_strain": None},
+            "search": {"popsize": 2, "budget": 2, "validation": {"replicates": 200}}}
+    cal = parse_calibration(data)
+    assert cal.runs() == 200 * 2                      # the fresh packings' batch, larger than a generation's 4
+    with pytest.raises(SpecError, match="ORTHODEM_MAX_JOB_ELEMENTS"):
+        check_element_limit(cal, 10**6, cal.specimen.estimated_elements() * 100)
+
+
+def test_an_idempotent_retry_gets_its_job_even_at_the_quota(settings):
+    settings.max_active_jobs = 1
+    with TestClient(create_app(settings)) as client:
+        first = client.post("/v1/jobs", json=STUDY, headers={"Idempotency-Key": "k"})
+        again = client.post("/v1/jobs", json=STUDY, headers={"Idempotency-Key": "k"})
+        assert (first.status_code, again.status_code) == (202, 200) and again.json()["id"] == first.json()["id"]
+        assert client.post("/v1/jobs", json=STUDY).status_code == 429
+
+
+def test_run_groups_of_files_written_before_the_padding_still_read(tmp_path):
+    import h5py
+    import numpy as np
+
+    from orthodem.service.study import StudyFile
+
+    path = tmp_path / "old.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["result"] = "{}"
+        for k in range(12):
+            f.create_dataset(f"runs/{k}/initial_position", data=np.full((2, 3), k, dtype=float))
+            f.create_dataset(f"runs/{k}/final_position", data=np.full((2, 3), k + 0.5))
+    with StudyFile(path) as f:
+        assert f.has_run(3) and f.run_positions(3)[0][0, 0] == 3.0 and f.run_positions(11)[1][0, 0] == 11.5
+
+
+def test_the_event_hub_serves_one_loop_after_another(settings):
+    queue = open_queue(settings)
+    job, _ = queue.submit(STUDY, "s")
+    hub = EventHub(queue, 0.01)
+
+    async def once():
+        inbox = hub.subscribe(job.id, "c")
+        got = await asyncio.wait_for(inbox.get(), 2)
+        assert (await asyncio.wait_for(hub.lookup(job.id, None), 2)).id == job.id
+        hub.unsubscribe(job.id, inbox, "c")
+        return got.status
+
+    assert asyncio.run(once()) == "queued" and asyncio.run(once()) == "queued"   # a second loop
+    hub.close()
+
+
+def test_a_stale_beat_of_a_dead_worker_does_not_end_a_live_one_with_its_pid(settings):
+    workers = Workers.__new__(Workers)
+    workers.settings, workers.started = settings, [time.monotonic() - 1000]
+    alive = subprocess.Popen(["sleep", "60"])
+    workers.procs = [alive]
+    settings.workers_dir.mkdir(parents=True)
+    (settings.workers_dir / "old.beat").write_text(f"{alive.pid} {time.time() - 1000}\n")   # a dead worker's
+    (settings.workers_dir / "new.beat").write_text(f"{alive.pid} {time.time()}\n")
+    try:
+        workers.end_hung()
+        assert alive.poll() is None
+    finally:
+        alive.kill()
+
+
+def test_a_data_directory_with_uri_characters_in_its_name(tmp_path):
+    settings = Settings(data_dir=tmp_path / "we#ird?dir%20")
+    queue = open_queue(settings)
+    job, _ = queue.submit(STUDY, "s")
+    assert settings.db_path.exists() and queue.get(job.id).status == "queued"
+
+
+def test_recovery_keeps_every_end_the_journal_recorded(settings):
+    queue = open_queue(settings)
+    ended, released = queue.submit(STUDY, "ended")[0], queue.submit(STUDY, "released")[0]
+    assert Worker(settings).run_one()                              # the first succeeds
+    claimed, _ = queue.claim("w")
+    queue.cancel(claimed.id)                                       # cancel asked while running,
+    queue.release(claimed.id, "w", claimed.attempts, "worker stopped")   # then its worker stops
+    for name in ("queue.sqlite3", "queue.sqlite3-wal", "queue.sqlite3-shm"):
+        (settings.data_dir / name).unlink(missing_ok=True)
+    for path in settings.results_dir.iterdir():                   # the results lost too
+        path.unlink()
+    queue = check_at_start(settings)
+    assert queue.get(ended.id).status == "succeeded" and queue.get(released.id).status == "cancelled"

@@ -89,8 +89,14 @@ def test_a_search_answer_is_judged_on_packings_it_never_saw():
     e = {a: alone["in_axis"][a]["E"] for a in "xyz"}
     assert v["achieved"]["Ei_Ej"] == pytest.approx(e["x"] / e["y"], rel=1e-12)
     assert v["achieved"]["Ei_Ek"] == pytest.approx(e["x"] / e["z"], rel=1e-12)
-    for name in ("Ei_Ej", "Ei_Ek"):
-        assert v["std_of_mean"][name] == pytest.approx(v["std"][name] / math.sqrt(3), rel=1e-12)
+    per = {}                                    # each fresh packing's moduli, from the study run apart
+    for r in alone["runs"]:
+        if r["test"] == "in_axis" and r["strain_level"] == "test" and r["converged"]:
+            per.setdefault(r["replicate"], {})[r["axis"]] = r["E"]
+    for name, b in (("Ei_Ej", "y"), ("Ei_Ek", "z")):
+        ratios = [p["x"] / p[b] for p in per.values() if "x" in p and b in p]
+        assert v["std"][name] == pytest.approx(np.std(ratios, ddof=1), rel=1e-9)
+        assert v["std_of_mean"][name] == pytest.approx(np.std(ratios, ddof=1) / math.sqrt(len(ratios)), rel=1e-9)
         assert v["residuals"][name] == pytest.approx(v["achieved"][name] / data["bonds"]["target"][name] - 1)
 
 

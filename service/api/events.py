@@ -26,13 +26,15 @@ class EventHub:
         self.last_json: dict[str, str] = {}
         self.per_client: Counter = Counter()
         self.task: asyncio.Task | None = None
-        self.wake = asyncio.Event()
+        self.wake: asyncio.Event | None = None
 
     def open_streams(self, client: str) -> int:
         return self.per_client[client]
 
     def _watching(self) -> None:
+        """Start the watcher in the running loop where none runs (its wake event belongs to that loop)."""
         if self.task is None or self.task.done():
+            self.wake = asyncio.Event()
             self.task = asyncio.get_running_loop().create_task(self._watch())
         self.wake.set()
 
@@ -91,7 +93,8 @@ class EventHub:
                 self.last[job_id], self.last_json[job_id] = job, payload
                 for inbox in self.streams.get(job_id, ()):
                     inbox.put_nowait(job)
-            self.wake.clear()
+            if not self.pending:  # a lookup that came during the query is served at once
+                self.wake.clear()
             try:  # the next tick, or sooner for a lookup (a stream opening waits one query, not a tick)
                 await asyncio.wait_for(self.wake.wait(), self.poll_s)
                 await asyncio.sleep(0.01)  # let the other openings of a burst join this query

@@ -75,7 +75,7 @@ class BodyLimit:
             if not message.get("more_body", False):
                 break
         body = b"".join(chunks)
-        if body[:1] in (b"{", b"[") or body.lstrip()[:1] in (b"{", b"["):
+        if body:  # any encoding json.loads reads (a BOM, UTF-16, UTF-32): as FastAPI will read it
             key = duplicate_key(body)
             if key is not None:
                 return await _answer(send, 422, [f"{key}: the key is given twice in one object"], "invalid_request")

@@ -73,14 +73,20 @@ def purge_expired(settings: Settings, queue: Queue) -> int:
     return len(ids)
 
 
-def live_workers(settings: Settings, now: float | None = None) -> int:
-    """Workers whose beat (``Worker.beat``) is younger than ``worker_timeout_s``."""
-    now = time.time() if now is None else now
-    count = 0
+def beats(settings: Settings) -> dict[int, float]:
+    """The last beat [s since the epoch] of every worker that wrote one (``Worker.beat``), by pid (the
+    newest where a dead worker's file shares its pid)."""
+    out: dict[int, float] = {}
     for path in settings.workers_dir.glob("*.beat"):
         try:
-            _, stamp = path.read_text().split()
+            pid, stamp = path.read_text().split()
+            out[int(pid)] = max(out.get(int(pid), 0.0), float(stamp))
         except (OSError, ValueError):
             continue
-        count += now - float(stamp) < settings.worker_timeout_s
-    return count
+    return out
+
+
+def live_workers(settings: Settings, now: float | None = None) -> int:
+    """Workers whose beat is younger than ``worker_timeout_s``."""
+    now = time.time() if now is None else now
+    return sum(now - stamp < settings.worker_timeout_s for stamp in beats(settings).values())

@@ -16,25 +16,43 @@ the jobs it removed (``compact``).
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterable
 
+_LOCKS: dict[str, threading.Lock] = {}
+_LOCKS_GUARD = threading.Lock()
+
 
 class Journal:
-    """The journal file ``path`` (created on first append)."""
+    """The journal file ``path`` (created on first append). Appends and a compaction exclude one
+    another in every thread of a process (one lock per path) and across processes (``flock`` on
+    ``<path>.lock``), so no line appended while the journal is rewritten is lost."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.lock = threading.Lock()
+        with _LOCKS_GUARD:
+            self.lock = _LOCKS.setdefault(str(self.path.resolve()), threading.Lock())
+
+    @contextmanager
+    def _exclusive(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.lock:
+            fd = os.open(self.path.with_name(self.path.name + ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                yield
+            finally:
+                os.close(fd)  # releases the flock
 
     def append(self, record: dict) -> None:
         """Append ``record`` as one line and sync it to disk; raises OSError where the disk refuses."""
         line = json.dumps(record, separators=(",", ":")) + "\n"
-        with self.lock:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self._exclusive():
             fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
             try:
                 os.write(fd, line.encode())
@@ -70,7 +88,7 @@ class Journal:
         """Rewrite the journal without the records of the jobs ``removed`` (atomically)."""
         if not removed or not self.path.exists():
             return
-        with self.lock:
+        with self._exclusive():
             tmp = self.path.with_name(self.path.name + ".tmp")
             with open(tmp, "w", encoding="utf-8") as out:
                 for r in self.records():

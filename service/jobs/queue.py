@@ -37,6 +37,7 @@ import logging
 import os
 import sqlite3
 import time
+import urllib.parse
 import uuid
 from contextlib import contextmanager
 from datetime import datetime, timezone
@@ -134,7 +135,7 @@ class Queue:
         """A connection to the database file (created only with ``create``), closed on every path."""
         db = None
         try:
-            uri = f"file:{self.path.resolve()}?mode={'rwc' if create else 'rw'}"
+            uri = f"file:{urllib.parse.quote(str(self.path.resolve()))}?mode={'rwc' if create else 'rw'}"
             db = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             db.row_factory = sqlite3.Row
             db.execute("PRAGMA busy_timeout=30000")
@@ -208,6 +209,12 @@ class Queue:
                                      "idempotency_key": idempotency_key, "name": name, "kind": kind,
                                      "spec": spec, "created_at": created_at, "created_ns": created_ns})
         return self._job(row), True
+
+    def has_key(self, owner: str, idempotency_key: str) -> bool:
+        """Whether a job was submitted by ``owner`` with ``idempotency_key``."""
+        with self._connect() as db:
+            return db.execute("SELECT 1 FROM jobs WHERE owner=? AND idempotency_key=?",
+                              (owner, idempotency_key)).fetchone() is not None
 
     def active_count(self, client: str) -> int:
         """Jobs of ``client`` queued or running."""
@@ -369,6 +376,7 @@ class Queue:
         failed): the run does not count as an attempt; a job whose cancel was asked meanwhile is
         cancelled instead. False if it was not its job any more."""
         with self._write() as db:
+            row = db.execute("SELECT cancel_requested FROM jobs WHERE id=?", (job_id,)).fetchone()
             cur = db.execute(
                 "UPDATE jobs SET worker=NULL, lease_until=NULL, attempts=attempts-1, progress=0,"
                 " status=CASE WHEN cancel_requested=1 THEN 'cancelled' ELSE 'queued' END,"
@@ -376,6 +384,8 @@ class Queue:
                 " message=CASE WHEN cancel_requested=1 THEN 'cancelled' ELSE ? END"
                 " WHERE id=? AND status='running' AND worker=? AND attempts=?",
                 (now_iso(), message, job_id, worker, attempt))
+            if cur.rowcount == 1 and row is not None and row["cancel_requested"]:
+                self._ended(job_id, "cancelled")
             return cur.rowcount == 1
 
     def reap(self) -> int:
@@ -427,15 +437,16 @@ class Queue:
                 if job_id in known:
                     continue
                 digest = self.adopt(job_id) if self.adopt is not None else None
-                status = "succeeded" if digest else r["status"] if r["status"] in ("failed", "cancelled") else "queued"
+                status = r["status"] if r["status"] in TERMINAL else "succeeded" if digest else "queued"
                 spec = r.get("spec") or {}
-                db.execute(
-                    "INSERT INTO jobs (id, owner, client, idempotency_key, name, kind, spec, spec_sha256, status,"
+                cur = db.execute(  # OR IGNORE: a job whose commit failed (no 202) may share its key with a retry
+                    "INSERT OR IGNORE INTO jobs (id, owner, client, idempotency_key, name, kind, spec, spec_sha256, status,"
                     " created_at, created_ns, finished_at, result_sha256, message, progress)"
                     " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (job_id, r.get("owner", ""), r.get("client", ""), r.get("idempotency_key"), r.get("name", ""),
                      r.get("kind", "study"), json.dumps(spec), spec_digest(spec), status, r.get("created_at", now_iso()),
                      r.get("created_ns", 0), r.get("finished_at") if status != "queued" else None, digest,
                      f"recovered from the journal ({status})", 1.0 if status == "succeeded" else 0.0))
-                added[status] = added.get(status, 0) + 1
+                if cur.rowcount:
+                    added[status] = added.get(status, 0) + 1
         return added

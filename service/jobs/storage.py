@@ -73,13 +73,13 @@ def probe_directory(directory: Path, min_free_bytes: int) -> StorageFault | None
                 os.fsync(f.fileno())
         finally:
             probe.unlink(missing_ok=True)
-        free = os.statvfs(directory).f_bavail * os.statvfs(directory).f_frsize
     except OSError as exc:
         fault = classify(exc)
         if fault is None:
             raise
         return fault
-    if free < min_free_bytes:
+    free = free_bytes(directory)
+    if free is not None and free < min_free_bytes:
         return StorageFault(DISK_FULL, f"the data directory's disk has {free} bytes free, less than "
                                        f"{min_free_bytes} (ORTHODEM_MIN_FREE_BYTES)")
     return None

@@ -57,6 +57,10 @@ def calibration_cost(cal: CalibrationSpec, device: str) -> dict:
     else:
         batches = 1 if cal.specimen.arrangement == "regular" else NEWTON_POINTS  # eq. (2) and a check
     per_run = (one["seconds"] - START_S) / max(one["runs"], 1)
-    return {"runs": cal.runs() * batches, "elements": one["elements"],
-            "expected_steps": int(one["expected_steps"] / max(one["runs"], 1) * cal.runs() * batches),
-            "seconds": START_S + per_run * cal.runs() * batches, "device": device}
+    runs = cal.runs() * batches
+    if cal.search is not None and cal.specimen.arrangement == "packed":  # and the fresh packings' study
+        runs += study.model_copy(update={"tests": cal.tests, "specimen": cal.specimen.model_copy(
+            update={"replicates": cal.search.validation.replicates})}).runs()
+    return {"runs": runs, "elements": one["elements"],
+            "expected_steps": int(one["expected_steps"] / max(one["runs"], 1) * runs),
+            "seconds": START_S + per_run * runs, "device": device}

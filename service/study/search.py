@@ -149,6 +149,15 @@ def _per_replicate(result: StudyResult, keep: bool) -> dict[int, dict[str, float
     return out
 
 
+def ratio_parts(name: str) -> tuple[str, str] | None:
+    """The two quantities a ratio target divides: Ea_Eb -> (E_a, E_b), Gab_Ei -> (G_ab, E_i); None else."""
+    if name in TARGET_RATIOS:
+        return f"E_{name[1]}", f"E_{name[4]}"
+    if name in TARGET_SHEAR_RATIOS:
+        return f"G_{name[1:3]}", "E_i"
+    return None
+
+
 def readings(result: StudyResult, names, keep: bool = False) -> tuple[dict, dict]:
     """Mean and std over replicates of every quantity in ``names`` (None where unread): a ratio
     Ea_Eb is the ratio of the mean moduli, its std that of the replicates' ratios."""
@@ -156,8 +165,8 @@ def readings(result: StudyResult, names, keep: bool = False) -> tuple[dict, dict
     column = lambda key: [rep[key] for rep in per.values() if key in rep]  # noqa: E731
     mean, std = {}, {}
     for name in names:
-        if name in TARGET_RATIOS or name in TARGET_SHEAR_RATIOS:   # Ea_Eb, or Gab_Ei: G_ab over E_i
-            a, b = (f"E_{name[1]}", f"E_{name[4]}") if name in TARGET_RATIOS else (f"G_{name[1:3]}", "E_i")
+        if (parts := ratio_parts(name)) is not None:   # Ea_Eb, or Gab_Ei: G_ab over E_i
+            a, b = parts
             ea, eb = mean_std(column(a))[0], mean_std(column(b))[0]
             mean[name] = ea / eb if ea is not None and eb is not None else None
             std[name] = mean_std([rep[a] / rep[b] for rep in per.values() if a in rep and b in rep])[1]
@@ -315,8 +324,8 @@ def validation(cal: CalibrationSpec, best: Candidate, device: str, runner, cance
 def _per_replicate_values(result: StudyResult, name: str, keep: bool) -> list[float]:
     """The replicates that read target ``name`` (both moduli of a ratio)."""
     per = _per_replicate(result, keep)
-    if name in TARGET_RATIOS or name in TARGET_SHEAR_RATIOS:
-        a, b = (f"E_{name[1]}", f"E_{name[4]}") if name in TARGET_RATIOS else (f"G_{name[1:3]}", "E_i")
+    if (parts := ratio_parts(name)) is not None:
+        a, b = parts
         return [rep[a] / rep[b] for rep in per.values() if a in rep and b in rep]
     return [rep[name] for rep in per.values() if name in rep]
 

@@ -40,8 +40,10 @@ class StudyFile:
         self.file.close()
 
     def _run(self, index: int) -> str:
+        """The group of run ``index``: zero-padded, or as files written before the padding named it."""
         runs = len(self.file["runs"]) if "runs" in self.file else 0
-        return run_group(index, runs)
+        padded = run_group(index, runs)
+        return padded if padded in self.file else f"runs/{index}"
 
     def has_run(self, index: int) -> bool:
         return index >= 0 and self._run(index) in self.file

@@ -71,12 +71,13 @@ def submit(
     if size > settings.max_spec_bytes:
         raise ApiError(422, [f"spec: {size} bytes as JSON, more than {settings.max_spec_bytes} "
                              f"(ORTHODEM_MAX_SPEC_BYTES)"], "invalid_request")
+    known = idempotency_key is not None and queue.has_key(owner or "", idempotency_key)
     free = free_bytes(settings.data_dir)
-    if free is not None and free < settings.min_free_bytes:
+    if not known and free is not None and free < settings.min_free_bytes:
         raise ApiError(503, f"the data directory's disk has {free} bytes free, less than {settings.min_free_bytes} "
                             f"(ORTHODEM_MIN_FREE_BYTES): no new job until space is freed", "disk_full",
                        headers={"Retry-After": "60"})
-    if queue.active_count(client) >= settings.max_active_jobs:
+    if not known and queue.active_count(client) >= settings.max_active_jobs:
         raise ApiError(429, f"{settings.max_active_jobs} jobs of yours are queued or running "
                             f"(ORTHODEM_MAX_ACTIVE_JOBS): submit again once some have ended", "too_many_jobs",
                        headers={"Retry-After": "30"})
@@ -105,8 +106,9 @@ def get_job(job_id: str, queue: QueueDep, owner: OwnerDep) -> Job:
     return _found(queue.get(job_id, owner))
 
 
-def _finished(job_id: str, queue, owner, settings, which: int):
-    """The result file (0: JSON, 1: HDF5) of a succeeded job, checked against its checksums."""
+def _finished(job_id: str, queue, owner, settings, which: int, checked: bool = True):
+    """The result file (0: JSON, 1: HDF5) of a succeeded job, checked against its checksums where it is
+    served whole (``checked``; a part of it read for a view is read through h5py alone)."""
     job = _found(queue.get(job_id, owner))
     if job.status != "succeeded":
         raise ApiError(status.HTTP_409_CONFLICT, f"job is {job.status}, the result exists once it has succeeded",
@@ -116,7 +118,7 @@ def _finished(job_id: str, queue, owner, settings, which: int):
         if job.kind == "calibration" and which == 1:
             raise ApiError(status.HTTP_409_CONFLICT, "a calibration has no HDF5 file", "not_ready")
         raise ResultCorrupt(f"the result file of succeeded job {job_id} is missing")
-    problem = verified(settings, job_id, path, queue.result_sha256(job_id))
+    problem = verified(settings, job_id, path, queue.result_sha256(job_id)) if checked else None
     if problem is not None:
         raise ResultCorrupt(problem)
     return path
@@ -175,7 +177,7 @@ def get_spec(job_id: str, queue: QueueDep, owner: OwnerDep):
 def get_specimen_vtk(job_id: str, queue: QueueDep, owner: OwnerDep, settings: SettingsDep,
                      replicate: Annotated[int, Query(ge=0)] = 0):
     """One specimen of the study as a VTK unstructured grid (ParaView)."""
-    path = _finished(job_id, queue, owner, settings, 1)
+    path = _finished(job_id, queue, owner, settings, 1, checked=False)
     with _study_file(path) as f:
         if not f.has_specimen(replicate):
             raise ApiError(status.HTTP_404_NOT_FOUND, f"no replicate {replicate}", "not_found")
@@ -194,7 +196,7 @@ MAX_VIEW_ELEMENTS = 20_000
             responses={404: ERRORS[404], 409: ERRORS[409]})
 def get_run_elements(job_id: str, index: int, queue: QueueDep, owner: OwnerDep, settings: SettingsDep) -> RunElements:
     """Initial positions [m] and final displacements [m] of a run's elements (for the 3D view)."""
-    path = _finished(job_id, queue, owner, settings, 1)
+    path = _finished(job_id, queue, owner, settings, 1, checked=False)
     with _study_file(path) as f:
         if not f.has_run(index):
             raise ApiError(status.HTTP_404_NOT_FOUND, f"no run {index}", "not_found")
