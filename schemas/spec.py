@@ -754,18 +754,25 @@ class CalibrationSpec(_Strict):
         _precision_rules(self.specimen, [e_max], self.tests, self.solver)
         return self
 
-    def runs(self) -> int:
-        """Runs of one batch: a generation of the search (popsize candidates x replicates x the tests the
-        targets need), or a calibration iteration (X, Y, Z of every replicate at 4 points; 1 point regular)."""
+    def batch_runs(self) -> int:
+        """Runs of one search generation (popsize candidates x replicates x the tests the targets
+        need), or of one calibration iteration (X, Y, Z of every replicate at 4 points; 1 point regular)."""
         if self.search is not None:
             t = self.search.tests(self.bonds.target.given(), self.tests)
-            generation = self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
-            if self.specimen.arrangement != "packed":
-                return generation
-            fresh = self.study().model_copy(update={"tests": self.tests, "specimen": self.specimen.model_copy(
-                update={"replicates": self.search.validation.replicates})})
-            return max(generation, fresh.runs())   # the fresh packings' study (the spec's tests) is a batch too
+            return self.search.popsize * self.specimen.replicates * (len(t.in_axis) + len(t.shear))
         return self.study().specimen.replicates * 3 * (1 if self.specimen.arrangement == "regular" else 4)
+
+    def fresh_runs(self) -> int:
+        """Runs of a packed search's fresh packings (``search.validation``: the spec's tests on them); 0 else."""
+        if self.search is None or self.specimen.arrangement != "packed":
+            return 0
+        return self.study().model_copy(update={"tests": self.tests, "specimen": self.specimen.model_copy(
+            update={"replicates": self.search.validation.replicates})}).runs()
+
+    def runs(self) -> int:
+        """Runs of the calibration's largest batch (what the element limits weigh): a generation or an
+        iteration, or the fresh packings' study."""
+        return max(self.batch_runs(), self.fresh_runs())
 
     def start_moduli(self) -> YoungModulus:
         """The bond moduli a search starts from [Pa]: bonds.young_modulus, default the paper's."""

@@ -49,7 +49,7 @@ def study_cost(spec: StudySpec, device: str) -> dict:
 
 def calibration_cost(cal: CalibrationSpec, device: str) -> dict:
     """The cost of a calibration: its generations (a search) or its Newton iterations, each a batch
-    of ``cal.runs()`` runs of the calibration's study."""
+    of ``cal.batch_runs()`` runs of the calibration's study, and a packed search's fresh packings."""
     study = cal.study()
     one = study_cost(study, device)
     if cal.search is not None:
@@ -57,10 +57,7 @@ def calibration_cost(cal: CalibrationSpec, device: str) -> dict:
     else:
         batches = 1 if cal.specimen.arrangement == "regular" else NEWTON_POINTS  # eq. (2) and a check
     per_run = (one["seconds"] - START_S) / max(one["runs"], 1)
-    runs = cal.runs() * batches
-    if cal.search is not None and cal.specimen.arrangement == "packed":  # and the fresh packings' study
-        runs += study.model_copy(update={"tests": cal.tests, "specimen": cal.specimen.model_copy(
-            update={"replicates": cal.search.validation.replicates})}).runs()
+    runs = cal.batch_runs() * batches + cal.fresh_runs()
     return {"runs": runs, "elements": one["elements"],
             "expected_steps": int(one["expected_steps"] / max(one["runs"], 1) * runs),
             "seconds": START_S + per_run * runs, "device": device}
